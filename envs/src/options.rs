@@ -1,0 +1,117 @@
+//! Options every environment accepts, as one serde struct.
+//!
+//! The same struct parses from JSON in every front door (C `options_json`, Python keyword
+//! arguments, HTTP bodies, the CLI's `--options`), so an option means the same thing
+//! everywhere. Unknown fields are rejected, and an option that does not apply to the chosen
+//! family is an error rather than silently ignored.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{EnvError, Result};
+
+/// Options for [`crate::make`]. Every field has a default; `{}` is valid JSON for the defaults.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EnvOptions {
+    /// Episode length in steps; the family's horizon (see `suite.md`) when unset.
+    pub horizon: Option<u32>,
+    /// End the episode (`terminated = true`) on the first step that succeeds. Off by default,
+    /// as in the suite: the policy must learn to stay at the goal.
+    pub terminate_on_success: bool,
+    /// FactorWorld only: whether the goal position appears in obs[36:39] (zeros otherwise).
+    /// The paper hides it, so the default is `false`.
+    pub observe_goal: Option<bool>,
+    /// FactorWorld only: the factors of variation.
+    pub factors: Option<FactorOptions>,
+}
+
+/// FactorWorld's factors of variation. Each is on by default for the target tasks and can be
+/// switched off one by one.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FactorOptions {
+    /// Randomise the hand's start position.
+    pub arm_pos: bool,
+    /// Randomise the table position (moves the whole scene and workspace).
+    pub table_pos: bool,
+    /// Randomise the position of free objects (no effect on articulated fixtures).
+    pub object_pos: bool,
+    /// Randomise the size of free objects.
+    pub object_size: bool,
+    /// Number of distractor objects on the table.
+    pub distractors: u32,
+    /// Which shape set the distractors are drawn from; train and eval are disjoint.
+    pub distractor_split: Split,
+}
+
+impl Default for FactorOptions {
+    fn default() -> Self {
+        FactorOptions {
+            arm_pos: true,
+            table_pos: true,
+            object_pos: true,
+            object_size: false,
+            distractors: 2,
+            distractor_split: Split::Train,
+        }
+    }
+}
+
+/// A train/eval split of a discrete factor.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Split {
+    /// The training set.
+    #[default]
+    Train,
+    /// The held-out evaluation set.
+    Eval,
+}
+
+impl EnvOptions {
+    /// Parse options from a JSON object; an empty string means the defaults.
+    ///
+    /// ```
+    /// let o = mpg_envs::EnvOptions::from_json(r#"{"horizon": 100}"#).unwrap();
+    /// assert_eq!(o.horizon, Some(100));
+    /// assert!(mpg_envs::EnvOptions::from_json(r#"{"horizn": 100}"#).is_err());
+    /// ```
+    pub fn from_json(s: &str) -> Result<Self> {
+        if s.trim().is_empty() {
+            return Ok(Self::default());
+        }
+        serde_json::from_str(s).map_err(|e| EnvError::InvalidOptions(e.to_string()))
+    }
+
+    /// The options as a JSON value (for dataset metadata and HTTP responses).
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::to_value(self).unwrap_or(serde_json::Value::Null)
+    }
+
+    /// The horizon to use, checking a user-given one is sensible.
+    pub(crate) fn horizon_or(&self, default: u32) -> Result<u32> {
+        match self.horizon {
+            None => Ok(default),
+            Some(0) => Err(EnvError::InvalidOptions("horizon must be at least 1".into())),
+            Some(h) if h > 1_000_000 => Err(EnvError::InvalidOptions(format!(
+                "horizon {h} is larger than the limit of 1000000"
+            ))),
+            Some(h) => Ok(h),
+        }
+    }
+
+    /// Reject the FactorWorld-only options for a family that has none of them.
+    pub(crate) fn reject_factorworld_fields(&self, family: &str) -> Result<()> {
+        if self.observe_goal.is_some() {
+            return Err(EnvError::InvalidOptions(format!(
+                "option `observe_goal` does not apply to {family} environments"
+            )));
+        }
+        if self.factors.is_some() {
+            return Err(EnvError::InvalidOptions(format!(
+                "option `factors` does not apply to {family} environments"
+            )));
+        }
+        Ok(())
+    }
+}

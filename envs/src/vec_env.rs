@@ -1,0 +1,515 @@
+//! [`VecEnv`]: N copies of one environment, stepped together.
+//!
+//! Outputs live in contiguous struct-of-arrays buffers owned by the VecEnv (allocated once), so
+//! a step allocates nothing per env and the front doors copy whole arrays out. Envs are stepped
+//! on a persistent rayon pool in one contiguous chunk per thread; when the whole batch is cheap
+//! (measured, not guessed: a running estimate of the time per env step) it runs serially, since
+//! dispatch to the pool would cost more than it saves. Serial and parallel give bit-identical
+//! results.
+
+use std::sync::{Arc, Mutex, OnceLock};
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use crate::env::Env;
+use crate::error::{EnvError, Result};
+use crate::options::EnvOptions;
+use crate::spec::EnvSpec;
+
+/// What happens to an env whose episode ended.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AutoReset {
+    /// Gymnasium's default and EnvPool's behaviour: the step *after* the end resets the env,
+    /// ignores its action, and returns the first observation with reward 0 and both flags false.
+    #[default]
+    NextStep,
+    /// Reset inside the ending step: `obs` holds the new episode's first observation, the
+    /// last observation of the old one is in `final_obs` (flagged by `has_final`).
+    SameStep,
+    /// No autoreset: an ended env must be reset with [`VecEnv::reset_masked`].
+    Disabled,
+}
+
+/// How a [`VecEnv`] runs.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VecEnvConfig {
+    /// Autoreset mode.
+    pub autoreset: AutoReset,
+    /// Worker threads; 0 means one per core.
+    pub num_threads: usize,
+    /// Force the serial path (`Some(true)`) or the pool (`Some(false)`); `None` decides from
+    /// the measured cost of a step.
+    pub serial: Option<bool>,
+}
+
+/// The output buffers of a [`VecEnv`], each row-major with one row per env.
+#[derive(Debug, Clone, Default)]
+pub struct VecBuffers {
+    /// `num_envs × obs_dim`.
+    pub obs: Vec<f32>,
+    /// `num_envs`.
+    pub rewards: Vec<f32>,
+    /// `num_envs`.
+    pub terminated: Vec<bool>,
+    /// `num_envs`.
+    pub truncated: Vec<bool>,
+    /// `num_envs`.
+    pub success: Vec<bool>,
+    /// `num_envs × info_dim`: the extra info values (`spec.info_keys`).
+    pub info: Vec<f32>,
+    /// `num_envs × obs_dim`; a row is meaningful only where `has_final` is set (SAME_STEP).
+    pub final_obs: Vec<f32>,
+    /// `num_envs × info_dim`, as `final_obs`.
+    pub final_info: Vec<f32>,
+    /// `num_envs`: this step ended the env's episode and reset it (SAME_STEP).
+    pub has_final: Vec<bool>,
+    /// `num_envs`: this step was the reset of an ended env and ignored its action (NEXT_STEP).
+    pub was_reset: Vec<bool>,
+}
+
+struct Slot {
+    env: Box<dyn Env>,
+    pending_reset: bool,
+}
+
+/// N envs of one id, stepped together. See the module docs.
+pub struct VecEnv {
+    slots: Vec<Slot>,
+    spec: EnvSpec,
+    config: VecEnvConfig,
+    pool: Arc<rayon::ThreadPool>,
+    threads: usize,
+    buf: VecBuffers,
+    /// Running estimate of nanoseconds per env step.
+    ns_per_env: f64,
+    started: bool,
+}
+
+/// Below this estimated batch time the pool's dispatch costs more than it saves.
+const PARALLEL_MIN_NS: f64 = 40_000.0;
+
+fn shared_pool(threads: usize) -> Result<Arc<rayon::ThreadPool>> {
+    static POOLS: OnceLock<Mutex<Vec<(usize, Arc<rayon::ThreadPool>)>>> = OnceLock::new();
+    let pools = POOLS.get_or_init(|| Mutex::new(Vec::new()));
+    let mut pools = pools
+        .lock()
+        .map_err(|_| EnvError::State("thread pool registry poisoned".into()))?;
+    if let Some((_, p)) = pools.iter().find(|(n, _)| *n == threads) {
+        return Ok(p.clone());
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .thread_name(|i| format!("mpg-vecenv-{i}"))
+        .build()
+        .map_err(|e| EnvError::State(format!("could not start the thread pool: {e}")))?;
+    let pool = Arc::new(pool);
+    pools.push((threads, pool.clone()));
+    Ok(pool)
+}
+
+/// Mutable views of one contiguous range of envs and their output rows.
+struct Chunk<'a> {
+    start: usize,
+    slots: &'a mut [Slot],
+    obs: &'a mut [f32],
+    rewards: &'a mut [f32],
+    terminated: &'a mut [bool],
+    truncated: &'a mut [bool],
+    success: &'a mut [bool],
+    info: &'a mut [f32],
+    final_obs: &'a mut [f32],
+    final_info: &'a mut [f32],
+    has_final: &'a mut [bool],
+    was_reset: &'a mut [bool],
+}
+
+impl<'a> Chunk<'a> {
+    fn split(self, n: usize, od: usize, id: usize) -> (Chunk<'a>, Chunk<'a>) {
+        let (s0, s1) = self.slots.split_at_mut(n);
+        let (o0, o1) = self.obs.split_at_mut(n * od);
+        let (r0, r1) = self.rewards.split_at_mut(n);
+        let (te0, te1) = self.terminated.split_at_mut(n);
+        let (tr0, tr1) = self.truncated.split_at_mut(n);
+        let (su0, su1) = self.success.split_at_mut(n);
+        let (i0, i1) = self.info.split_at_mut(n * id);
+        let (f0, f1) = self.final_obs.split_at_mut(n * od);
+        let (fi0, fi1) = self.final_info.split_at_mut(n * id);
+        let (h0, h1) = self.has_final.split_at_mut(n);
+        let (w0, w1) = self.was_reset.split_at_mut(n);
+        (
+            Chunk {
+                start: self.start,
+                slots: s0,
+                obs: o0,
+                rewards: r0,
+                terminated: te0,
+                truncated: tr0,
+                success: su0,
+                info: i0,
+                final_obs: f0,
+                final_info: fi0,
+                has_final: h0,
+                was_reset: w0,
+            },
+            Chunk {
+                start: self.start + n,
+                slots: s1,
+                obs: o1,
+                rewards: r1,
+                terminated: te1,
+                truncated: tr1,
+                success: su1,
+                info: i1,
+                final_obs: f1,
+                final_info: fi1,
+                has_final: h1,
+                was_reset: w1,
+            },
+        )
+    }
+
+    fn step(&mut self, mode: AutoReset, actions: &[f32], od: usize, ad: usize, id: usize) -> Result<()> {
+        for (j, slot) in self.slots.iter_mut().enumerate() {
+            let i = self.start + j;
+            let obs = &mut self.obs[j * od..(j + 1) * od];
+            let info = &mut self.info[j * id..(j + 1) * id];
+            self.has_final[j] = false;
+            self.was_reset[j] = false;
+            if slot.pending_reset {
+                // NEXT_STEP: this step is the reset; the action is ignored.
+                slot.env.reset(None, obs)?;
+                slot.env.info(info)?;
+                slot.pending_reset = false;
+                self.rewards[j] = 0.0;
+                self.terminated[j] = false;
+                self.truncated[j] = false;
+                self.success[j] = false;
+                self.was_reset[j] = true;
+                continue;
+            }
+            let out = slot.env.step(&actions[i * ad..(i + 1) * ad], obs)?;
+            slot.env.info(info)?;
+            self.rewards[j] = out.reward;
+            self.terminated[j] = out.terminated;
+            self.truncated[j] = out.truncated;
+            self.success[j] = out.success;
+            if out.terminated || out.truncated {
+                match mode {
+                    AutoReset::NextStep => slot.pending_reset = true,
+                    AutoReset::SameStep => {
+                        self.final_obs[j * od..(j + 1) * od].copy_from_slice(obs);
+                        self.final_info[j * id..(j + 1) * id].copy_from_slice(info);
+                        self.has_final[j] = true;
+                        slot.env.reset(None, obs)?;
+                        slot.env.info(info)?;
+                    }
+                    AutoReset::Disabled => {}
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+impl VecEnv {
+    /// `num_envs` instances of `id` with `options`.
+    pub fn new(id: &str, options: &EnvOptions, num_envs: usize, config: VecEnvConfig) -> Result<Self> {
+        if num_envs == 0 {
+            return Err(EnvError::InvalidOptions("num_envs must be at least 1".into()));
+        }
+        if num_envs > 1 << 20 {
+            return Err(EnvError::InvalidOptions(format!(
+                "num_envs {num_envs} is larger than the limit of {}",
+                1 << 20
+            )));
+        }
+        let entry = crate::registry::lookup(id)?;
+        let mut slots = Vec::with_capacity(num_envs);
+        for _ in 0..num_envs {
+            slots.push(Slot {
+                env: entry.make(options)?,
+                pending_reset: false,
+            });
+        }
+        let spec = slots[0].env.spec().clone();
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let threads = if config.num_threads == 0 {
+            cores
+        } else {
+            config.num_threads.min(1024)
+        };
+        let pool = shared_pool(threads)?;
+        let (od, id_) = (spec.obs_dim(), spec.info_keys.len());
+        let buf = VecBuffers {
+            obs: vec![0.0; num_envs * od],
+            rewards: vec![0.0; num_envs],
+            terminated: vec![false; num_envs],
+            truncated: vec![false; num_envs],
+            success: vec![false; num_envs],
+            info: vec![0.0; num_envs * id_],
+            final_obs: vec![0.0; num_envs * od],
+            final_info: vec![0.0; num_envs * id_],
+            has_final: vec![false; num_envs],
+            was_reset: vec![false; num_envs],
+        };
+        Ok(VecEnv {
+            slots,
+            spec,
+            config,
+            pool,
+            threads,
+            buf,
+            ns_per_env: 0.0,
+            started: false,
+        })
+    }
+
+    /// The spec shared by every env.
+    pub fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    /// Number of envs.
+    pub fn num_envs(&self) -> usize {
+        self.slots.len()
+    }
+
+    /// The autoreset mode.
+    pub fn autoreset(&self) -> AutoReset {
+        self.config.autoreset
+    }
+
+    /// Worker threads of the pool.
+    pub fn num_threads(&self) -> usize {
+        self.threads
+    }
+
+    /// The outputs of the last reset or step.
+    pub fn buffers(&self) -> &VecBuffers {
+        &self.buf
+    }
+
+    /// Reset every env; env `i` is seeded with `seed + i` (wrapping), or continues its stream
+    /// when `seed` is `None`. Fills `buffers().obs` and `info`.
+    pub fn reset(&mut self, seed: Option<u64>) -> Result<()> {
+        let mask = vec![true; self.slots.len()];
+        self.reset_masked(&mask, seed)
+    }
+
+    /// Reset the envs where `mask` is true (seeding as [`VecEnv::reset`]); the other rows of
+    /// the buffers are left as they were.
+    pub fn reset_masked(&mut self, mask: &[bool], seed: Option<u64>) -> Result<()> {
+        if mask.len() != self.slots.len() {
+            return Err(EnvError::Shape {
+                what: "reset mask",
+                expected: self.slots.len(),
+                got: mask.len(),
+            });
+        }
+        if !self.started && !mask.iter().all(|&m| m) {
+            return Err(EnvError::State("the first reset must reset every env".into()));
+        }
+        let (od, id) = (self.spec.obs_dim(), self.spec.info_keys.len());
+        for (i, slot) in self.slots.iter_mut().enumerate() {
+            if !mask[i] {
+                continue;
+            }
+            let obs = &mut self.buf.obs[i * od..(i + 1) * od];
+            slot.env.reset(seed.map(|s| s.wrapping_add(i as u64)), obs)?;
+            slot.env.info(&mut self.buf.info[i * id..(i + 1) * id])?;
+            slot.pending_reset = false;
+            self.buf.rewards[i] = 0.0;
+            self.buf.terminated[i] = false;
+            self.buf.truncated[i] = false;
+            self.buf.success[i] = false;
+            self.buf.has_final[i] = false;
+            self.buf.was_reset[i] = true;
+        }
+        self.started = true;
+        Ok(())
+    }
+
+    /// Step every env with its row of `actions` (`num_envs × act_dim`). Every action is checked
+    /// before any env moves, so a bad batch is rejected whole and changes nothing.
+    pub fn step(&mut self, actions: &[f32]) -> Result<&VecBuffers> {
+        let n = self.slots.len();
+        let (od, ad, id) = (
+            self.spec.obs_dim(),
+            self.spec.act_dim(),
+            self.spec.info_keys.len(),
+        );
+        if actions.len() != n * ad {
+            return Err(EnvError::Shape {
+                what: "actions (num_envs × act_dim)",
+                expected: n * ad,
+                got: actions.len(),
+            });
+        }
+        if !self.started {
+            return Err(EnvError::State("step called before reset".into()));
+        }
+        for (i, slot) in self.slots.iter().enumerate() {
+            if slot.pending_reset {
+                continue;
+            }
+            if slot.env.needs_reset() {
+                return Err(EnvError::State(format!(
+                    "env {i} has ended its episode; autoreset is disabled, so reset it first"
+                )));
+            }
+            self.spec
+                .action_space
+                .validate_action(&actions[i * ad..(i + 1) * ad])
+                .map_err(|e| EnvError::InvalidValue(format!("env {i}: {e}")))?;
+        }
+        let mode = self.config.autoreset;
+        let serial = match self.config.serial {
+            Some(s) => s,
+            None => self.threads < 2 || n < 2 || self.ns_per_env * (n as f64) < PARALLEL_MIN_NS,
+        };
+        let t0 = Instant::now();
+        let whole = Chunk {
+            start: 0,
+            slots: &mut self.slots,
+            obs: &mut self.buf.obs,
+            rewards: &mut self.buf.rewards,
+            terminated: &mut self.buf.terminated,
+            truncated: &mut self.buf.truncated,
+            success: &mut self.buf.success,
+            info: &mut self.buf.info,
+            final_obs: &mut self.buf.final_obs,
+            final_info: &mut self.buf.final_info,
+            has_final: &mut self.buf.has_final,
+            was_reset: &mut self.buf.was_reset,
+        };
+        if serial {
+            let mut whole = whole;
+            whole.step(mode, actions, od, ad, id)?;
+        } else {
+            let per = n.div_ceil(self.threads);
+            let first_err: Mutex<Option<(usize, EnvError)>> = Mutex::new(None);
+            self.pool.scope(|s| {
+                let mut rest = whole;
+                while !rest.slots.is_empty() {
+                    let take = per.min(rest.slots.len());
+                    let (mut head, tail) = rest.split(take, od, id);
+                    rest = tail;
+                    let first_err = &first_err;
+                    s.spawn(move |_| {
+                        if let Err(e) = head.step(mode, actions, od, ad, id)
+                            && let Ok(mut slot) = first_err.lock()
+                            && slot.as_ref().is_none_or(|(i, _)| head.start < *i)
+                        {
+                            *slot = Some((head.start, e));
+                        }
+                    });
+                }
+            });
+            if let Some((_, e)) = first_err.into_inner().ok().flatten() {
+                return Err(e);
+            }
+        }
+        let per_env = t0.elapsed().as_nanos() as f64 / n as f64;
+        // In parallel the wall time per env understates the work by the thread count.
+        let per_env = if serial { per_env } else { per_env * self.threads as f64 };
+        self.ns_per_env = if self.ns_per_env == 0.0 {
+            per_env
+        } else {
+            0.9 * self.ns_per_env + 0.1 * per_env
+        };
+        Ok(&self.buf)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(mode: AutoReset, serial: bool) -> (Vec<f32>, Vec<bool>) {
+        let opts = EnvOptions {
+            horizon: Some(7),
+            ..Default::default()
+        };
+        let cfg = VecEnvConfig {
+            autoreset: mode,
+            num_threads: 2,
+            serial: Some(serial),
+        };
+        let mut v = VecEnv::new("MPG-Maze2D-v0", &opts, 5, cfg).unwrap();
+        v.reset(Some(3)).unwrap();
+        let mut trace = v.buffers().obs.clone();
+        let mut flags = vec![];
+        for t in 0..20 {
+            let a: Vec<f32> = (0..10).map(|k| ((k * 7 + t) % 5) as f32 / 2.0 - 1.0).collect();
+            let b = v.step(&a).unwrap();
+            trace.extend_from_slice(&b.obs);
+            trace.extend_from_slice(&b.final_obs);
+            flags.extend_from_slice(&b.truncated);
+            flags.extend_from_slice(&b.has_final);
+            flags.extend_from_slice(&b.was_reset);
+        }
+        (trace, flags)
+    }
+
+    #[test]
+    fn serial_and_parallel_are_bit_identical() {
+        for mode in [AutoReset::NextStep, AutoReset::SameStep] {
+            let (a, fa) = run(mode, true);
+            let (b, fb) = run(mode, false);
+            assert_eq!(fa, fb);
+            assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()));
+        }
+    }
+
+    #[test]
+    fn next_step_resets_after_the_end() {
+        let opts = EnvOptions {
+            horizon: Some(3),
+            ..Default::default()
+        };
+        let mut v = VecEnv::new("MPG-GridCorners-BottomLeft-v0", &opts, 2, VecEnvConfig::default()).unwrap();
+        v.reset(Some(0)).unwrap();
+        for _ in 0..2 {
+            let b = v.step(&[0.0, 0.0]).unwrap();
+            assert!(!b.truncated[0]);
+        }
+        assert!(v.step(&[0.0, 0.0]).unwrap().truncated.iter().all(|&t| t));
+        let b = v.step(&[0.0, 0.0]).unwrap();
+        assert!(b.was_reset.iter().all(|&r| r));
+        assert!(b.rewards.iter().all(|&r| r == 0.0));
+    }
+
+    #[test]
+    fn bad_batch_changes_nothing() {
+        let mut v = VecEnv::new("MPG-Maze2D-v0", &EnvOptions::default(), 3, VecEnvConfig::default()).unwrap();
+        v.reset(Some(1)).unwrap();
+        let before = v.buffers().obs.clone();
+        let mut a = vec![0.5; 6];
+        a[5] = f32::NAN;
+        let e = v.step(&a).err().unwrap();
+        assert!(e.to_string().contains("env 2"), "{e}");
+        assert_eq!(before, v.buffers().obs);
+        assert!(v.step(&[0.0; 5]).is_err());
+    }
+
+    #[test]
+    fn disabled_mode_requires_a_reset() {
+        let opts = EnvOptions {
+            horizon: Some(1),
+            ..Default::default()
+        };
+        let cfg = VecEnvConfig {
+            autoreset: AutoReset::Disabled,
+            ..Default::default()
+        };
+        let mut v = VecEnv::new("MPG-GridCorners-TopRight-v0", &opts, 2, cfg).unwrap();
+        v.reset(Some(0)).unwrap();
+        v.step(&[1.0, 1.0]).unwrap();
+        assert!(v.step(&[1.0, 1.0]).is_err());
+        v.reset_masked(&[true, true], None).unwrap();
+        v.step(&[1.0, 1.0]).unwrap();
+    }
+}
