@@ -31,6 +31,7 @@
 #![warn(missing_docs)]
 
 pub mod dataset;
+pub mod factorworld;
 mod env;
 pub mod error;
 pub mod grid;

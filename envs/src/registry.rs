@@ -50,6 +50,7 @@ pub fn entries() -> &'static [Entry] {
     ALL.get_or_init(|| {
         let mut v = crate::maze::entries();
         v.extend(crate::grid::entries());
+        v.extend(crate::factorworld::entries());
         v
     })
 }

@@ -1,0 +1,8 @@
+//! FactorWorld: table-top manipulation on rapier3d (Meta-World tasks with FactorWorld's
+//! factors of variation). Being built; no task is registered yet.
+
+use crate::registry::Entry;
+
+pub(crate) fn entries() -> Vec<Entry> {
+    Vec::new()
+}
