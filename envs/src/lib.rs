@@ -31,9 +31,9 @@
 #![warn(missing_docs)]
 
 pub mod dataset;
-pub mod factorworld;
 mod env;
 pub mod error;
+pub mod factorworld;
 pub mod grid;
 pub mod maze;
 mod options;

@@ -92,7 +92,9 @@ impl EnvOptions {
     pub(crate) fn horizon_or(&self, default: u32) -> Result<u32> {
         match self.horizon {
             None => Ok(default),
-            Some(0) => Err(EnvError::InvalidOptions("horizon must be at least 1".into())),
+            Some(0) => Err(EnvError::InvalidOptions(
+                "horizon must be at least 1".into(),
+            )),
             Some(h) if h > 1_000_000 => Err(EnvError::InvalidOptions(format!(
                 "horizon {h} is larger than the limit of 1000000"
             ))),

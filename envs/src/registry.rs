@@ -119,7 +119,9 @@ mod tests {
         assert!(e.to_string().contains("MPG-Nope-v0"), "{e}");
         let e = make_json("MPG-Maze2D-v0", r#"{"bogus": 1}"#).err().unwrap();
         assert!(e.to_string().contains("bogus"), "{e}");
-        let e = make_json("MPG-Maze2D-v0", r#"{"observe_goal": true}"#).err().unwrap();
+        let e = make_json("MPG-Maze2D-v0", r#"{"observe_goal": true}"#)
+            .err()
+            .unwrap();
         assert!(e.to_string().contains("observe_goal"), "{e}");
         assert!(make_json("MPG-Maze2D-v0", r#"{"horizon": 0}"#).is_err());
     }

@@ -83,8 +83,7 @@ impl Space {
         match self {
             Space::Box { low, high } => {
                 x.len() == low.len()
-                    && x
-                        .iter()
+                    && x.iter()
                         .zip(low.iter().zip(high))
                         .all(|(v, (l, h))| v.is_finite() && v >= l && v <= h)
             }

@@ -171,7 +171,14 @@ impl<'a> Chunk<'a> {
         )
     }
 
-    fn step(&mut self, mode: AutoReset, actions: &[f32], od: usize, ad: usize, id: usize) -> Result<()> {
+    fn step(
+        &mut self,
+        mode: AutoReset,
+        actions: &[f32],
+        od: usize,
+        ad: usize,
+        id: usize,
+    ) -> Result<()> {
         for (j, slot) in self.slots.iter_mut().enumerate() {
             let i = self.start + j;
             let obs = &mut self.obs[j * od..(j + 1) * od];
@@ -216,9 +223,16 @@ impl<'a> Chunk<'a> {
 
 impl VecEnv {
     /// `num_envs` instances of `id` with `options`.
-    pub fn new(id: &str, options: &EnvOptions, num_envs: usize, config: VecEnvConfig) -> Result<Self> {
+    pub fn new(
+        id: &str,
+        options: &EnvOptions,
+        num_envs: usize,
+        config: VecEnvConfig,
+    ) -> Result<Self> {
         if num_envs == 0 {
-            return Err(EnvError::InvalidOptions("num_envs must be at least 1".into()));
+            return Err(EnvError::InvalidOptions(
+                "num_envs must be at least 1".into(),
+            ));
         }
         if num_envs > 1 << 20 {
             return Err(EnvError::InvalidOptions(format!(
@@ -310,7 +324,9 @@ impl VecEnv {
             });
         }
         if !self.started && !mask.iter().all(|&m| m) {
-            return Err(EnvError::State("the first reset must reset every env".into()));
+            return Err(EnvError::State(
+                "the first reset must reset every env".into(),
+            ));
         }
         let (od, id) = (self.spec.obs_dim(), self.spec.info_keys.len());
         for (i, slot) in self.slots.iter_mut().enumerate() {
@@ -318,7 +334,8 @@ impl VecEnv {
                 continue;
             }
             let obs = &mut self.buf.obs[i * od..(i + 1) * od];
-            slot.env.reset(seed.map(|s| s.wrapping_add(i as u64)), obs)?;
+            slot.env
+                .reset(seed.map(|s| s.wrapping_add(i as u64)), obs)?;
             slot.env.info(&mut self.buf.info[i * id..(i + 1) * id])?;
             slot.pending_reset = false;
             self.buf.rewards[i] = 0.0;
@@ -414,7 +431,11 @@ impl VecEnv {
         }
         let per_env = t0.elapsed().as_nanos() as f64 / n as f64;
         // In parallel the wall time per env understates the work by the thread count.
-        let per_env = if serial { per_env } else { per_env * self.threads as f64 };
+        let per_env = if serial {
+            per_env
+        } else {
+            per_env * self.threads as f64
+        };
         self.ns_per_env = if self.ns_per_env == 0.0 {
             per_env
         } else {
@@ -443,7 +464,9 @@ mod tests {
         let mut trace = v.buffers().obs.clone();
         let mut flags = vec![];
         for t in 0..20 {
-            let a: Vec<f32> = (0..10).map(|k| ((k * 7 + t) % 5) as f32 / 2.0 - 1.0).collect();
+            let a: Vec<f32> = (0..10)
+                .map(|k| ((k * 7 + t) % 5) as f32 / 2.0 - 1.0)
+                .collect();
             let b = v.step(&a).unwrap();
             trace.extend_from_slice(&b.obs);
             trace.extend_from_slice(&b.final_obs);
@@ -470,7 +493,13 @@ mod tests {
             horizon: Some(3),
             ..Default::default()
         };
-        let mut v = VecEnv::new("MPG-GridCorners-BottomLeft-v0", &opts, 2, VecEnvConfig::default()).unwrap();
+        let mut v = VecEnv::new(
+            "MPG-GridCorners-BottomLeft-v0",
+            &opts,
+            2,
+            VecEnvConfig::default(),
+        )
+        .unwrap();
         v.reset(Some(0)).unwrap();
         for _ in 0..2 {
             let b = v.step(&[0.0, 0.0]).unwrap();
@@ -484,7 +513,13 @@ mod tests {
 
     #[test]
     fn bad_batch_changes_nothing() {
-        let mut v = VecEnv::new("MPG-Maze2D-v0", &EnvOptions::default(), 3, VecEnvConfig::default()).unwrap();
+        let mut v = VecEnv::new(
+            "MPG-Maze2D-v0",
+            &EnvOptions::default(),
+            3,
+            VecEnvConfig::default(),
+        )
+        .unwrap();
         v.reset(Some(1)).unwrap();
         let before = v.buffers().obs.clone();
         let mut a = vec![0.5; 6];

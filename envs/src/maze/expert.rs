@@ -3,7 +3,7 @@
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 
-use super::{cell_of, MazeMap, DAMPING, GEAR, MASS, UNREACHABLE, VMAX};
+use super::{DAMPING, GEAR, MASS, MazeMap, UNREACHABLE, VMAX, cell_of};
 use crate::env::{Policy, Rng};
 use crate::error::{EnvError, Result};
 

@@ -51,13 +51,13 @@ use parry2d::query::{Ray, RayCast};
 use parry2d::shape::{Ball, Cuboid};
 use rand::RngExt;
 
+use crate::Env;
 use crate::env::{Policy, Rng, Task, TaskEnv};
 use crate::error::Result;
 use crate::options::EnvOptions;
 use crate::registry::Entry;
 use crate::space::Space;
 use crate::spec::{EnvSpec, Family};
-use crate::Env;
 
 pub use expert::MazeExpert;
 
@@ -487,9 +487,17 @@ mod tests {
         let mut obs = [0.0; 12];
         for _ in 0..200 {
             t.step(&[0.0, 1.0], &mut obs);
-            assert!(t.pos[1] <= 6.5 - BALL_RADIUS + 1e-5, "tunnelled to {:?}", t.pos);
+            assert!(
+                t.pos[1] <= 6.5 - BALL_RADIUS + 1e-5,
+                "tunnelled to {:?}",
+                t.pos
+            );
         }
-        assert!(t.pos[1] > 6.5 - BALL_RADIUS - 1e-3, "stopped short at {:?}", t.pos);
+        assert!(
+            t.pos[1] > 6.5 - BALL_RADIUS - 1e-3,
+            "stopped short at {:?}",
+            t.pos
+        );
         assert!(t.vel[1].abs() < 1e-6);
     }
 }

@@ -1,6 +1,6 @@
 //! A top-down picture of the maze: walls, the four balls, the agent.
 
-use super::{Maze2D, MazeMap, BALL_RADIUS, TARGETS};
+use super::{BALL_RADIUS, Maze2D, MazeMap, TARGETS};
 
 pub(super) fn draw(m: &Maze2D, width: u32, height: u32, out: &mut [u8]) {
     let map = MazeMap::get();
