@@ -31,8 +31,6 @@
 //! ## Arguments
 //! `horizon`, `terminate_on_success` (see [`crate::EnvOptions`]).
 
-use std::sync::Arc;
-
 use rand::RngExt;
 
 use crate::env::{Env, Policy, Rng, Task, TaskEnv};
@@ -217,7 +215,7 @@ fn spec(id: &str, corner: usize, options: &EnvOptions) -> Result<EnvSpec> {
 
 /// Make the grid-corners task for corner `corner` under the id `id`.
 pub fn make(id: &str, corner: usize, options: &EnvOptions) -> Result<Box<dyn Env>> {
-    let spec = Arc::new(spec(id, corner, options)?);
+    let spec = crate::spec::shared_spec(id, options, || spec(id, corner, options))?;
     Ok(Box::new(TaskEnv::new(spec, GridCorners::new(corner))))
 }
 

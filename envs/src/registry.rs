@@ -67,8 +67,7 @@ pub fn lookup(id: &str) -> Result<&'static Entry> {
         .find(|e| e.id == id)
         .or_else(|| {
             all.iter()
-                .filter(|e| e.id.strip_suffix("-v0") == Some(id))
-                .next_back()
+                .rfind(|e| e.id.strip_suffix("-v0") == Some(id))
         })
         .ok_or_else(|| EnvError::UnknownId { id: id.to_string() })
 }

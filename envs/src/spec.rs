@@ -68,3 +68,30 @@ impl EnvSpec {
         self.action_space.flat_dim()
     }
 }
+
+/// One shared spec per (id, options): instances of a VecEnv then read the same bytes, which
+/// keeps an env's own state small and its spec hot in cache.
+pub(crate) fn shared_spec(
+    id: &str,
+    options: &EnvOptions,
+    build: impl FnOnce() -> crate::Result<EnvSpec>,
+) -> crate::Result<std::sync::Arc<EnvSpec>> {
+    use std::sync::{Arc, Mutex, OnceLock};
+    type Cache = Mutex<Vec<(String, EnvOptions, Arc<EnvSpec>)>>;
+    static CACHE: OnceLock<Cache> = OnceLock::new();
+    let cache = CACHE.get_or_init(|| Mutex::new(Vec::new()));
+    if let Ok(c) = cache.lock()
+        && let Some((_, _, s)) = c.iter().find(|(i, o, _)| i == id && o == options)
+    {
+        return Ok(s.clone());
+    }
+    let spec = Arc::new(build()?);
+    if let Ok(mut c) = cache.lock() {
+        // Bounded: options are user input, and a long-lived server must not grow without end.
+        if c.len() >= 256 {
+            c.remove(0);
+        }
+        c.push((id.to_string(), options.clone(), spec.clone()));
+    }
+    Ok(spec)
+}

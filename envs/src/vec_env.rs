@@ -91,8 +91,12 @@ pub struct VecEnv {
 /// Below this estimated batch time the pool's dispatch costs more than it saves.
 const PARALLEL_MIN_NS: f64 = 40_000.0;
 
+type PoolRegistry = Mutex<Vec<(usize, Arc<rayon::ThreadPool>)>>;
+
+/// One pool per thread count, kept for the life of the process: VecEnvs come and go (a
+/// Python user may make hundreds), threads should not.
 fn shared_pool(threads: usize) -> Result<Arc<rayon::ThreadPool>> {
-    static POOLS: OnceLock<Mutex<Vec<(usize, Arc<rayon::ThreadPool>)>>> = OnceLock::new();
+    static POOLS: OnceLock<PoolRegistry> = OnceLock::new();
     let pools = POOLS.get_or_init(|| Mutex::new(Vec::new()));
     let mut pools = pools
         .lock()

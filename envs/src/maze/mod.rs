@@ -44,7 +44,7 @@
 mod expert;
 mod render;
 
-use std::sync::{Arc, OnceLock};
+use std::sync::OnceLock;
 
 use parry2d::math::Vector;
 use parry2d::query::{Ray, RayCast};
@@ -356,10 +356,10 @@ impl Task for Maze2D {
 
     fn step(&mut self, action: &[f32], obs: &mut [f32]) -> (f32, bool) {
         let map = MazeMap::get();
-        for k in 0..2 {
-            let f = GEAR * action[k].clamp(-1.0, 1.0);
-            let v = (self.vel[k] + DT * f / MASS) / (1.0 + DT * DAMPING / MASS);
-            self.vel[k] = v.clamp(-VMAX, VMAX);
+        for (v, a) in self.vel.iter_mut().zip(action) {
+            let f = GEAR * a.clamp(-1.0, 1.0);
+            let next = (*v + DT * f / MASS) / (1.0 + DT * DAMPING / MASS);
+            *v = next.clamp(-VMAX, VMAX);
         }
         self.sweep(map);
         self.write_obs(obs);
@@ -427,7 +427,7 @@ impl Maze2D {
 
 /// Make the Maze2D task with target index `k` under the id `id`.
 pub fn make(id: &str, k: usize, options: &EnvOptions) -> Result<Box<dyn Env>> {
-    let spec = Arc::new(spec(id, k, options)?);
+    let spec = crate::spec::shared_spec(id, options, || spec(id, k, options))?;
     Ok(Box::new(TaskEnv::new(spec, Maze2D::new(k))))
 }
 
