@@ -3,6 +3,8 @@
 
 use crate::registry::Entry;
 
+pub mod scene;
+
 pub(crate) fn entries() -> Vec<Entry> {
     Vec::new()
 }
