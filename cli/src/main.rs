@@ -9,6 +9,7 @@ mod bench;
 mod demos;
 mod envs;
 mod eval;
+mod inspect;
 mod progress;
 
 use clap::{Parser, Subcommand};
@@ -49,6 +50,8 @@ enum Command {
     Demos(demos::Args),
     /// Evaluate a policy (the expert or random actions) over seeded episodes.
     Eval(eval::Args),
+    /// Load a dataset (validating it) and summarise it.
+    Inspect(inspect::Args),
     /// Measure speed.
     #[command(subcommand)]
     Bench(bench::Command),
@@ -60,6 +63,7 @@ fn main() {
         Command::Envs(a) => envs::run(a),
         Command::Demos(a) => demos::run(a),
         Command::Eval(a) => eval::run(a),
+        Command::Inspect(a) => inspect::run(a),
         Command::Bench(c) => bench::run(c),
     };
     if let Err(e) = result {

@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# Every test of the project, from a fresh machine with only the Rust toolchain, gcc and
+# Python 3.11. CI (.ci/run) calls exactly this.
+set -euo pipefail
+cd "$(dirname "$0")"
+
+step() { printf '\n== %s\n' "$*"; }
+
+step "format"
+cargo fmt --all --check
+
+step "clippy (warnings denied)"
+cargo clippy --all-targets --locked -- -D warnings
+
+# One release build serves the unit tests, the physics-heavy tests (gated on
+# debug_assertions) and the CLI acceptance checks: debug physics is far too slow.
+step "cargo test --release"
+cargo test --release --locked
+
+step "docs build without warnings"
+RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --locked --quiet
+
+echo
+echo "all tests passed"
