@@ -17,6 +17,11 @@ cargo clippy --all-targets --locked -- -D warnings
 step "cargo test --release"
 cargo test --release --locked
 
+step "C ABI: header up to date, C/C++ tests under valgrind, C/CLI parity"
+./scripts/gen_header.sh --check
+cargo build --release --locked -q -p mpg-ffi -p mpg-cli
+tests/c/run.sh
+
 step "docs build without warnings"
 RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --locked --quiet
 

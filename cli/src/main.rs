@@ -11,6 +11,7 @@ mod envs;
 mod eval;
 mod inspect;
 mod progress;
+mod rollout;
 
 use clap::{Parser, Subcommand};
 
@@ -52,6 +53,8 @@ enum Command {
     Eval(eval::Args),
     /// Load a dataset (validating it) and summarise it.
     Inspect(inspect::Args),
+    /// Print one episode's observations (for parity checks across front doors).
+    Rollout(rollout::Args),
     /// Measure speed.
     #[command(subcommand)]
     Bench(bench::Command),
@@ -64,6 +67,7 @@ fn main() {
         Command::Demos(a) => demos::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Inspect(a) => inspect::run(a),
+        Command::Rollout(a) => rollout::run(a),
         Command::Bench(c) => bench::run(c),
     };
     if let Err(e) = result {

@@ -4,7 +4,10 @@
 use std::process::Command;
 
 fn mpg(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_mpg")).args(args).output().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_mpg"))
+        .args(args)
+        .output()
+        .unwrap();
     (
         out.status.code().unwrap_or(-1),
         String::from_utf8_lossy(&out.stdout).into_owned(),
@@ -21,7 +24,12 @@ fn envs_lists_the_suite() {
     let (code, out, _) = mpg(&["envs", "--json"]);
     assert_eq!(code, 0);
     let v = json(&out);
-    let ids: Vec<&str> = v.as_array().unwrap().iter().map(|e| e["id"].as_str().unwrap()).collect();
+    let ids: Vec<&str> = v
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["id"].as_str().unwrap())
+        .collect();
     for id in [
         "MPG-Maze2D-v0",
         "MPG-Maze2D-Red-v0",
@@ -38,12 +46,25 @@ fn envs_lists_the_suite() {
 }
 
 #[test]
-#[cfg_attr(debug_assertions, ignore = "runs every expert for 100 episodes: cargo test --release")]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "runs every expert for 100 episodes: cargo test --release"
+)]
 fn every_expert_reaches_95_percent() {
     let (_, out, _) = mpg(&["envs", "--json"]);
     for e in json(&out).as_array().unwrap() {
         let id = e["id"].as_str().unwrap();
-        let (code, out, err) = mpg(&["eval", id, "--policy", "expert", "--episodes", "100", "--seed", "0", "--json"]);
+        let (code, out, err) = mpg(&[
+            "eval",
+            id,
+            "--policy",
+            "expert",
+            "--episodes",
+            "100",
+            "--seed",
+            "0",
+            "--json",
+        ]);
         assert_eq!(code, 0, "{id}: {err}");
         let rate = json(&out)["success_rate"].as_f64().unwrap();
         assert!(rate >= 0.95, "{id}: expert success rate {rate}");
@@ -52,7 +73,15 @@ fn every_expert_reaches_95_percent() {
 
 #[test]
 fn random_policy_rarely_solves_the_maze() {
-    let (code, out, _) = mpg(&["eval", "MPG-Maze2D-v0", "--policy", "random", "--episodes", "4", "--json"]);
+    let (code, out, _) = mpg(&[
+        "eval",
+        "MPG-Maze2D-v0",
+        "--policy",
+        "random",
+        "--episodes",
+        "4",
+        "--json",
+    ]);
     assert_eq!(code, 0);
     let v = json(&out);
     assert!(v["success_rate"].as_f64().unwrap() < 0.5);
@@ -66,8 +95,15 @@ fn demos_are_byte_identical_and_truncation_is_caught() {
     for run in ["a", "b"] {
         let out = dir.path().join(run);
         let (code, _, err) = mpg(&[
-            "demos", "MPG-Maze2D-Yellow-v0", "--episodes", "3", "--seed", "4", "--out",
-            out.to_str().unwrap(), "--json",
+            "demos",
+            "MPG-Maze2D-Yellow-v0",
+            "--episodes",
+            "3",
+            "--seed",
+            "4",
+            "--out",
+            out.to_str().unwrap(),
+            "--json",
         ]);
         assert_eq!(code, 0, "{err}");
         let npz = std::fs::read(out.join("MPG-Maze2D-Yellow-v0.npz")).unwrap();
@@ -91,7 +127,14 @@ fn demos_are_byte_identical_and_truncation_is_caught() {
 #[test]
 fn preset_builds_target_and_pool() {
     let dir = tempfile::tempdir().unwrap();
-    let (code, _, err) = mpg(&["demos", "--preset", "grid", "--out", dir.path().to_str().unwrap(), "--json"]);
+    let (code, _, err) = mpg(&[
+        "demos",
+        "--preset",
+        "grid",
+        "--out",
+        dir.path().to_str().unwrap(),
+        "--json",
+    ]);
     assert_eq!(code, 0, "{err}");
     let index = json(&std::fs::read_to_string(dir.path().join("preset.json")).unwrap());
     assert_eq!(index["targets"][0]["episodes"], 1);
@@ -121,10 +164,26 @@ fn bad_input_exits_nonzero_with_one_line() {
 
 #[test]
 fn bench_reports_steps_per_sec() {
-    let (code, out, _) = mpg(&["bench", "env", "MPG-Maze2D-v0", "--steps", "20000", "--json"]);
+    let (code, out, _) = mpg(&[
+        "bench",
+        "env",
+        "MPG-Maze2D-v0",
+        "--steps",
+        "20000",
+        "--json",
+    ]);
     assert_eq!(code, 0);
     assert!(json(&out)["steps_per_sec"].as_f64().unwrap() > 0.0);
-    let (code, out, _) = mpg(&["bench", "env", "MPG-Maze2D-v0", "--vec", "8", "--steps", "8000", "--json"]);
+    let (code, out, _) = mpg(&[
+        "bench",
+        "env",
+        "MPG-Maze2D-v0",
+        "--vec",
+        "8",
+        "--steps",
+        "8000",
+        "--json",
+    ]);
     assert_eq!(code, 0);
     assert_eq!(json(&out)["num_envs"], 8);
 }

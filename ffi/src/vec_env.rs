@@ -1,0 +1,252 @@
+//! `MpgVecEnv`: N envs of one id stepped together on the thread pool.
+
+use std::ffi::c_char;
+
+use mpg_envs::{AutoReset, VecEnv, VecEnvConfig};
+
+use crate::{FfiError, FfiResult, MpgStatus, opt_str_arg, out_arg, slice_arg, slice_out, str_arg};
+
+/// N envs stepped together. Not safe for concurrent use: one thread at a time per handle (the
+/// handle uses its own worker threads inside each call).
+pub struct MpgVecEnv {
+    inner: VecEnv,
+}
+
+/// What happens to an env whose episode ended.
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MpgAutoreset {
+    /// The step after the end resets the env and ignores its action (gymnasium's default).
+    NextStep = 0,
+    /// Reset inside the ending step; the last observation is kept for [`mpg_vec_env_final_obs`].
+    SameStep = 1,
+    /// No autoreset: reset ended envs yourself with [`mpg_vec_env_reset_masked`].
+    Disabled = 2,
+}
+
+/// Creation parameters. Set `struct_size = sizeof(MpgVecEnvConfig)`: fields may be appended in
+/// later minor versions, and the size tells the library which ones the caller knows.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct MpgVecEnvConfig {
+    /// `sizeof(MpgVecEnvConfig)` as compiled by the caller.
+    pub struct_size: u32,
+    /// An [`MpgAutoreset`] value. A plain integer on purpose: a C caller can store any value
+    /// in an enum field, and an out-of-range one must be an error here, not undefined behaviour.
+    pub autoreset: u32,
+    /// Worker threads; 0 means one per core.
+    pub num_threads: u32,
+}
+
+/// The default config (NEXT_STEP, one thread per core) with `struct_size` filled in.
+#[unsafe(no_mangle)]
+pub extern "C" fn mpg_vec_env_config_default() -> MpgVecEnvConfig {
+    MpgVecEnvConfig {
+        struct_size: std::mem::size_of::<MpgVecEnvConfig>() as u32,
+        autoreset: MpgAutoreset::NextStep as u32,
+        num_threads: 0,
+    }
+}
+
+fn vec_mut<'a>(p: *mut MpgVecEnv) -> FfiResult<&'a mut MpgVecEnv> {
+    // SAFETY: a non-NULL handle from mpg_vec_env_new, not freed (caller's promise).
+    unsafe { p.as_mut() }.ok_or_else(|| FfiError::new(MpgStatus::NullParameter, "vec_env is NULL"))
+}
+
+fn vec_ref<'a>(p: *const MpgVecEnv) -> FfiResult<&'a MpgVecEnv> {
+    // SAFETY: as vec_mut.
+    unsafe { p.as_ref() }.ok_or_else(|| FfiError::new(MpgStatus::NullParameter, "vec_env is NULL"))
+}
+
+fn check(what: &'static str, expected: usize, got: usize) -> FfiResult {
+    if expected != got {
+        return Err(mpg_envs::EnvError::Shape {
+            what,
+            expected,
+            got,
+        }
+        .into());
+    }
+    Ok(())
+}
+
+/// Make `num_envs` envs of `id` with options JSON (NULL for defaults) and `config` (NULL for
+/// [`mpg_vec_env_config_default`]). Free with [`mpg_vec_env_free`].
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn mpg_vec_env_new(
+    id: *const c_char,
+    options_json: *const c_char,
+    num_envs: usize,
+    config: *const MpgVecEnvConfig,
+    out: *mut *mut MpgVecEnv,
+) -> MpgStatus {
+    ffi_boundary! {{
+        let out = out_arg(out, "out")?;
+        // SAFETY: forwarded caller promises.
+        let id = unsafe { str_arg(id, "id")? };
+        let opts = mpg_envs::EnvOptions::from_json(unsafe { opt_str_arg(options_json, "options_json")? })?;
+        // SAFETY: a non-NULL config points to at least struct_size bytes (caller's promise).
+        let cfg = match unsafe { config.as_ref() } {
+            None => mpg_vec_env_config_default(),
+            Some(c) => {
+                if (c.struct_size as usize) < std::mem::size_of::<MpgVecEnvConfig>() {
+                    return Err(FfiError::new(MpgStatus::InvalidArgument, format!(
+                        "config.struct_size is {}, expected at least {}", c.struct_size, std::mem::size_of::<MpgVecEnvConfig>())));
+                }
+                *c
+            }
+        };
+        let autoreset = match cfg.autoreset {
+            0 => AutoReset::NextStep,
+            1 => AutoReset::SameStep,
+            2 => AutoReset::Disabled,
+            other => return Err(FfiError::new(MpgStatus::InvalidArgument, format!("unknown autoreset mode {other}"))),
+        };
+        let inner = VecEnv::new(id, &opts, num_envs, VecEnvConfig {
+            autoreset,
+            num_threads: cfg.num_threads as usize,
+            serial: None,
+        })?;
+        *out = Box::into_raw(Box::new(MpgVecEnv { inner }));
+        Ok(())
+    }}
+}
+
+/// Free a VecEnv. NULL is a no-op.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn mpg_vec_env_free(v: *mut MpgVecEnv) {
+    if !v.is_null() {
+        // SAFETY: from Box::into_raw in mpg_vec_env_new, freed once.
+        let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            drop(unsafe { Box::from_raw(v) })
+        }));
+    }
+}
+
+/// Number of envs, observation and action lengths (any out-pointer may be NULL).
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn mpg_vec_env_dims(
+    v: *const MpgVecEnv,
+    num_envs: *mut usize,
+    obs_dim: *mut usize,
+    act_dim: *mut usize,
+) -> MpgStatus {
+    ffi_boundary! {{
+        let v = vec_ref(v)?;
+        // SAFETY: optional out-pointers from the caller.
+        unsafe {
+            if let Some(n) = num_envs.as_mut() { *n = v.inner.num_envs(); }
+            if let Some(d) = obs_dim.as_mut() { *d = v.inner.spec().obs_dim(); }
+            if let Some(d) = act_dim.as_mut() { *d = v.inner.spec().act_dim(); }
+        }
+        Ok(())
+    }}
+}
+
+/// Reset every env (env `i` seeded with `seed + i`); write the observations
+/// (`obs_len == num_envs * obs_dim`).
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn mpg_vec_env_reset(
+    v: *mut MpgVecEnv,
+    seed: u64,
+    obs: *mut f32,
+    obs_len: usize,
+) -> MpgStatus {
+    ffi_boundary! {{
+        let v = vec_mut(v)?;
+        check("obs_len", v.inner.buffers().obs.len(), obs_len)?;
+        // SAFETY: forwarded caller promises.
+        let obs = unsafe { slice_out(obs, obs_len, "obs")? };
+        v.inner.reset(Some(seed))?;
+        obs.copy_from_slice(&v.inner.buffers().obs);
+        Ok(())
+    }}
+}
+
+/// Reset the envs where `mask[i]` is true, continuing their random streams; write all
+/// observations (rows not reset are unchanged).
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn mpg_vec_env_reset_masked(
+    v: *mut MpgVecEnv,
+    mask: *const bool,
+    mask_len: usize,
+    obs: *mut f32,
+    obs_len: usize,
+) -> MpgStatus {
+    ffi_boundary! {{
+        let v = vec_mut(v)?;
+        check("obs_len", v.inner.buffers().obs.len(), obs_len)?;
+        // SAFETY: forwarded caller promises.
+        let mask = unsafe { slice_arg(mask, mask_len, "mask")? };
+        let obs = unsafe { slice_out(obs, obs_len, "obs")? };
+        v.inner.reset_masked(mask, None)?;
+        obs.copy_from_slice(&v.inner.buffers().obs);
+        Ok(())
+    }}
+}
+
+/// Step every env with its row of `actions` (`actions_len == num_envs * act_dim`). Writes
+/// `obs` (`num_envs * obs_dim`) and `n == num_envs` values into each of `rewards`,
+/// `terminated`, `truncated`, `success`. A bad batch (wrong length, a NaN anywhere) is
+/// rejected whole and changes no env.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn mpg_vec_env_step(
+    v: *mut MpgVecEnv,
+    actions: *const f32,
+    actions_len: usize,
+    obs: *mut f32,
+    obs_len: usize,
+    rewards: *mut f32,
+    terminated: *mut bool,
+    truncated: *mut bool,
+    success: *mut bool,
+    n: usize,
+) -> MpgStatus {
+    ffi_boundary! {{
+        let v = vec_mut(v)?;
+        let num = v.inner.num_envs();
+        check("obs_len", v.inner.buffers().obs.len(), obs_len)?;
+        check("n (num_envs)", num, n)?;
+        // SAFETY: forwarded caller promises.
+        let actions = unsafe { slice_arg(actions, actions_len, "actions")? };
+        let obs = unsafe { slice_out(obs, obs_len, "obs")? };
+        let rewards = unsafe { slice_out(rewards, n, "rewards")? };
+        let terminated = unsafe { slice_out(terminated, n, "terminated")? };
+        let truncated = unsafe { slice_out(truncated, n, "truncated")? };
+        let success = unsafe { slice_out(success, n, "success")? };
+        let b = v.inner.step(actions)?;
+        obs.copy_from_slice(&b.obs);
+        rewards.copy_from_slice(&b.rewards);
+        terminated.copy_from_slice(&b.terminated);
+        truncated.copy_from_slice(&b.truncated);
+        success.copy_from_slice(&b.success);
+        Ok(())
+    }}
+}
+
+/// After a SAME_STEP step: the last observation of each episode that ended in it
+/// (`obs_len == num_envs * obs_dim`; rows are meaningful where `has_final[i]`), and for
+/// NEXT_STEP whether each env's last step was an autoreset (`was_reset`, may be NULL).
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn mpg_vec_env_final_obs(
+    v: *const MpgVecEnv,
+    obs: *mut f32,
+    obs_len: usize,
+    has_final: *mut bool,
+    was_reset: *mut bool,
+    n: usize,
+) -> MpgStatus {
+    ffi_boundary! {{
+        let v = vec_ref(v)?;
+        let b = v.inner.buffers();
+        check("obs_len", b.final_obs.len(), obs_len)?;
+        check("n (num_envs)", v.inner.num_envs(), n)?;
+        // SAFETY: forwarded caller promises.
+        unsafe { slice_out(obs, obs_len, "obs")? }.copy_from_slice(&b.final_obs);
+        unsafe { slice_out(has_final, n, "has_final")? }.copy_from_slice(&b.has_final);
+        if !was_reset.is_null() {
+            unsafe { slice_out(was_reset, n, "was_reset")? }.copy_from_slice(&b.was_reset);
+        }
+        Ok(())
+    }}
+}
