@@ -1,0 +1,306 @@
+//! Hyperparameters ([`RewardConfig`]) and the reward methods ([`Method`]).
+
+use std::fmt;
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, RewardError};
+
+/// Which reward a [`crate::RewardModel`] learns and returns.
+///
+/// Names (serde, [`FromStr`], [`Method::name`]) are kebab-case; snake_case spellings
+/// (`mt_airl`, `disc_only`, ...) are accepted on input too.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+pub enum Method {
+    /// The paper's method: `d(s,a) + λ [p(s) − p(s')]`, demo-conditioned multi-task
+    /// discriminator plus proximity with relabelling.
+    #[default]
+    #[serde(rename = "mpg")]
+    Mpg,
+    /// GAIL with the multi-task demos as extra negatives; reward `−ln(1 − D(s,a))`.
+    #[serde(rename = "gail")]
+    Gail,
+    /// Demo-conditioned AIRL-style discriminator trained like MPG's; reward is the logit
+    /// `ln d − ln(1 − d)` (the `f` term: the policy's `log π` is not passed to `score`).
+    #[serde(rename = "mt-airl", alias = "mt_airl")]
+    MtAirl,
+    /// DVD: the multi-task discriminator trained on demos only during `pretrain`, then frozen;
+    /// reward `d(s,a)`.
+    #[serde(rename = "dvd")]
+    Dvd,
+    /// GoalPro: an ensemble of proximity regressors to `γ^(T−t)` on the target demos (policy
+    /// states to 0); reward `p(s') − p(s) − c·std(s')`.
+    #[serde(rename = "goalpro")]
+    GoalPro,
+    /// SQIL labels: 1 for a transition found in the target demos, 0 otherwise.
+    #[serde(rename = "sqil")]
+    Sqil,
+    /// Ablation: the discriminator term alone, `d(s,a)`.
+    #[serde(rename = "disc-only", alias = "disc_only")]
+    DiscOnly,
+    /// Ablation: the proximity term alone, `λ [p(s) − p(s')]` (no relabelling: there is no
+    /// discriminator).
+    #[serde(rename = "prox-only", alias = "prox_only")]
+    ProxOnly,
+    /// Ablation: MPG without the multi-task pool (target demos and policy samples only).
+    #[serde(rename = "no-multitask", alias = "no_multitask")]
+    NoMultitask,
+}
+
+impl Method {
+    /// Every method, in the paper's order.
+    pub const ALL: [Method; 9] = [
+        Method::Mpg,
+        Method::Gail,
+        Method::MtAirl,
+        Method::Dvd,
+        Method::GoalPro,
+        Method::Sqil,
+        Method::DiscOnly,
+        Method::ProxOnly,
+        Method::NoMultitask,
+    ];
+
+    /// The canonical (kebab-case) name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Mpg => "mpg",
+            Method::Gail => "gail",
+            Method::MtAirl => "mt-airl",
+            Method::Dvd => "dvd",
+            Method::GoalPro => "goalpro",
+            Method::Sqil => "sqil",
+            Method::DiscOnly => "disc-only",
+            Method::ProxOnly => "prox-only",
+            Method::NoMultitask => "no-multitask",
+        }
+    }
+
+    /// Whether the method has a discriminator (demo-conditioned or plain).
+    pub fn has_discriminator(self) -> bool {
+        !matches!(self, Method::GoalPro | Method::Sqil | Method::ProxOnly)
+    }
+
+    /// Whether the discriminator is conditioned on a demo (all but GAIL's).
+    pub fn conditioned(self) -> bool {
+        self.has_discriminator() && self != Method::Gail
+    }
+
+    /// Whether the method has the Lagrangian proximity function `p(s)`.
+    pub fn has_proximity(self) -> bool {
+        matches!(self, Method::Mpg | Method::ProxOnly | Method::NoMultitask)
+    }
+
+    /// Whether the multi-task pool is used at all.
+    pub fn uses_pool(self) -> bool {
+        !matches!(self, Method::NoMultitask | Method::GoalPro)
+    }
+
+    /// Whether `update` trains anything.
+    pub fn trains_online(self) -> bool {
+        !matches!(self, Method::Dvd | Method::Sqil)
+    }
+}
+
+impl fmt::Display for Method {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Method {
+    type Err = RewardError;
+    fn from_str(s: &str) -> Result<Self> {
+        let norm = s.trim().to_ascii_lowercase().replace('_', "-");
+        Method::ALL
+            .into_iter()
+            .find(|m| m.name() == norm)
+            .ok_or_else(|| RewardError::UnknownMethod(s.to_string()))
+    }
+}
+
+/// Every hyperparameter of the reward, with the paper's defaults (appendix C and D; the
+/// Maze2D/Block Stacking column where they differ: `c_thresh` = 0.9, FactorWorld uses 0.8).
+///
+/// Parses from JSON with unknown fields rejected; missing fields take their defaults:
+/// ```
+/// let c = mpg_reward::RewardConfig::from_json(r#"{"method": "gail", "lambda": 50}"#).unwrap();
+/// assert_eq!(c.method, mpg_reward::Method::Gail);
+/// assert_eq!(c.zeta, 0.001);
+/// assert!(mpg_reward::RewardConfig::from_json(r#"{"lamda": 1}"#).is_err());
+/// ```
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RewardConfig {
+    /// The reward method.
+    pub method: Method,
+    /// Weight λ of the proximity improvement in the reward (100).
+    pub lambda: f32,
+    /// Temporal-consistency multiplier α of Eq. 3 (100).
+    pub alpha: f32,
+    /// Expert-anchor multiplier β of Eq. 3 (5).
+    pub beta: f32,
+    /// Cost ζ of one timestep in Eq. 3 (0.001).
+    pub zeta: f32,
+    /// Relabel a policy state as expert when `d(s,a)` exceeds this (0.9).
+    pub c_thresh: f32,
+    /// Adam learning rate of the reward networks (1e-3).
+    pub lr: f64,
+    /// Minibatch size of every reward-network step (128).
+    pub batch_size: usize,
+    /// Width of the MLPs' two hidden layers (256).
+    pub hidden: usize,
+    /// Hidden size of the demo-encoder LSTM (128).
+    pub lstm_hidden: usize,
+    /// Layers of the demo-encoder LSTM (2).
+    pub lstm_layers: usize,
+    /// Steps each demo is resampled to before the LSTM reads it (50): evenly spaced steps,
+    /// first and last included, i.e. a stride of about `len / demo_len` for long demos (short
+    /// demos repeat steps).
+    pub demo_len: usize,
+    /// Distinct demos encoded per discriminator step (8); the batch's (s,a) rows share them,
+    /// which is what keeps the LSTM affordable.
+    pub demos_per_step: usize,
+    /// Most target demos whose discriminator outputs are averaged when scoring (16).
+    pub score_demos: usize,
+    /// Capacity of the policy-transition buffers (100 000).
+    pub buffer_capacity: usize,
+    /// Fraction of the discriminator's negatives taken from policy samples once there are
+    /// some (0.5); the rest are other-task demos.
+    pub policy_negative_fraction: f32,
+    /// GoalPro: ensemble size (5).
+    pub goalpro_ensemble: usize,
+    /// GoalPro: discount γ of the proximity labels `γ^(T−t)` (0.95).
+    pub goalpro_gamma: f32,
+    /// GoalPro: weight of the ensemble's standard deviation in the reward (0.01).
+    pub goalpro_std_coef: f32,
+}
+
+impl Default for RewardConfig {
+    fn default() -> Self {
+        RewardConfig {
+            method: Method::Mpg,
+            lambda: 100.0,
+            alpha: 100.0,
+            beta: 5.0,
+            zeta: 0.001,
+            c_thresh: 0.9,
+            lr: 1e-3,
+            batch_size: 128,
+            hidden: 256,
+            lstm_hidden: 128,
+            lstm_layers: 2,
+            demo_len: 50,
+            demos_per_step: 8,
+            score_demos: 16,
+            buffer_capacity: 100_000,
+            policy_negative_fraction: 0.5,
+            goalpro_ensemble: 5,
+            goalpro_gamma: 0.95,
+            goalpro_std_coef: 0.01,
+        }
+    }
+}
+
+impl RewardConfig {
+    /// Parse from JSON (unknown fields are an error) and validate.
+    pub fn from_json(json: &str) -> Result<Self> {
+        let c: RewardConfig =
+            serde_json::from_str(json).map_err(|e| RewardError::InvalidConfig(e.to_string()))?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// The config as pretty JSON.
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).unwrap_or_default()
+    }
+
+    /// Check every value's range.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(RewardError::InvalidConfig(m));
+        let finite = [
+            ("lambda", self.lambda),
+            ("alpha", self.alpha),
+            ("beta", self.beta),
+            ("zeta", self.zeta),
+            ("c_thresh", self.c_thresh),
+            ("policy_negative_fraction", self.policy_negative_fraction),
+            ("goalpro_gamma", self.goalpro_gamma),
+            ("goalpro_std_coef", self.goalpro_std_coef),
+        ];
+        for (n, v) in finite {
+            if !v.is_finite() {
+                return bad(format!("{n} must be finite, got {v}"));
+            }
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            return bad(format!("lr must be positive, got {}", self.lr));
+        }
+        if self.alpha < 0.0 || self.beta < 0.0 || self.zeta < 0.0 {
+            return bad("alpha, beta and zeta must be non-negative".into());
+        }
+        if !(0.0..=1.0).contains(&self.c_thresh)
+            || !(0.0..=1.0).contains(&self.policy_negative_fraction)
+        {
+            return bad("c_thresh and policy_negative_fraction must lie in [0, 1]".into());
+        }
+        if !(self.goalpro_gamma > 0.0 && self.goalpro_gamma <= 1.0) {
+            return bad("goalpro_gamma must lie in (0, 1]".into());
+        }
+        let sizes = [
+            ("batch_size", self.batch_size, 2, 1 << 20),
+            ("hidden", self.hidden, 1, 1 << 14),
+            ("lstm_hidden", self.lstm_hidden, 1, 1 << 13),
+            ("lstm_layers", self.lstm_layers, 1, 8),
+            ("demo_len", self.demo_len, 1, 1 << 14),
+            ("demos_per_step", self.demos_per_step, 1, 1 << 12),
+            ("score_demos", self.score_demos, 1, 1 << 12),
+            ("buffer_capacity", self.buffer_capacity, 1, 1 << 28),
+            ("goalpro_ensemble", self.goalpro_ensemble, 1, 64),
+        ];
+        for (n, v, lo, hi) in sizes {
+            if v < lo || v > hi {
+                return bad(format!("{n} must lie in {lo}..={hi}, got {v}"));
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn method_names_round_trip() {
+        for m in Method::ALL {
+            assert_eq!(m.name().parse::<Method>().unwrap(), m);
+            let j = serde_json::to_string(&m).unwrap();
+            assert_eq!(j, format!("\"{}\"", m.name()));
+            assert_eq!(serde_json::from_str::<Method>(&j).unwrap(), m);
+        }
+        assert_eq!("mt_airl".parse::<Method>().unwrap(), Method::MtAirl);
+        assert_eq!(
+            serde_json::from_str::<Method>("\"no_multitask\"").unwrap(),
+            Method::NoMultitask
+        );
+        assert!(matches!(
+            "pemirl".parse::<Method>(),
+            Err(RewardError::UnknownMethod(_))
+        ));
+    }
+
+    #[test]
+    fn config_defaults_and_validation() {
+        let c = RewardConfig::from_json("{}").unwrap();
+        assert_eq!(c, RewardConfig::default());
+        assert_eq!((c.alpha, c.beta, c.lambda), (100.0, 5.0, 100.0));
+        assert!(RewardConfig::from_json(r#"{"method":"pemirl"}"#).is_err());
+        assert!(RewardConfig::from_json(r#"{"batch_size":0}"#).is_err());
+        assert!(RewardConfig::from_json(r#"{"c_thresh":1.5}"#).is_err());
+        let back = RewardConfig::from_json(&c.to_json()).unwrap();
+        assert_eq!(back, c);
+    }
+}

@@ -1,0 +1,1156 @@
+//! [`RewardModel`]: the object users hold — build from an env spec and demos, pretrain,
+//! observe policy transitions, update, score, save and load.
+
+use std::collections::HashMap;
+use std::time::Instant;
+
+use candle_core::{Device, Tensor};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use mpg_envs::EnvSpec;
+use mpg_envs::dataset::Dataset;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::config::{Method, RewardConfig};
+use crate::data::{Demos, InputEncoder, Ring, sample_row};
+use crate::error::{Result, RewardError};
+use crate::fast::{FastDisc, FastMlp, Scratch, grow, sigmoid};
+use crate::nets::{DiscConfig, Discriminator, Proximity};
+use crate::nn::{LstmConfig, ParamStore, accuracy, bce_with_logits, mse, proximity_loss, to_vec};
+
+/// Rows per block of the scoring path; blocks run in parallel for large batches.
+const BLOCK: usize = 256;
+/// Batches from this many rows up are scored on several threads.
+const PARALLEL_ROWS: usize = 1024;
+/// Clamp of `d` before a log in the GAIL and MT-AIRL rewards.
+const EPS: f32 = 1e-6;
+
+/// Per-row outputs of [`RewardModel::score`]; reuse one across calls so that scoring does
+/// not allocate once its buffers have grown to the batch size.
+///
+/// Components a method does not have are 0 (e.g. `proximity` for GAIL, `discriminator` for
+/// GoalPro); for SQIL `discriminator` holds the 0/1 label.
+#[derive(Debug, Clone, Default)]
+pub struct Scores {
+    /// The reward of each row.
+    pub reward: Vec<f32>,
+    /// `d(s, a)` (target-task discriminator, mean over the cached target demos).
+    pub discriminator: Vec<f32>,
+    /// `p(s)`.
+    pub proximity: Vec<f32>,
+    /// `p(s')`.
+    pub proximity_next: Vec<f32>,
+    scratch: Vec<Scratch>,
+}
+
+impl Scores {
+    /// Empty buffers.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Number of rows of the last call.
+    pub fn len(&self) -> usize {
+        self.reward.len()
+    }
+
+    /// Whether the last call scored no rows.
+    pub fn is_empty(&self) -> bool {
+        self.reward.is_empty()
+    }
+}
+
+/// What a pretraining or update call did.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Stats {
+    /// Steps asked for.
+    pub steps: usize,
+    /// Discriminator gradient steps taken.
+    pub disc_steps: usize,
+    /// Proximity (or GoalPro ensemble) gradient steps taken.
+    pub prox_steps: usize,
+    /// Mean discriminator loss over the steps taken.
+    pub disc_loss: Option<f32>,
+    /// Mean discriminator accuracy on its training batches (positives and negatives alike).
+    pub disc_accuracy: Option<f32>,
+    /// Mean accuracy on the batches' negatives that came from other tasks.
+    pub disc_accuracy_other_task: Option<f32>,
+    /// Mean accuracy on the batches' policy negatives.
+    pub disc_accuracy_policy: Option<f32>,
+    /// Mean proximity (or GoalPro regression) loss.
+    pub prox_loss: Option<f32>,
+    /// Policy states relabelled as expert in this call (`d(s,a) > c_thresh`).
+    pub relabelled: usize,
+    /// Expert states available to the proximity (target demos + relabelled).
+    pub expert_states: usize,
+    /// Policy transitions held for the discriminator.
+    pub policy_transitions: usize,
+    /// Wall-clock seconds of the call.
+    pub seconds: f64,
+}
+
+/// Stats of [`RewardModel::update`] (the same fields as pretraining's).
+pub type UpdateStats = Stats;
+
+#[derive(Default)]
+struct Acc {
+    sum: f64,
+    n: usize,
+}
+
+impl Acc {
+    fn add(&mut self, v: f32) {
+        if v.is_finite() {
+            self.sum += v as f64;
+            self.n += 1;
+        }
+    }
+    fn mean(&self) -> Option<f32> {
+        (self.n > 0).then(|| (self.sum / self.n as f64) as f32)
+    }
+}
+
+#[derive(Default)]
+struct StepAcc {
+    disc_loss: Acc,
+    disc_acc: Acc,
+    acc_other: Acc,
+    acc_policy: Acc,
+    prox_loss: Acc,
+}
+
+/// The fast copies of the networks used by `score`.
+#[derive(Debug, Clone, Default)]
+struct FastNets {
+    disc: Option<FastDisc>,
+    prox: Option<FastMlp>,
+    goal: Vec<FastMlp>,
+}
+
+/// The learned reward of one target task: MPG or one of the baselines ([`Method`]).
+///
+/// ```no_run
+/// # use mpg_reward::*;
+/// # fn demo(spec: &mpg_envs::EnvSpec, target: &mpg_envs::dataset::Dataset,
+/// #         pool: &mpg_envs::dataset::Dataset) -> Result<()> {
+/// let mut model = RewardModel::new(RewardConfig::default(), spec, target, pool, 0)?;
+/// model.pretrain(1000, &mut |_, _| {})?;
+/// // ... roll out the policy, then:
+/// # let (obs, act, next, done) = (vec![0.0; 12], vec![0.0; 2], vec![0.0; 12], vec![0.0]);
+/// model.observe(&obs, &act, &next, &done)?;
+/// let stats = model.update(10)?;
+/// let mut scores = Scores::new();
+/// model.score(&obs, &act, &next, &done, &mut scores)?;
+/// # Ok(()) }
+/// ```
+///
+/// `RewardModel` is `Send + Sync`. [`RewardModel::score`] takes `&self` and may run on many
+/// threads at once (each with its own [`Scores`]); the training calls take `&mut self`.
+pub struct RewardModel {
+    pub(crate) config: RewardConfig,
+    pub(crate) spec: EnvSpec,
+    pub(crate) seed: u64,
+    pub(crate) target: Dataset,
+    pub(crate) pool: Dataset,
+    enc: InputEncoder,
+    demos: Demos,
+    pub(crate) store: ParamStore,
+    disc: Option<Discriminator>,
+    prox: Option<Proximity>,
+    goal: Vec<Proximity>,
+    opt_disc: Option<AdamW>,
+    opt_prox: Option<AdamW>,
+    opt_goal: Vec<AdamW>,
+    rng: ChaCha8Rng,
+    /// Encoded policy (s, a): the discriminator's negatives.
+    policy_sa: Ring,
+    /// Encoded non-expert policy transitions `[s, s']`.
+    non_expert: Ring,
+    /// Encoded policy states relabelled as expert.
+    relabelled: Ring,
+    /// Raw policy transitions `[s, a, s']` not yet routed to the proximity buffers.
+    pending: Ring,
+    /// Indices into the target demos' raw (s, a) rows by hash (SQIL).
+    sqil_index: HashMap<u64, Vec<usize>>,
+    sqil_rows: Vec<f32>,
+    fast: FastNets,
+    pub(crate) updates: u64,
+}
+
+fn adam(vars: Vec<candle_core::Var>, lr: f64) -> Result<AdamW> {
+    Ok(AdamW::new(
+        vars,
+        ParamsAdamW {
+            lr,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            weight_decay: 0.0,
+        },
+    )?)
+}
+
+fn row_hash(bits: impl Iterator<Item = u32>) -> u64 {
+    // FNV-1a: deterministic across runs and platforms, unlike std's RandomState.
+    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    for b in bits {
+        for byte in b.to_le_bytes() {
+            h ^= byte as u64;
+            h = h.wrapping_mul(0x100_0000_01b3);
+        }
+    }
+    h
+}
+
+fn raw_bits<'a>(s: &'a [f32], a: &'a [f32]) -> impl Iterator<Item = u32> + 'a {
+    s.iter().chain(a).map(|v| (v + 0.0).to_bits())
+}
+
+impl RewardModel {
+    /// A fresh model for the env `spec` with target-task demos `target` and the multi-task
+    /// pool `pool` (which must not contain the target task; pass an empty dataset for none).
+    ///
+    /// The same arguments and `seed` give the same weights and the same training.
+    pub fn new(
+        config: RewardConfig,
+        spec: &EnvSpec,
+        target: &Dataset,
+        pool: &Dataset,
+        seed: u64,
+    ) -> Result<Self> {
+        config.validate()?;
+        let m = config.method;
+        let enc = InputEncoder::new(spec)?;
+        let demos = Demos::new(
+            &enc,
+            target,
+            pool,
+            m.uses_pool(),
+            config.demo_len,
+            config.goalpro_gamma,
+        )?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut store = ParamStore::default();
+        let (h, od) = (config.hidden, enc.obs_dim);
+        let disc = if m.has_discriminator() {
+            let lstm = m.conditioned().then(|| LstmConfig {
+                input: enc.sa_in(),
+                hidden: config.lstm_hidden,
+                layers: config.lstm_layers,
+            });
+            Some(Discriminator::init(
+                &DiscConfig {
+                    sa_in: enc.sa_in(),
+                    hidden: h,
+                    lstm,
+                },
+                &mut store,
+                &mut rng,
+            )?)
+        } else {
+            None
+        };
+        let n_disc = store.vars().len();
+        let prox = if m.has_proximity() {
+            Some(Proximity::init(od, h, &mut store, "prox", &mut rng)?)
+        } else {
+            None
+        };
+        let n_prox = store.vars().len();
+        let mut goal = Vec::new();
+        if m == Method::GoalPro {
+            for i in 0..config.goalpro_ensemble {
+                goal.push(Proximity::init(
+                    od,
+                    h,
+                    &mut store,
+                    &format!("goal{i}"),
+                    &mut rng,
+                )?);
+            }
+        }
+        let vars = store.vars();
+        let opt_disc = if disc.is_some() {
+            Some(adam(vars[..n_disc].to_vec(), config.lr)?)
+        } else {
+            None
+        };
+        let opt_prox = if prox.is_some() {
+            Some(adam(vars[n_disc..n_prox].to_vec(), config.lr)?)
+        } else {
+            None
+        };
+        let per = if goal.is_empty() {
+            0
+        } else {
+            (vars.len() - n_prox) / goal.len()
+        };
+        let opt_goal = (0..goal.len())
+            .map(|i| {
+                adam(
+                    vars[n_prox + i * per..n_prox + (i + 1) * per].to_vec(),
+                    config.lr,
+                )
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let (mut sqil_index, mut sqil_rows) = (HashMap::new(), Vec::new());
+        if m == Method::Sqil {
+            let (ad, w) = (enc.act_dim, enc.obs_dim + enc.act_dim);
+            for i in 0..target.num_steps() {
+                let s = &target.observations[i * od..(i + 1) * od];
+                let a = &target.actions[i * ad..(i + 1) * ad];
+                sqil_index
+                    .entry(row_hash(raw_bits(s, a)))
+                    .or_insert_with(Vec::new)
+                    .push(sqil_rows.len() / w);
+                sqil_rows.extend_from_slice(s);
+                sqil_rows.extend_from_slice(a);
+            }
+        }
+        let cap = config.buffer_capacity;
+        let mut model = RewardModel {
+            policy_sa: Ring::new(enc.sa_in(), cap),
+            non_expert: Ring::new(2 * od, cap),
+            relabelled: Ring::new(od, cap),
+            pending: Ring::new(2 * od + enc.act_dim, cap),
+            config,
+            spec: spec.clone(),
+            seed,
+            target: target.clone(),
+            pool: pool.clone(),
+            enc,
+            demos,
+            store,
+            disc,
+            prox,
+            goal,
+            opt_disc,
+            opt_prox,
+            opt_goal,
+            rng,
+            sqil_index,
+            sqil_rows,
+            fast: FastNets::default(),
+            updates: 0,
+        };
+        model.refresh_fast()?;
+        Ok(model)
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &RewardConfig {
+        &self.config
+    }
+
+    /// The method.
+    pub fn method(&self) -> Method {
+        self.config.method
+    }
+
+    /// The env spec the model was built for.
+    pub fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    /// Number of trainable scalars.
+    pub fn num_params(&self) -> usize {
+        self.store.num_params()
+    }
+
+    /// Task ids known to the discriminator (target first).
+    pub fn tasks(&self) -> &[String] {
+        &self.demos.tasks
+    }
+
+    /// Rebuild the scoring copies after the weights changed; re-encodes the target demos
+    /// (the only LSTM run scoring depends on).
+    pub(crate) fn refresh_fast(&mut self) -> Result<()> {
+        let disc = match &self.disc {
+            Some(d) => {
+                let k = self.demos.task_demos[0].len().min(self.config.score_demos);
+                let (emb, k) = if d.encoder.is_some() {
+                    let idx: Vec<usize> = self.demos.task_demos[0][..k].to_vec();
+                    let e = d.encode(&self.demo_tensor(&idx)?)?;
+                    match e {
+                        Some(e) => (to_vec(&e)?, k),
+                        None => (Vec::new(), 1),
+                    }
+                } else {
+                    (Vec::new(), 1)
+                };
+                Some(FastDisc::new(d, &emb, k)?)
+            }
+            None => None,
+        };
+        let prox = match &self.prox {
+            Some(p) => Some(FastMlp::from_mlp(&p.mlp)?),
+            None => None,
+        };
+        let goal = self
+            .goal
+            .iter()
+            .map(|g| FastMlp::from_mlp(&g.mlp))
+            .collect::<Result<_>>()?;
+        self.fast = FastNets { disc, prox, goal };
+        Ok(())
+    }
+
+    /// `(K, demo_len, sa_in)` for the demos `idx`.
+    fn demo_tensor(&self, idx: &[usize]) -> Result<Tensor> {
+        let (l, w) = (self.config.demo_len, self.enc.sa_in());
+        let mut data = Vec::with_capacity(idx.len() * l * w);
+        for &i in idx {
+            data.extend_from_slice(&self.demos.seqs[i * l * w..(i + 1) * l * w]);
+        }
+        Ok(Tensor::from_vec(data, (idx.len(), l, w), &Device::Cpu)?)
+    }
+
+    /// Train on the demos alone before any policy data: the discriminator on same-task
+    /// positives and other-task negatives, the proximity with the target demos as expert
+    /// states and the pool's transitions as non-expert ones (appendix C), GoalPro's ensemble
+    /// on its labels. DVD is trained only here (the paper uses 200 steps), then frozen.
+    ///
+    /// `progress(step, steps)` is called after every step.
+    pub fn pretrain(
+        &mut self,
+        steps: usize,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<Stats> {
+        let t0 = Instant::now();
+        let mut acc = StepAcc::default();
+        let mut st = Stats {
+            steps,
+            ..Default::default()
+        };
+        if self.config.method == Method::Sqil {
+            st.seconds = t0.elapsed().as_secs_f64();
+            return Ok(st);
+        }
+        for i in 0..steps {
+            if self.disc_step(&mut acc)? {
+                st.disc_steps += 1;
+            }
+            if self.prox_step(&mut acc, true)? {
+                st.prox_steps += 1;
+            }
+            progress(i + 1, steps);
+        }
+        self.refresh_fast()?;
+        self.finish(st, acc, t0)
+    }
+
+    fn finish(&self, mut st: Stats, acc: StepAcc, t0: Instant) -> Result<Stats> {
+        st.disc_loss = acc.disc_loss.mean();
+        st.disc_accuracy = acc.disc_acc.mean();
+        st.disc_accuracy_other_task = acc.acc_other.mean();
+        st.disc_accuracy_policy = acc.acc_policy.mean();
+        st.prox_loss = acc.prox_loss.mean();
+        st.expert_states = self.expert_count();
+        st.policy_transitions = self.policy_sa.len();
+        st.seconds = t0.elapsed().as_secs_f64();
+        Ok(st)
+    }
+
+    fn expert_count(&self) -> usize {
+        self.demos.target_states.len() / self.enc.obs_dim + self.relabelled.len()
+    }
+
+    /// Add policy transitions (flat row-major batches: `obs`, `next_obs` are
+    /// `rows × obs_dim`, `actions` `rows × act_dim`, `dones` one 0/1 per row) to the
+    /// discriminator's negatives and to the queue the next [`RewardModel::update`] relabels
+    /// into the proximity's buffers. `next_obs` must be the true next observation (the final
+    /// one at an episode end, not the reset); `dones` are validated but do not change the
+    /// data, since the proximity constraint holds across the last step too.
+    pub fn observe(
+        &mut self,
+        obs: &[f32],
+        actions: &[f32],
+        next_obs: &[f32],
+        dones: &[f32],
+    ) -> Result<()> {
+        let n = self.enc.validate(obs, actions, next_obs, dones)?;
+        let (od, ad) = (self.enc.obs_dim, self.enc.act_dim);
+        let mut sa = vec![0.0; self.enc.sa_in()];
+        let mut raw = vec![0.0; 2 * od + ad];
+        for i in 0..n {
+            let (s, a, s2) = (
+                &obs[i * od..(i + 1) * od],
+                &actions[i * ad..(i + 1) * ad],
+                &next_obs[i * od..(i + 1) * od],
+            );
+            self.enc.sa(s, a, &mut sa);
+            self.policy_sa.push(&sa);
+            raw[..od].copy_from_slice(s);
+            raw[od..od + ad].copy_from_slice(a);
+            raw[od + ad..].copy_from_slice(s2);
+            self.pending.push(&raw);
+        }
+        Ok(())
+    }
+
+    /// Online training, Algorithm 1's reward part: `steps` discriminator steps (Eq. 1, with
+    /// the observed policy samples as negatives), then relabelling of the newly observed
+    /// states (`d(s,a) > c_thresh` → expert), then `steps` proximity steps (Eq. 3). DVD and
+    /// SQIL do not train online; their stats say so with zero steps.
+    pub fn update(&mut self, steps: usize) -> Result<UpdateStats> {
+        let t0 = Instant::now();
+        let mut acc = StepAcc::default();
+        let mut st = Stats {
+            steps,
+            ..Default::default()
+        };
+        let m = self.config.method;
+        if m.trains_online() && m.has_discriminator() {
+            for _ in 0..steps {
+                if self.disc_step(&mut acc)? {
+                    st.disc_steps += 1;
+                }
+            }
+            self.refresh_fast()?;
+        }
+        st.relabelled = self.route_pending()?;
+        if m.trains_online() {
+            for _ in 0..steps {
+                if self.prox_step(&mut acc, false)? {
+                    st.prox_steps += 1;
+                }
+            }
+            self.refresh_fast()?;
+        }
+        self.updates += 1;
+        self.finish(st, acc, t0)
+    }
+
+    /// Move the pending transitions into the proximity's buffers, relabelling with the
+    /// current discriminator where the method does.
+    fn route_pending(&mut self) -> Result<usize> {
+        let m = self.config.method;
+        let n = self.pending.len();
+        if n == 0 {
+            return Ok(0);
+        }
+        let (od, ad) = (self.enc.obs_dim, self.enc.act_dim);
+        let relabel = m.has_proximity() && m.has_discriminator();
+        let mut d = vec![0.0; n];
+        if relabel && let Some(fd) = &self.fast.disc {
+            let mut sa = vec![0.0; n * self.enc.sa_in()];
+            let w = self.enc.sa_in();
+            for i in 0..n {
+                let r = self.pending.row(i);
+                self.enc
+                    .sa(&r[..od], &r[od..od + ad], &mut sa[i * w..(i + 1) * w]);
+            }
+            let mut s = Scratch::default();
+            for (c, (sa_c, d_c)) in sa.chunks(BLOCK * w).zip(d.chunks_mut(BLOCK)).enumerate() {
+                let _ = c;
+                fd.forward(sa_c, d_c.len(), &mut s, d_c);
+            }
+        }
+        let mut count = 0;
+        let mut s = vec![0.0; od];
+        let mut tr = vec![0.0; 2 * od];
+        for (i, &di) in d.iter().enumerate() {
+            let r = self.pending.row(i);
+            self.enc.obs(&r[..od], &mut s);
+            if relabel && di > self.config.c_thresh {
+                self.relabelled.push(&s);
+                count += 1;
+            } else {
+                tr[..od].copy_from_slice(&s);
+                self.enc.obs(&r[od + ad..], &mut tr[od..]);
+                self.non_expert.push(&tr);
+            }
+        }
+        self.pending = Ring::new(2 * od + ad, self.config.buffer_capacity);
+        Ok(count)
+    }
+
+    /// One discriminator step; `false` if the method has none or there are no negatives.
+    fn disc_step(&mut self, acc: &mut StepAcc) -> Result<bool> {
+        let m = self.config.method;
+        if self.disc.is_none() {
+            return Ok(false);
+        }
+        let b = self.config.batch_size;
+        let w = self.enc.sa_in();
+        let nt = self.demos.num_tasks();
+        let use_policy = !self.policy_sa.is_empty() && m != Method::Dvd;
+        let other_tasks = nt > 1;
+        if !use_policy && !other_tasks {
+            return Ok(false);
+        }
+        let pf = if !other_tasks {
+            1.0
+        } else if use_policy {
+            self.config.policy_negative_fraction
+        } else {
+            0.0
+        };
+        let mut sa = Vec::with_capacity(b * w);
+        let mut labels = Vec::with_capacity(b);
+        // 0: other-task negative, 1: policy negative, 2: positive.
+        let mut kinds = Vec::with_capacity(b);
+        let mut demo_rows = Vec::with_capacity(b);
+        let mut idx = Vec::new();
+        if m.conditioned() {
+            let k = self
+                .config
+                .demos_per_step
+                .min(self.demos.demo_task.len())
+                .max(1);
+            let off = self.rng.random_range(0..nt);
+            for j in 0..k {
+                // Balanced over tasks: demo j conditions on task (off + j) mod nt.
+                let t = (off + j) % nt;
+                let ds = &self.demos.task_demos[t];
+                idx.push(ds[self.rng.random_range(0..ds.len())]);
+            }
+            for r in 0..b {
+                let j = r % k;
+                let t = self.demos.demo_task[idx[j]];
+                demo_rows.push(j as u32);
+                self.fill_row(t, r, b, pf, &mut sa, &mut labels, &mut kinds);
+            }
+        } else {
+            for r in 0..b {
+                demo_rows.push(0);
+                self.fill_row(0, r, b, pf, &mut sa, &mut labels, &mut kinds);
+            }
+        }
+        let dev = Device::Cpu;
+        let seqs = if idx.is_empty() {
+            None
+        } else {
+            Some(self.demo_tensor(&idx)?)
+        };
+        let Some(disc) = &self.disc else {
+            return Ok(false);
+        };
+        let emb = match &seqs {
+            Some(x) => disc.encode(x)?,
+            None => None,
+        };
+        let sa_t = Tensor::from_vec(sa, (b, w), &dev)?;
+        let y = Tensor::from_slice(&labels, b, &dev)?;
+        let idx_t = Tensor::from_vec(demo_rows, b, &dev)?;
+        let z = disc.logits(emb.as_ref(), &idx_t, &sa_t)?;
+        let loss = bce_with_logits(&z, &y)?;
+        let lv = loss.to_scalar::<f32>()?;
+        if !lv.is_finite() {
+            return Err(RewardError::InvalidValue(format!(
+                "discriminator loss is {lv}: training diverged"
+            )));
+        }
+        if let Some(opt) = &mut self.opt_disc {
+            opt.backward_step(&loss)?;
+        }
+        let zv = to_vec(&z)?;
+        acc.disc_loss.add(lv);
+        acc.disc_acc.add(accuracy(&zv, &labels));
+        for (kind, a) in [(0u8, &mut acc.acc_other), (1u8, &mut acc.acc_policy)] {
+            let (zs, ys): (Vec<f32>, Vec<f32>) = zv
+                .iter()
+                .zip(&labels)
+                .zip(&kinds)
+                .filter(|(_, k)| **k == kind)
+                .map(|((z, y), _)| (*z, *y))
+                .unzip();
+            if !zs.is_empty() {
+                a.add(accuracy(&zs, &ys));
+            }
+        }
+        Ok(true)
+    }
+
+    /// Row `r` of a batch of `b` conditioned on task `t`: the first half positives (an
+    /// (s, a) of task `t`), the second half negatives (a policy sample with probability
+    /// `pf`, else an (s, a) of another task).
+    #[allow(clippy::too_many_arguments)]
+    fn fill_row(
+        &mut self,
+        t: usize,
+        r: usize,
+        b: usize,
+        pf: f32,
+        sa: &mut Vec<f32>,
+        labels: &mut Vec<f32>,
+        kinds: &mut Vec<u8>,
+    ) {
+        let w = self.enc.sa_in();
+        let nt = self.demos.num_tasks();
+        let rng = &mut self.rng;
+        if r < b / 2 {
+            let (_, row) = sample_row(&self.demos.task_sa[t], w, rng);
+            sa.extend_from_slice(row);
+            labels.push(1.0);
+            kinds.push(2);
+        } else if rng.random::<f32>() < pf {
+            let i = self.policy_sa.sample(rng);
+            sa.extend_from_slice(self.policy_sa.row(i));
+            labels.push(0.0);
+            kinds.push(1);
+        } else {
+            let mut o = rng.random_range(0..nt - 1);
+            if o >= t {
+                o += 1;
+            }
+            let (_, row) = sample_row(&self.demos.task_sa[o], w, rng);
+            sa.extend_from_slice(row);
+            labels.push(0.0);
+            kinds.push(0);
+        }
+    }
+
+    /// One proximity step (or one step of every GoalPro member); `false` when there is
+    /// nothing to train on.
+    fn prox_step(&mut self, acc: &mut StepAcc, pretraining: bool) -> Result<bool> {
+        if self.config.method == Method::GoalPro {
+            return self.goal_step(acc);
+        }
+        let Some(prox) = &self.prox else {
+            return Ok(false);
+        };
+        let (b, od) = (self.config.batch_size, self.enc.obs_dim);
+        let from_policy = !pretraining && !self.non_expert.is_empty();
+        if !from_policy && self.demos.pool_s.is_empty() {
+            return Ok(false);
+        }
+        let rng = &mut self.rng;
+        let pick = |rng: &mut ChaCha8Rng, s: &mut Vec<f32>, next: &mut Vec<f32>| {
+            if from_policy {
+                let r = self.non_expert.row(self.non_expert.sample(rng));
+                s.extend_from_slice(&r[..od]);
+                next.extend_from_slice(&r[od..]);
+            } else {
+                let (i, row) = sample_row(&self.demos.pool_s, od, rng);
+                s.extend_from_slice(row);
+                next.extend_from_slice(&self.demos.pool_next[i * od..(i + 1) * od]);
+            }
+        };
+        let (mut s_max, mut unused) = (Vec::with_capacity(b * od), Vec::with_capacity(b * od));
+        let (mut s_c, mut n_c) = (Vec::with_capacity(b * od), Vec::with_capacity(b * od));
+        for _ in 0..b {
+            pick(rng, &mut s_max, &mut unused);
+            pick(rng, &mut s_c, &mut n_c);
+        }
+        let n_target = self.demos.target_states.len() / od;
+        let n_exp = n_target + self.relabelled.len();
+        let mut s_e = Vec::with_capacity(b * od);
+        for _ in 0..b {
+            let i = rng.random_range(0..n_exp);
+            if i < n_target {
+                s_e.extend_from_slice(&self.demos.target_states[i * od..(i + 1) * od]);
+            } else {
+                s_e.extend_from_slice(self.relabelled.row(i - n_target));
+            }
+        }
+        // One forward over all four groups keeps the op count (the overhead) down.
+        let mut all = s_max;
+        all.extend_from_slice(&s_c);
+        all.extend_from_slice(&n_c);
+        all.extend_from_slice(&s_e);
+        let x = Tensor::from_vec(all, (4 * b, od), &Device::Cpu)?;
+        let p = prox.forward(&x)?;
+        let c = &self.config;
+        let loss = proximity_loss(
+            &p.narrow(0, 0, b)?,
+            &p.narrow(0, b, b)?,
+            &p.narrow(0, 2 * b, b)?,
+            &p.narrow(0, 3 * b, b)?,
+            c.alpha as f64,
+            c.beta as f64,
+            c.zeta as f64,
+        )?;
+        let lv = loss.to_scalar::<f32>()?;
+        if !lv.is_finite() {
+            return Err(RewardError::InvalidValue(format!(
+                "proximity loss is {lv}: training diverged"
+            )));
+        }
+        if let Some(opt) = &mut self.opt_prox {
+            opt.backward_step(&loss)?;
+        }
+        acc.prox_loss.add(lv);
+        Ok(true)
+    }
+
+    /// GoalPro: every member regresses `γ^(T−t)` on target states and 0 on policy states
+    /// (half a batch each once there are policy states), each on its own bootstrap draw.
+    fn goal_step(&mut self, acc: &mut StepAcc) -> Result<bool> {
+        let (b, od) = (self.config.batch_size, self.enc.obs_dim);
+        let have_policy = !self.non_expert.is_empty();
+        let n_exp = if have_policy { b / 2 } else { b };
+        let mut total = 0.0;
+        for (g, opt) in self.goal.iter().zip(self.opt_goal.iter_mut()) {
+            let mut x = Vec::with_capacity(b * od);
+            let mut y = Vec::with_capacity(b);
+            for _ in 0..n_exp {
+                let (i, row) = sample_row(&self.demos.target_states, od, &mut self.rng);
+                x.extend_from_slice(row);
+                y.push(self.demos.target_goal_labels[i]);
+            }
+            for _ in n_exp..b {
+                let r = self.non_expert.row(self.non_expert.sample(&mut self.rng));
+                x.extend_from_slice(&r[..od]);
+                y.push(0.0);
+            }
+            let xt = Tensor::from_vec(x, (b, od), &Device::Cpu)?;
+            let yt = Tensor::from_vec(y, b, &Device::Cpu)?;
+            let loss = mse(&g.forward(&xt)?, &yt)?;
+            total += loss.to_scalar::<f32>()?;
+            opt.backward_step(&loss)?;
+        }
+        acc.prox_loss.add(total / self.goal.len().max(1) as f32);
+        Ok(!self.goal.is_empty())
+    }
+
+    /// Score a batch of transitions into `out` (resized to the batch; see [`Scores`]).
+    /// Inputs are flat row-major like [`RewardModel::observe`]'s; `dones` are validated but
+    /// do not change the reward.
+    ///
+    /// Batches of 1024 rows and more run on rayon's threads. Never re-runs the LSTM: the
+    /// target demos' encodings are cached at every weight change.
+    pub fn score(
+        &self,
+        obs: &[f32],
+        actions: &[f32],
+        next_obs: &[f32],
+        dones: &[f32],
+        out: &mut Scores,
+    ) -> Result<()> {
+        let n = self.enc.validate(obs, actions, next_obs, dones)?;
+        for v in [
+            &mut out.reward,
+            &mut out.discriminator,
+            &mut out.proximity,
+            &mut out.proximity_next,
+        ] {
+            v.clear();
+            v.resize(n, 0.0);
+        }
+        let blocks = n.div_ceil(BLOCK);
+        let threads = if n >= PARALLEL_ROWS { blocks } else { 1 };
+        if out.scratch.len() < threads {
+            out.scratch.resize_with(threads, Scratch::default);
+        }
+        let (od, ad) = (self.enc.obs_dim, self.enc.act_dim);
+        let chunk = if threads == 1 { n.max(1) } else { BLOCK };
+        let Scores {
+            reward,
+            discriminator,
+            proximity,
+            proximity_next,
+            scratch,
+        } = out;
+        let job = |(i, (((r, d), p), pn)): (
+            usize,
+            (((&mut [f32], &mut [f32]), &mut [f32]), &mut [f32]),
+        ),
+                   s: &mut Scratch| {
+            let lo = i * chunk;
+            let m = r.len();
+            self.score_block(
+                &obs[lo * od..(lo + m) * od],
+                &actions[lo * ad..(lo + m) * ad],
+                &next_obs[lo * od..(lo + m) * od],
+                s,
+                r,
+                d,
+                p,
+                pn,
+            );
+        };
+        if threads == 1 {
+            if let Some(s) = scratch.first_mut() {
+                job(
+                    (
+                        0,
+                        (
+                            (
+                                (&mut reward[..], &mut discriminator[..]),
+                                &mut proximity[..],
+                            ),
+                            &mut proximity_next[..],
+                        ),
+                    ),
+                    s,
+                );
+            }
+        } else {
+            reward
+                .par_chunks_mut(chunk)
+                .zip(discriminator.par_chunks_mut(chunk))
+                .zip(proximity.par_chunks_mut(chunk))
+                .zip(proximity_next.par_chunks_mut(chunk))
+                .enumerate()
+                .zip(scratch.par_iter_mut())
+                .for_each(|(item, s)| job(item, s));
+        }
+        Ok(())
+    }
+
+    /// Score `m` raw rows with the fast networks.
+    #[allow(clippy::too_many_arguments)]
+    fn score_block(
+        &self,
+        obs: &[f32],
+        actions: &[f32],
+        next_obs: &[f32],
+        s: &mut Scratch,
+        reward: &mut [f32],
+        disc: &mut [f32],
+        prox: &mut [f32],
+        prox_next: &mut [f32],
+    ) {
+        let m = reward.len();
+        let (od, ad) = (self.enc.obs_dim, self.enc.act_dim);
+        let method = self.config.method;
+        let c = &self.config;
+        if method == Method::Sqil {
+            let w = od + ad;
+            for i in 0..m {
+                let (so, a) = (&obs[i * od..(i + 1) * od], &actions[i * ad..(i + 1) * ad]);
+                let hit = self
+                    .sqil_index
+                    .get(&row_hash(raw_bits(so, a)))
+                    .is_some_and(|rows| {
+                        rows.iter().any(|&j| {
+                            self.sqil_rows[j * w..(j + 1) * w]
+                                .iter()
+                                .zip(so.iter().chain(a))
+                                .all(|(x, y)| (x + 0.0).to_bits() == (y + 0.0).to_bits())
+                        })
+                    });
+                let v = if hit { 1.0 } else { 0.0 };
+                reward[i] = v;
+                disc[i] = v;
+            }
+            return;
+        }
+        if let Some(fd) = &self.fast.disc {
+            let w = self.enc.sa_in();
+            grow(&mut s.sa, m * w);
+            for i in 0..m {
+                self.enc.sa(
+                    &obs[i * od..(i + 1) * od],
+                    &actions[i * ad..(i + 1) * ad],
+                    &mut s.sa[i * w..(i + 1) * w],
+                );
+            }
+            let sa = std::mem::take(&mut s.sa);
+            fd.forward(&sa[..m * w], m, s, disc);
+            s.sa = sa;
+        }
+        let nets: &[FastMlp] = match (&self.fast.prox, method) {
+            (Some(p), _) => std::slice::from_ref(p),
+            (None, Method::GoalPro) => &self.fast.goal,
+            _ => &[],
+        };
+        if !nets.is_empty() {
+            grow(&mut s.obs, 2 * m * od);
+            for i in 0..m {
+                self.enc
+                    .obs(&obs[i * od..(i + 1) * od], &mut s.obs[i * od..(i + 1) * od]);
+                self.enc.obs(
+                    &next_obs[i * od..(i + 1) * od],
+                    &mut s.obs[(m + i) * od..(m + i + 1) * od],
+                );
+            }
+            grow(&mut s.out, 2 * m);
+            grow(&mut s.ens, 2 * m * nets.len());
+            let x = std::mem::take(&mut s.obs);
+            for (k, net) in nets.iter().enumerate() {
+                let (a, b) = (&mut s.a, &mut s.b);
+                net.forward(
+                    &x[..2 * m * od],
+                    2 * m,
+                    a,
+                    b,
+                    &mut s.ens[k * 2 * m..(k + 1) * 2 * m],
+                );
+            }
+            s.obs = x;
+            for v in s.ens[..2 * m * nets.len()].iter_mut() {
+                *v = sigmoid(*v);
+            }
+            let e = nets.len() as f32;
+            for i in 0..m {
+                let (mut ps, mut pn, mut pn2) = (0.0, 0.0, 0.0);
+                for k in 0..nets.len() {
+                    let a = s.ens[k * 2 * m + i];
+                    let b = s.ens[k * 2 * m + m + i];
+                    ps += a;
+                    pn += b;
+                    pn2 += b * b;
+                }
+                prox[i] = ps / e;
+                prox_next[i] = pn / e;
+                s.out[i] = (pn2 / e - (pn / e) * (pn / e)).max(0.0).sqrt();
+            }
+        }
+        for i in 0..m {
+            let d = disc[i];
+            let dp = prox[i] - prox_next[i];
+            reward[i] = match method {
+                Method::Mpg | Method::NoMultitask => d + c.lambda * dp,
+                Method::DiscOnly | Method::Dvd => d,
+                Method::ProxOnly => c.lambda * dp,
+                Method::Gail => -(1.0 - d.clamp(EPS, 1.0 - EPS)).ln(),
+                Method::MtAirl => {
+                    let d = d.clamp(EPS, 1.0 - EPS);
+                    d.ln() - (1.0 - d).ln()
+                }
+                Method::GoalPro => -dp - c.goalpro_std_coef * s.out[i],
+                Method::Sqil => d,
+            };
+        }
+    }
+
+    /// The same components as [`RewardModel::score`] computed by the autodiff library's
+    /// forward (slower; it checks the fast path): `(discriminator, proximity,
+    /// proximity_next)`, with zeros for components the method lacks. Not for SQIL.
+    pub fn score_reference(
+        &self,
+        obs: &[f32],
+        actions: &[f32],
+        next_obs: &[f32],
+    ) -> Result<(Vec<f32>, Vec<f32>, Vec<f32>)> {
+        let n = obs.len() / self.enc.obs_dim.max(1);
+        self.enc.validate(obs, actions, next_obs, &vec![0.0; n])?;
+        let (od, ad, w) = (self.enc.obs_dim, self.enc.act_dim, self.enc.sa_in());
+        let dev = Device::Cpu;
+        let mut d = vec![0.0; n];
+        if let Some(disc) = &self.disc {
+            let mut sa = vec![0.0; n * w];
+            for i in 0..n {
+                self.enc.sa(
+                    &obs[i * od..(i + 1) * od],
+                    &actions[i * ad..(i + 1) * ad],
+                    &mut sa[i * w..(i + 1) * w],
+                );
+            }
+            let sa_t = Tensor::from_vec(sa, (n, w), &dev)?;
+            let k = self.demos.task_demos[0].len().min(self.config.score_demos);
+            let (emb, k) = if disc.encoder.is_some() {
+                let idx = self.demos.task_demos[0][..k].to_vec();
+                (disc.encode(&self.demo_tensor(&idx)?)?, k)
+            } else {
+                (None, 1)
+            };
+            for j in 0..k {
+                let idx = Tensor::from_vec(vec![j as u32; n], n, &dev)?;
+                let z = disc.logits(emb.as_ref(), &idx, &sa_t)?;
+                let p = to_vec(&candle_nn::ops::sigmoid(&z)?)?;
+                for (a, b) in d.iter_mut().zip(p) {
+                    *a += b / k as f32;
+                }
+            }
+        }
+        let nets: Vec<&Proximity> = match (&self.prox, self.config.method) {
+            (Some(p), _) => vec![p],
+            (None, Method::GoalPro) => self.goal.iter().collect(),
+            _ => vec![],
+        };
+        let (mut p, mut pn) = (vec![0.0; n], vec![0.0; n]);
+        let enc = |raw: &[f32]| -> Result<Tensor> {
+            let mut x = vec![0.0; n * od];
+            for i in 0..n {
+                self.enc
+                    .obs(&raw[i * od..(i + 1) * od], &mut x[i * od..(i + 1) * od]);
+            }
+            Ok(Tensor::from_vec(x, (n, od), &dev)?)
+        };
+        let (xs, xn) = (enc(obs)?, enc(next_obs)?);
+        for net in &nets {
+            for (dst, x) in [(&mut p, &xs), (&mut pn, &xn)] {
+                for (a, b) in dst.iter_mut().zip(to_vec(&net.forward(x)?)?) {
+                    *a += b / nets.len() as f32;
+                }
+            }
+        }
+        Ok((d, p, pn))
+    }
+
+    /// Proximity `p(s)` of raw observations (`rows × obs_dim`) with the candle forward; for
+    /// GoalPro the ensemble mean. An error for methods without a proximity.
+    pub fn proximity(&self, obs: &[f32]) -> Result<Vec<f32>> {
+        if self.prox.is_none() && self.goal.is_empty() {
+            return Err(RewardError::InvalidConfig(format!(
+                "method `{}` has no proximity function",
+                self.config.method
+            )));
+        }
+        let n = obs.len() / self.enc.obs_dim;
+        let acts = vec![0.0; n * self.enc.act_dim];
+        Ok(self.score_reference(obs, &acts, obs)?.1)
+    }
+
+    /// Trainable parameters by name (for checkpoints and gradient checks).
+    pub(crate) fn params(&self) -> &ParamStore {
+        &self.store
+    }
+
+    /// Replace every weight (from a checkpoint) and refresh the scoring copies.
+    pub(crate) fn set_weights(
+        &mut self,
+        lookup: &dyn Fn(&str) -> Option<(Vec<usize>, Vec<f32>)>,
+    ) -> Result<()> {
+        self.store.assign(lookup)?;
+        self.refresh_fast()
+    }
+
+    /// Loss of one freshly sampled training batch of each network, for gradient checks:
+    /// `(discriminator loss, proximity loss)`.
+    #[cfg(test)]
+    pub(crate) fn losses_for_test(&mut self) -> Result<Vec<Tensor>> {
+        let mut out = Vec::new();
+        let b = self.config.batch_size;
+        let w = self.enc.sa_in();
+        let dev = Device::Cpu;
+        if let Some(disc) = &self.disc {
+            let idx: Vec<usize> = (0..self.demos.demo_task.len().min(4)).collect();
+            let emb = disc.encode(&self.demo_tensor(&idx)?)?;
+            let rows: Vec<u32> = (0..b).map(|r| (r % idx.len()) as u32).collect();
+            let mut sa = Vec::new();
+            let mut y = Vec::new();
+            for r in 0..b {
+                let t = r % self.demos.num_tasks();
+                let (_, row) = sample_row(&self.demos.task_sa[t], w, &mut self.rng);
+                sa.extend_from_slice(row);
+                y.push((r % 2) as f32);
+            }
+            let z = disc.logits(
+                emb.as_ref(),
+                &Tensor::from_vec(rows, b, &dev)?,
+                &Tensor::from_vec(sa, (b, w), &dev)?,
+            )?;
+            out.push(bce_with_logits(&z, &Tensor::from_vec(y, b, &dev)?)?);
+        }
+        if let Some(p) = &self.prox {
+            let od = self.enc.obs_dim;
+            let x = Tensor::from_vec(self.demos.target_states[..4 * od].to_vec(), (4, od), &dev)?;
+            let v = p.forward(&x)?;
+            let n = |i| v.narrow(0, i, 1);
+            out.push(proximity_loss(
+                &n(0)?,
+                &n(1)?,
+                &n(2)?,
+                &n(3)?,
+                100.0,
+                5.0,
+                1e-3,
+            )?);
+        }
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    fn _assert_send_sync() {
+        fn f<T: Send + Sync>() {}
+        f::<super::RewardModel>();
+    }
+}
