@@ -1,0 +1,183 @@
+"""Demonstration datasets as dicts of numpy arrays (D4RL keys).
+
+``generate`` runs the scripted expert in the Rust core (in parallel, the GIL released);
+``save`` writes ``STEM.npz`` + ``STEM.json`` (the same files the Rust CLI and the C ABI read);
+``load`` reads them back, checking sizes and the checksum, and raises
+:class:`mpg.DatasetFormatError` naming the file when one is truncated or corrupted.
+
+Keys: ``observations`` (T, obs_dim) float32, ``next_observations``, ``actions`` (T, act_dim),
+``rewards``, ``terminals``, ``timeouts``, ``successes``, ``task_ids`` (T,), ``episode_starts``,
+``episode_lengths``, ``episode_seeds`` (E,), ``tasks`` (list of env ids) and ``metadata``.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+from typing import Any, Dict, List, Optional, Union
+
+import numpy as np
+
+from . import _mpg
+from ._util import check_seed, options_json
+from .errors import InvalidValueError, UnimplementedError
+
+__all__ = ["generate", "save", "load", "preset", "episodes", "to_minari"]
+
+PathLike = Union[str, "os.PathLike[str]"]
+
+_DTYPES = {
+    "observations": np.float32,
+    "next_observations": np.float32,
+    "actions": np.float32,
+    "rewards": np.float32,
+    "terminals": np.bool_,
+    "timeouts": np.bool_,
+    "successes": np.bool_,
+    "task_ids": np.int32,
+    "episode_starts": np.int64,
+    "episode_lengths": np.int64,
+    "episode_seeds": np.uint64,
+}
+
+
+def generate(
+    env_id: str,
+    episodes: int = 10,
+    seed: int = 0,
+    *,
+    expert: bool = True,
+    only_successful: bool = True,
+    stop_on_success: bool = True,
+    max_attempts_factor: int = 10,
+    path: Optional[PathLike] = None,
+    **options: Any,
+) -> Dict[str, Any]:
+    """Generate ``episodes`` episodes of ``env_id``; attempt ``j`` is seeded ``seed + j``.
+
+    With ``only_successful`` (demos) failed attempts are skipped; ``episode_seeds`` lists the
+    seeds kept. ``options`` are env options as for ``gymnasium.make``. With ``path`` the
+    dataset is also saved there (``path.npz`` + ``path.json``).
+    """
+    env_id = _mpg.canonical_id(env_id)
+    for name, v in (("episodes", episodes), ("max_attempts_factor", max_attempts_factor)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise InvalidValueError(f"{name} must be a positive int, got {v!r}")
+    config = {
+        "episodes": int(episodes),
+        "seed": check_seed(seed),
+        "expert": bool(expert),
+        "only_successful": bool(only_successful),
+        "stop_on_success": bool(stop_on_success),
+        "max_attempts_factor": int(max_attempts_factor),
+    }
+    opts = options_json(options)
+    data: Dict[str, Any] = _mpg.generate(env_id, opts, json.dumps(config))
+    spec = json.loads(_mpg.spec_json(env_id, opts))
+    data["metadata"] = {
+        "tasks": list(data["tasks"]),
+        "options": json.loads(opts),
+        "policy": f"expert:{spec['expert']}" if expert else "random",
+        "seed": config["seed"],
+        "only_successful": bool(only_successful),
+    }
+    if path is not None:
+        data["metadata"] = save(data, path)
+    return data
+
+
+def save(
+    data: Dict[str, Any],
+    path: PathLike,
+    *,
+    options: Optional[Dict[str, Any]] = None,
+    policy: Optional[str] = None,
+    seed: Optional[int] = None,
+    only_successful: Optional[bool] = None,
+) -> Dict[str, Any]:
+    """Write ``data`` as ``path.npz`` + ``path.json`` (atomically); returns the metadata.
+
+    ``options``, ``policy``, ``seed`` and ``only_successful`` default to ``data["metadata"]``.
+    """
+    meta = dict(data.get("metadata") or {})
+    options = meta.get("options") if options is None else options
+    policy = meta.get("policy", "unknown") if policy is None else policy
+    seed = meta.get("seed", 0) if seed is None else seed
+    only_successful = meta.get("only_successful", False) if only_successful is None else only_successful
+    arrays: Dict[str, Any] = {"tasks": list(data.get("tasks", []))}
+    for key, dtype in _DTYPES.items():
+        if key not in data:
+            raise InvalidValueError(f"the dataset has no `{key}` array")
+        arrays[key] = np.ascontiguousarray(data[key], dtype=dtype)
+    written = _mpg.save(
+        arrays,
+        os.fspath(path),
+        options_json({k: v for k, v in (options or {}).items() if v is not None}),
+        str(policy),
+        check_seed(seed),
+        bool(only_successful),
+    )
+    return json.loads(written)
+
+
+def load(path: PathLike) -> Dict[str, Any]:
+    """Load ``path.npz`` with ``path.json`` (``path`` may name either file or their stem)."""
+    data, meta = _mpg.load(os.fspath(path))
+    data["metadata"] = json.loads(meta)
+    return data
+
+
+def preset(name: str) -> Dict[str, Any]:
+    """The paper's data for a family (``maze2d``, ``grid``, ``factorworld``): target and pool
+    tasks with their demo counts."""
+    return json.loads(_mpg.preset_json(name))
+
+
+def episodes(data: Dict[str, Any]) -> List[Dict[str, Any]]:
+    """Split a dataset dict into one dict per episode (views, not copies)."""
+    out = []
+    for e, (s, n) in enumerate(zip(data["episode_starts"], data["episode_lengths"])):
+        s, n = int(s), int(n)
+        ep = {k: data[k][s : s + n] for k in _DTYPES if not k.startswith("episode_")}
+        ep["seed"] = int(data["episode_seeds"][e])
+        ep["task"] = data["tasks"][int(data["task_ids"][s])] if n else None
+        out.append(ep)
+    return out
+
+
+def to_minari(data: Dict[str, Any], dataset_id: str, **kwargs: Any) -> Any:
+    """Export to a Minari dataset (needs ``pip install minari``). ``kwargs`` go to
+    ``minari.create_dataset_from_buffers`` (``author``, ``algorithm_name``, ...)."""
+    if importlib.util.find_spec("minari") is None:
+        raise UnimplementedError(
+            "Minari export needs the `minari` package, which is not installed "
+            "(pip install minari); mpg.datasets.save writes .npz files without it"
+        )
+    import gymnasium as gym
+    import minari  # type: ignore[import-not-found]
+
+    tasks = list(data["tasks"])
+    if len(set(tasks)) != 1:
+        raise InvalidValueError("Minari datasets hold one env; export each task separately")
+    buffers = []
+    for ep in episodes(data):
+        obs = np.concatenate([ep["observations"], ep["next_observations"][-1:]], axis=0)
+        buffers.append(
+            {
+                "observations": obs,
+                "actions": ep["actions"],
+                "rewards": ep["rewards"].astype(np.float64),
+                "terminations": ep["terminals"],
+                "truncations": ep["timeouts"],
+                # Infos are per observation (T + 1), the first one the reset's.
+                "infos": {"success": np.concatenate([[False], ep["successes"]])},
+            }
+        )
+    env = gym.make(tasks[0])
+    try:
+        return minari.create_dataset_from_buffers(
+            dataset_id=dataset_id, buffer=buffers, env=env, **kwargs
+        )
+    finally:
+        env.close()

@@ -1,0 +1,31 @@
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import mpg
+
+ALL_IDS = mpg.ids()
+
+
+def pytest_report_header(config):
+    return f"mpg {mpg.__version__}: {len(ALL_IDS)} env ids"
+
+
+@pytest.fixture
+def no_warnings():
+    """Fail the test on any warning gymnasium or numpy raises inside the block."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        yield caught
+    msgs = [str(w.message) for w in caught]
+    assert not msgs, msgs
+
+
+def box_action(env, rng):
+    """A reproducible in-space action for `env` (a single env's action space)."""
+    space = env.action_space
+    if isinstance(space, gym.spaces.Discrete):
+        return int(rng.integers(space.n))
+    return rng.uniform(space.low, space.high).astype(np.float32)
