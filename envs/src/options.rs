@@ -34,11 +34,13 @@ pub struct FactorOptions {
     pub arm_pos: bool,
     /// Randomise the table position (moves the whole scene and workspace).
     pub table_pos: bool,
-    /// Randomise the position of free objects (no effect on articulated fixtures).
-    pub object_pos: bool,
-    /// Randomise the size of free objects.
-    pub object_size: bool,
-    /// Number of distractor objects on the table.
+    /// Randomise the position of free objects. Unset means "on where the task has a free
+    /// object"; `true` on a task whose objects are all on joints is an error.
+    pub object_pos: Option<bool>,
+    /// Randomise the size of free objects. Unset means off; `true` on a task without a free
+    /// object is an error.
+    pub object_size: Option<bool>,
+    /// Number of distractor objects on the table (at most 8).
     pub distractors: u32,
     /// Which shape set the distractors are drawn from; train and eval are disjoint.
     pub distractor_split: Split,
@@ -49,8 +51,8 @@ impl Default for FactorOptions {
         FactorOptions {
             arm_pos: true,
             table_pos: true,
-            object_pos: true,
-            object_size: false,
+            object_pos: None,
+            object_size: None,
             distractors: 2,
             distractor_split: Split::Train,
         }

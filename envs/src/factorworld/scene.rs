@@ -1,6 +1,8 @@
 //! The scene every FactorWorld task shares: floor, table, and a floating two-finger gripper
 //! driven like Meta-World's mocap. Tasks add their fixtures with the helpers here.
 
+use rapier3d::parry::query::{ShapeCastOptions, cast_shapes};
+use rapier3d::parry::shape::Cuboid;
 use rapier3d::prelude::*;
 
 /// Control period: 80 Hz, as Meta-World (timestep 0.0025 s × frame_skip 5).
@@ -12,8 +14,10 @@ pub const SOLVER_ITERATIONS: usize = 4;
 /// Metres the hand target moves per unit action per step (Meta-World's `action_scale`).
 pub const ACTION_SCALE: f32 = 0.01;
 
-/// Half-extents of the palm. The hand position (obs[0:3]) is the palm's centre.
-pub const PALM_HALF: Vector = Vector::new(0.065, 0.02, 0.008);
+/// Half-extents of the palm. The hand position (obs[0:3]) is the palm's centre. The palm is
+/// narrower than the open fingers' span (they slide beyond its ends) so that, with the fingers
+/// closed, the hand can reach down beside a lever hanging from a pivot.
+pub const PALM_HALF: Vector = Vector::new(0.03, 0.02, 0.008);
 /// Half-extents of one finger.
 pub const FINGER_HALF: Vector = Vector::new(0.008, 0.02, 0.02);
 /// Height of the finger centres below the hand position.
@@ -94,6 +98,8 @@ pub struct Scene {
     /// Upper bound of the hand (mocap) position.
     pub hand_high: Vector,
     mocap: Vector,
+    /// Static parts the hand cannot pass through (see [`Scene::step_control`]).
+    blockers: Vec<ColliderHandle>,
 }
 
 impl Scene {
@@ -185,14 +191,92 @@ impl Scene {
             hand_low,
             hand_high,
             mocap: hand,
+            blockers: Vec::new(),
         }
     }
 
-    /// A static part on the ground body, placed in world coordinates.
+    /// A static part on the ground body, placed in world coordinates. The hand cannot move
+    /// through it.
     pub fn add_static(&mut self, collider: ColliderBuilder) -> ColliderHandle {
+        let h =
+            self.world
+                .colliders
+                .insert_with_parent(collider, self.ground, &mut self.world.bodies);
+        self.blockers.push(h);
+        h
+    }
+
+    /// A static decoration (a goal marker) that the hand may pass over.
+    pub fn add_decoration(&mut self, collider: ColliderBuilder) -> ColliderHandle {
         self.world
             .colliders
             .insert_with_parent(collider, self.ground, &mut self.world.bodies)
+    }
+
+    /// How far the hand can move from `start` by `d` before the gripper's bounding box meets a
+    /// static part, sliding along what it touches (up to three contacts).
+    fn unblocked(&self, start: Vector, d: Vector) -> Vector {
+        if self.blockers.is_empty() {
+            return start + d;
+        }
+        let hand = self.hand();
+        let reach_x = self
+            .fingers
+            .iter()
+            .map(|&f| (self.translation(f).x - hand.x).abs() + FINGER_HALF.x)
+            .fold(PALM_HALF.x, f32::max);
+        let top = PALM_HALF.z;
+        let bottom = -FINGER_REACH;
+        let shape = Cuboid::new(Vector::new(reach_x, PALM_HALF.y, (top - bottom) * 0.5));
+        let offset = Vector::new(0.0, 0.0, (top + bottom) * 0.5);
+        let opts = ShapeCastOptions {
+            max_time_of_impact: 1.0,
+            target_distance: 0.0,
+            stop_at_penetration: false,
+            compute_impact_geometry_on_penetration: true,
+        };
+        let mut pos = start;
+        let mut rem = d;
+        for _ in 0..3 {
+            let len = rem.length();
+            if len < 1e-7 {
+                break;
+            }
+            let mut best: Option<(f32, Vector)> = None;
+            for &c in &self.blockers {
+                let Some(col) = self.world.colliders.get(c) else {
+                    continue;
+                };
+                let hit = cast_shapes(
+                    &Pose::from_translation(pos + offset),
+                    rem,
+                    &shape,
+                    col.position(),
+                    Vector::ZERO,
+                    col.shape(),
+                    opts,
+                );
+                if let Ok(Some(hit)) = hit {
+                    // A touching part only blocks motion into it, not along it or away.
+                    if rem.dot(hit.normal1) > 0.0 && best.is_none_or(|b| hit.time_of_impact < b.0) {
+                        best = Some((hit.time_of_impact, hit.normal1));
+                    }
+                }
+            }
+            match best {
+                None => {
+                    pos += rem;
+                    break;
+                }
+                Some((t, n)) => {
+                    let t = (t - 1e-4 / len).max(0.0);
+                    pos += rem * t;
+                    let rest = rem * (1.0 - t);
+                    rem = rest - n * rest.dot(n).max(0.0);
+                }
+            }
+        }
+        pos
     }
 
     /// A dynamic body at `pose` with `colliders` given in its local frame.
@@ -227,7 +311,12 @@ impl Scene {
         let d = Vector::new(a[0], a[1], a[2]).clamp(Vector::splat(-1.0), Vector::splat(1.0))
             * ACTION_SCALE;
         let start = self.mocap;
+        // The mocap of Meta-World is dragged back by the arm's contacts; our kinematic palm
+        // would pass through fixed parts, so its motion is stopped (and slid) at them instead.
         let target = (start + d).clamp(self.hand_low, self.hand_high);
+        let target = self
+            .unblocked(start, target - start)
+            .clamp(self.hand_low, self.hand_high);
         self.mocap = target;
         let u = a[3].clamp(-1.0, 1.0);
         let s = FINGER_OPEN + (FINGER_CLOSED - FINGER_OPEN) * (u + 1.0) * 0.5;

@@ -1,0 +1,314 @@
+//! Physics-heavy FactorWorld checks: expert success over 100 seeded episodes per task, long
+//! random rollouts, determinism. Run with `cargo test --release -p mpg-envs --test
+//! factorworld_release`; in debug builds they are ignored.
+
+#![allow(clippy::unwrap_used)]
+
+use mpg_envs::factorworld::tasks::TaskKind;
+use mpg_envs::{Env, EnvOptions, Policy, RandomPolicy, make};
+
+/// Run `episodes` expert episodes with seeds `0..episodes`; return (successes, steps taken).
+fn expert_success(id: &str, episodes: u64) -> (u64, u64) {
+    let mut env = make(id, &EnvOptions::default()).unwrap();
+    let mut expert = env.expert().unwrap();
+    let mut obs = vec![0.0; env.spec().obs_dim()];
+    let mut action = vec![0.0; 4];
+    let (mut ok, mut steps) = (0, 0);
+    let mut failed = Vec::new();
+    for seed in 0..episodes {
+        env.reset(Some(seed), &mut obs).unwrap();
+        expert.reset(seed);
+        let mut solved = false;
+        for _ in 0..env.spec().horizon {
+            expert.act(&obs, &mut action).unwrap();
+            let out = env.step(&action, &mut obs).unwrap();
+            steps += 1;
+            if out.success {
+                solved = true;
+                break;
+            }
+        }
+        if solved {
+            ok += 1;
+        } else {
+            failed.push(seed);
+        }
+    }
+    eprintln!("{id}: {ok}/{episodes} expert successes, failed seeds {failed:?}, {steps} steps");
+    (ok, steps)
+}
+
+fn check_expert(kind: TaskKind) {
+    let (ok, _) = expert_success(kind.id(), 100);
+    assert!(ok >= 95, "{}: expert success {ok}/100", kind.id());
+}
+
+#[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "physics-heavy: run with cargo test --release"
+)]
+fn expert_drawer_open() {
+    check_expert(TaskKind::DrawerOpen);
+}
+
+#[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "physics-heavy: run with cargo test --release"
+)]
+fn expert_door_lock() {
+    check_expert(TaskKind::DoorLock);
+}
+
+#[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "physics-heavy: run with cargo test --release"
+)]
+fn expert_door_unlock() {
+    check_expert(TaskKind::DoorUnlock);
+}
+
+#[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "physics-heavy: run with cargo test --release"
+)]
+fn expert_plate_slide_back() {
+    check_expert(TaskKind::PlateSlideBack);
+}
+
+#[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "physics-heavy: run with cargo test --release"
+)]
+fn expert_door_open() {
+    check_expert(TaskKind::DoorOpen);
+}
+
+#[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "physics-heavy: run with cargo test --release"
+)]
+fn expert_lever_pull() {
+    check_expert(TaskKind::LeverPull);
+}
+
+#[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "physics-heavy: run with cargo test --release"
+)]
+fn expert_button_press_wall() {
+    check_expert(TaskKind::ButtonPressWall);
+}
+
+/// Random actions rarely solve a task and never blow the physics up.
+#[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "physics-heavy: run with cargo test --release"
+)]
+fn random_rollouts_stay_finite_and_mostly_fail() {
+    for kind in TaskKind::ALL {
+        let mut env = make(kind.id(), &EnvOptions::default()).unwrap();
+        let mut policy = RandomPolicy::new(env.spec());
+        let mut obs = vec![0.0; env.spec().obs_dim()];
+        let mut action = vec![0.0; 4];
+        let mut info = vec![0.0; env.spec().info_keys.len()];
+        let (lo, hi) = match &env.spec().observation_space {
+            mpg_envs::Space::Box { low, high } => (low.clone(), high.clone()),
+            _ => unreachable!(),
+        };
+        let mut episodes_solved = 0;
+        let episodes = 100;
+        for ep in 0..episodes {
+            env.reset(Some(1000 + ep), &mut obs).unwrap();
+            policy.reset(ep);
+            let mut solved = false;
+            for _ in 0..500 {
+                policy.act(&obs, &mut action).unwrap();
+                let out = env.step(&action, &mut obs).unwrap();
+                solved |= out.success;
+                env.info(&mut info).unwrap();
+                assert!(obs.iter().all(|x| x.is_finite()), "{kind:?}: {obs:?}");
+                assert!(info.iter().all(|x| x.is_finite()), "{kind:?}: {info:?}");
+                for (i, x) in obs.iter().enumerate() {
+                    assert!(*x >= lo[i] && *x <= hi[i], "{kind:?} obs[{i}] = {x}");
+                }
+                if out.truncated || out.terminated {
+                    break;
+                }
+            }
+            episodes_solved += u32::from(solved);
+        }
+        eprintln!("{kind:?}: random solved {episodes_solved}/{episodes}");
+        assert!(
+            episodes_solved <= 2,
+            "{kind:?}: random solved {episodes_solved}/{episodes}"
+        );
+    }
+}
+
+/// Same seed and same actions give bit-identical observations, across two env instances.
+#[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "physics-heavy: run with cargo test --release"
+)]
+fn same_seed_same_actions_same_bits() {
+    for kind in TaskKind::ALL {
+        let run = || {
+            let mut env = make(kind.id(), &EnvOptions::default()).unwrap();
+            let mut expert = env.expert().unwrap();
+            let mut obs = vec![0.0; env.spec().obs_dim()];
+            let mut action = vec![0.0; 4];
+            let mut trace: Vec<u32> = Vec::new();
+            for seed in [3u64, 4] {
+                env.reset(Some(seed), &mut obs).unwrap();
+                expert.reset(seed);
+                for _ in 0..200 {
+                    expert.act(&obs, &mut action).unwrap();
+                    env.step(&action, &mut obs).unwrap();
+                    trace.extend(obs.iter().map(|x| x.to_bits()));
+                }
+            }
+            trace
+        };
+        assert!(run() == run(), "{kind:?} is not deterministic");
+    }
+}
+
+/// Control steps per second of one env with the expert acting, for the report.
+#[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "physics-heavy: run with cargo test --release"
+)]
+fn throughput_report() {
+    for kind in TaskKind::ALL {
+        let mut env = make(kind.id(), &EnvOptions::default()).unwrap();
+        let mut policy = RandomPolicy::new(env.spec());
+        let mut obs = vec![0.0; env.spec().obs_dim()];
+        let mut action = vec![0.0; 4];
+        let t = std::time::Instant::now();
+        let mut n = 0u64;
+        for ep in 0..4 {
+            env.reset(Some(ep), &mut obs).unwrap();
+            for _ in 0..500 {
+                policy.act(&obs, &mut action).unwrap();
+                env.step(&action, &mut obs).unwrap();
+                n += 1;
+            }
+        }
+        let dt = t.elapsed().as_secs_f64();
+        eprintln!(
+            "{kind:?}: {:.0} random-action steps/s (resets included)",
+            n as f64 / dt
+        );
+    }
+}
+
+/// A debugging aid: `FW_TRACE=DoorOpen:1 cargo test --release -p mpg-envs --test
+/// factorworld_release trace -- --ignored --nocapture` prints an expert episode.
+#[test]
+#[ignore = "debugging aid; set FW_TRACE=<Task>:<seed>"]
+fn trace() {
+    let Ok(spec) = std::env::var("FW_TRACE") else {
+        return;
+    };
+    let (name, seed) = spec.split_once(':').unwrap();
+    let seed: u64 = seed.parse().unwrap();
+    let kind = TaskKind::ALL
+        .into_iter()
+        .find(|k| k.name() == name)
+        .unwrap();
+    let mut env = make(kind.id(), &EnvOptions::default()).unwrap();
+    let mut expert = env.expert().unwrap();
+    let mut obs = vec![0.0; env.spec().obs_dim()];
+    let mut action = vec![0.0; 4];
+    let mut info = vec![0.0; 3];
+    env.reset(Some(seed), &mut obs).unwrap();
+    expert.reset(seed);
+    {
+        let mut te = mpg_envs::factorworld::make_task_env(kind, &EnvOptions::default()).unwrap();
+        te.reset(Some(seed), &mut obs).unwrap();
+        let task = te.task();
+        let scene = task.scene().unwrap();
+        for d in task.distractors() {
+            let b = &scene.world.bodies[d.body];
+            eprintln!(
+                "distractor {} scale {:.2} at {:?}",
+                d.prototype,
+                d.scale,
+                b.translation()
+            );
+        }
+        eprintln!("fixture {:?}", task.fixture().unwrap());
+    }
+    for t in 0..500 {
+        expert.act(&obs, &mut action).unwrap();
+        let out = env.step(&action, &mut obs).unwrap();
+        env.info(&mut info).unwrap();
+        if t % 5 == 0 || out.success {
+            eprintln!(
+                "t={t:3} hand=({:.3},{:.3},{:.3}) obj=({:.3},{:.3},{:.3}) q=({:.3},{:.3},{:.3},{:.3}) a=({:.2},{:.2},{:.2}) info={info:.3?} ok={}",
+                obs[0],
+                obs[1],
+                obs[2],
+                obs[4],
+                obs[5],
+                obs[6],
+                obs[7],
+                obs[8],
+                obs[9],
+                obs[10],
+                action[0],
+                action[1],
+                action[2],
+                out.success
+            );
+        }
+        if out.success {
+            break;
+        }
+    }
+}
+
+/// A debugging aid: which random-action episodes of a task succeed, and how.
+#[test]
+#[ignore = "debugging aid; set FW_RANDOM=<Task>"]
+fn trace_random() {
+    let Ok(name) = std::env::var("FW_RANDOM") else {
+        return;
+    };
+    let kind = TaskKind::ALL
+        .into_iter()
+        .find(|k| k.name() == name)
+        .unwrap();
+    let mut env = make(kind.id(), &EnvOptions::default()).unwrap();
+    let mut policy = RandomPolicy::new(env.spec());
+    let mut obs = vec![0.0; env.spec().obs_dim()];
+    let mut action = vec![0.0; 4];
+    for ep in 0..100u64 {
+        env.reset(Some(1000 + ep), &mut obs).unwrap();
+        policy.reset(ep);
+        let start = obs.clone();
+        for t in 0..500 {
+            policy.act(&obs, &mut action).unwrap();
+            if env.step(&action, &mut obs).unwrap().success {
+                eprintln!(
+                    "ep {ep} solved at t={t}: start hand {:?} obj {:?}; now hand {:?} obj {:?}",
+                    &start[0..3],
+                    &start[4..7],
+                    &obs[0..3],
+                    &obs[4..7]
+                );
+                break;
+            }
+        }
+    }
+}
