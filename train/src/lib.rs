@@ -1,1 +1,46 @@
-//! placeholder
+//! # mpg-train
+//!
+//! PPO with BC initialisation and the auxiliary BC loss (the paper's Eq. 4), evaluation on
+//! held-out seeds, learning curves, and resumable checkpoints — Algorithm 1 of "Generalize
+//! and Guide" with the reward left open behind [`RewardSource`].
+//!
+//! - [`Trainer`]: `new(config, env id, options, demos, reward)`, then [`Trainer::run`].
+//! - [`RewardSource`]: `observe` → `update` → `relabel`, once per iteration; [`EnvReward`] is
+//!   the env's own reward, and the MPG reward and the baselines implement the same trait.
+//! - [`TrainConfig`]: one serde struct with embedded defaults that also parses from JSON.
+//! - [`PolicySnapshot`]: the policy as fast batched inference; it is also an
+//!   [`mpg_envs::Policy`], so anything that drives a policy can drive a trained one.
+//!
+//! ```no_run
+//! use mpg_train::{EnvReward, TrainConfig, Trainer};
+//! use mpg_envs::EnvOptions;
+//! let config = TrainConfig::from_json(r#"{"total_env_steps": 20000}"#).unwrap();
+//! let mut t = Trainer::new(config, "MPG-GridCorners-BottomLeft-v0", &EnvOptions::default(),
+//!                          None, Box::new(EnvReward::new())).unwrap();
+//! let result = t.run(&mut |row| println!("{} steps", row.env_steps)).unwrap();
+//! println!("success {:.2}", result.success_rate);
+//! ```
+
+#![warn(missing_docs)]
+
+pub mod bc;
+pub mod config;
+pub mod error;
+pub mod eval;
+pub mod gae;
+pub mod nn;
+pub mod normalize;
+pub mod policy;
+pub mod reward;
+pub mod trainer;
+
+pub use bc::{BcStats, Demos};
+pub use config::{
+    BcConfig, BcLoss, EVAL_SEED, EvalConfig, ObsNorm, PpoConfig, SuccessCriterion, TrainConfig,
+};
+pub use error::{Result, TrainError};
+pub use eval::{EvalStats, Evaluator};
+pub use normalize::ObsNormalizer;
+pub use policy::{ActionKind, ActorCritic, PolicySnapshot};
+pub use reward::{EnvReward, RewardSource, RewardStats, Transitions};
+pub use trainer::{CurveRow, TrainResult, Trainer};

@@ -1,0 +1,164 @@
+//! Behaviour cloning on the target demos: pretraining, and minibatches for the auxiliary
+//! loss (the paper's Eq. 4) inside PPO.
+
+use candle_core::Tensor;
+use rand::RngExt;
+
+use crate::config::{BcConfig, BcLoss};
+use crate::error::{Result, TrainError};
+use crate::nn::Adam;
+use crate::normalize::ObsNormalizer;
+use crate::policy::{ActionKind, ActorCritic};
+use mpg_envs::EnvSpec;
+use mpg_envs::dataset::Dataset;
+
+/// The (observation, action) pairs of the target demos.
+#[derive(Debug, Clone)]
+pub struct Demos {
+    obs: Vec<f32>,
+    actions: Vec<f32>,
+    obs_dim: usize,
+    act_dim: usize,
+}
+
+impl Demos {
+    /// Every step of `data`, checked against `spec` (widths, finite values, valid choices).
+    pub fn from_dataset(data: &Dataset, spec: &EnvSpec) -> Result<Self> {
+        let (od, ad) = (spec.obs_dim(), spec.act_dim());
+        if data.obs_dim != od || data.act_dim != ad {
+            return Err(TrainError::InvalidInput(format!(
+                "demos have obs/act widths {}/{}, {} has {od}/{ad}",
+                data.obs_dim, data.act_dim, spec.id
+            )));
+        }
+        let n = data.num_steps();
+        if n == 0 {
+            return Err(TrainError::InvalidInput("the demo set is empty".into()));
+        }
+        if data.observations.len() != n * od || data.actions.len() != n * ad {
+            return Err(TrainError::InvalidInput(
+                "demo arrays do not match their step count".into(),
+            ));
+        }
+        if data
+            .observations
+            .iter()
+            .chain(&data.actions)
+            .any(|v| !v.is_finite())
+        {
+            return Err(TrainError::InvalidInput(
+                "demos contain NaN or infinity".into(),
+            ));
+        }
+        if let ActionKind::Discrete { n: k } = ActionKind::from_space(&spec.action_space)? {
+            if let Some(a) = data
+                .actions
+                .iter()
+                .find(|&&a| a.fract() != 0.0 || a < 0.0 || a as usize >= k)
+            {
+                return Err(TrainError::InvalidInput(format!(
+                    "demo action {a} is not in 0..{k}"
+                )));
+            }
+        }
+        Ok(Demos {
+            obs: data.observations.clone(),
+            actions: data.actions.clone(),
+            obs_dim: od,
+            act_dim: ad,
+        })
+    }
+
+    /// Number of (observation, action) pairs.
+    pub fn len(&self) -> usize {
+        self.obs.len() / self.obs_dim.max(1)
+    }
+
+    /// Whether there are no pairs.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Raw observations, `len × obs_dim`.
+    pub fn observations(&self) -> &[f32] {
+        &self.obs
+    }
+
+    /// A minibatch drawn uniformly with replacement: normalised observations and actions in
+    /// the layout of [`ActorCritic::action_tensor`].
+    pub fn sample(
+        &self,
+        batch: usize,
+        rng: &mut impl rand::Rng,
+        norm: &ObsNormalizer,
+        ac: &ActorCritic,
+    ) -> Result<(Tensor, Tensor)> {
+        let (od, ad, n) = (self.obs_dim, self.act_dim, self.len());
+        let mut raw = Vec::with_capacity(batch * od);
+        let mut act = Vec::with_capacity(batch * ad);
+        for _ in 0..batch {
+            let i = rng.random_range(0..n);
+            raw.extend_from_slice(&self.obs[i * od..(i + 1) * od]);
+            act.extend_from_slice(&self.actions[i * ad..(i + 1) * ad]);
+        }
+        let mut nobs = vec![0.0; raw.len()];
+        norm.apply(&raw, &mut nobs);
+        Ok((
+            Tensor::from_vec(nobs, (batch, od), ac.device())?,
+            ac.action_tensor(&act, batch)?,
+        ))
+    }
+}
+
+/// What BC pretraining reports.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct BcStats {
+    /// Gradient steps taken.
+    pub steps: usize,
+    /// Mean loss over the first 10% of steps.
+    pub initial_loss: f64,
+    /// Mean loss over the last 10% of steps.
+    pub final_loss: f64,
+}
+
+/// Pretrain the policy on the demos with its own Adam (learning rate `config.lr`).
+pub fn pretrain(
+    ac: &ActorCritic,
+    demos: &Demos,
+    norm: &ObsNormalizer,
+    config: &BcConfig,
+    rng: &mut impl rand::Rng,
+) -> Result<BcStats> {
+    let steps = config.pretrain_steps;
+    let mut opt = Adam::new(ac.actor_vars(), config.lr)?;
+    let mut losses = Vec::with_capacity(steps);
+    for _ in 0..steps {
+        let (obs, act) = demos.sample(config.batch_size, rng, norm, ac)?;
+        let loss = ac.bc_loss(&obs, &act, config.loss)?;
+        let l = loss.to_scalar::<f32>()? as f64;
+        if !l.is_finite() {
+            return Err(TrainError::Diverged(format!("BC loss is {l}")));
+        }
+        losses.push(l);
+        opt.step(&loss.backward()?, None)?;
+    }
+    let k = (steps / 10).max(1).min(steps.max(1));
+    let mean = |s: &[f64]| {
+        if s.is_empty() {
+            f64::NAN
+        } else {
+            s.iter().sum::<f64>() / s.len() as f64
+        }
+    };
+    Ok(BcStats {
+        steps,
+        initial_loss: mean(&losses[..k.min(losses.len())]),
+        final_loss: mean(&losses[losses.len().saturating_sub(k)..]),
+    })
+}
+
+/// The auxiliary loss of Eq. 4 for one minibatch: MSE on the mean for Box, cross-entropy
+/// for Discrete (whatever `config.loss` says, since the paper's loss is the MSE).
+pub fn aux_loss(ac: &ActorCritic, obs: &Tensor, act: &Tensor) -> Result<Tensor> {
+    ac.bc_loss(obs, act, BcLoss::Mse)
+}

@@ -1,0 +1,153 @@
+//! End-to-end tests of the trainer on the grid world: BC from expert demos, PPO with the
+//! env's reward, and checkpoint/resume.
+
+use mpg_envs::EnvOptions;
+use mpg_envs::dataset::{GenerateConfig, generate};
+use mpg_train::{EnvReward, TrainConfig, Trainer};
+
+const GRID: &str = "MPG-GridCorners-BottomLeft-v0";
+
+fn demos(n: usize) -> mpg_envs::dataset::Dataset {
+    let cfg = GenerateConfig {
+        episodes: n,
+        seed: 0,
+        ..Default::default()
+    };
+    generate(GRID, &EnvOptions::default(), &cfg, &|_| {}).unwrap()
+}
+
+#[test]
+fn bc_on_twenty_expert_demos_solves_the_grid() {
+    let config = TrainConfig::from_json(
+        r#"{"total_env_steps": 0, "bc": {"pretrain_steps": 400}, "eval": {"episodes": 50}}"#,
+    )
+    .unwrap();
+    let d = demos(20);
+    let mut t = Trainer::new(
+        config,
+        GRID,
+        &EnvOptions::default(),
+        Some(&d),
+        Box::new(EnvReward::new()),
+    )
+    .unwrap();
+    let r = t.run(&mut |_| {}).unwrap();
+    let bc = r.bc.unwrap();
+    assert!(bc.final_loss < bc.initial_loss, "{bc:?}");
+    assert!(r.success_rate >= 0.9, "BC success {}", r.success_rate);
+    assert_eq!(r.env_steps, 0);
+}
+
+#[test]
+#[cfg_attr(debug_assertions, ignore = "run with --release")]
+fn ppo_with_the_env_reward_improves_on_the_grid() {
+    let config = TrainConfig::from_json(
+        r#"{"total_env_steps": 40960, "num_envs": 8, "rollout_steps": 128,
+            "ppo": {"entropy_coef": 0.01},
+            "eval": {"episodes": 50, "every_iterations": 10}}"#,
+    )
+    .unwrap();
+    let mut t = Trainer::new(
+        config,
+        GRID,
+        &EnvOptions::default(),
+        None,
+        Box::new(EnvReward::new()),
+    )
+    .unwrap();
+    let r = t.run(&mut |_| {}).unwrap();
+    let start = t.curve()[0].eval.clone().unwrap().success_rate;
+    assert!(
+        r.success_rate >= 0.9 && r.success_rate > start,
+        "PPO success {} from {start}",
+        r.success_rate
+    );
+    let last = t.curve().last().unwrap();
+    assert!(last.env_steps_per_s > 0.0 && last.update_s > 0.0);
+}
+
+#[test]
+fn checkpoints_resume_where_they_stopped() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = |steps: u64| {
+        format!(
+            r#"{{"total_env_steps": {steps}, "num_envs": 4, "rollout_steps": 16,
+                 "checkpoint_every": 1, "bc": {{"pretrain_steps": 20}},
+                 "eval": {{"episodes": 4, "every_iterations": 1}}}}"#
+        )
+    };
+    let d = demos(4);
+    let make = |steps| {
+        Trainer::new(
+            TrainConfig::from_json(&json(steps)).unwrap(),
+            GRID,
+            &EnvOptions::default(),
+            Some(&d),
+            Box::new(EnvReward::new()),
+        )
+        .unwrap()
+        .with_output_dir(dir.path())
+    };
+    let mut a = make(128);
+    assert!(!a.resume().unwrap());
+    let ra = a.run(&mut |_| {}).unwrap();
+    assert_eq!((ra.iterations, ra.env_steps), (2, 128));
+    assert!(dir.path().join("result.json").exists());
+    assert!(dir.path().join("curve.csv").exists());
+    assert!(dir.path().join("policy.safetensors").exists());
+
+    // A longer budget continues from iteration 2 with the saved weights.
+    let mut b = make(256);
+    assert!(b.resume().unwrap());
+    assert_eq!(b.iteration(), 2);
+    let obs: Vec<f32> = (0..12).map(|i| 1.0 + (i % 6) as f32 * 0.5).collect();
+    let (mut va, mut vb) = (vec![0.0; 4], vec![0.0; 4]);
+    a.policy().unwrap().values(&obs, 4, &mut va).unwrap();
+    b.policy().unwrap().values(&obs, 4, &mut vb).unwrap();
+    assert_eq!(va, vb);
+    let mut iters = vec![];
+    let rb = b.run(&mut |row| iters.push(row.iteration)).unwrap();
+    assert_eq!(iters, vec![3, 4]);
+    assert_eq!((rb.iterations, rb.env_steps), (4, 256));
+    assert_eq!(b.curve().len(), 5);
+
+    // A different config is refused.
+    let other = TrainConfig::from_json(r#"{"num_envs": 2}"#).unwrap();
+    let mut c = Trainer::new(
+        other,
+        GRID,
+        &EnvOptions::default(),
+        None,
+        Box::new(EnvReward::new()),
+    )
+    .unwrap()
+    .with_output_dir(dir.path());
+    assert!(c.resume().is_err());
+}
+
+#[test]
+fn bad_inputs_are_errors() {
+    let d = demos(2);
+    let cfg = TrainConfig::default();
+    // Grid demos do not fit the maze.
+    assert!(
+        Trainer::new(
+            cfg.clone(),
+            "MPG-Maze2D-v0",
+            &EnvOptions::default(),
+            Some(&d),
+            Box::new(EnvReward::new())
+        )
+        .is_err()
+    );
+    assert!(
+        Trainer::new(
+            cfg,
+            "MPG-Nope-v0",
+            &EnvOptions::default(),
+            None,
+            Box::new(EnvReward::new())
+        )
+        .is_err()
+    );
+}
