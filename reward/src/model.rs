@@ -1149,8 +1149,185 @@ impl RewardModel {
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+    use mpg_envs::EnvOptions;
+    use mpg_envs::dataset::{GenerateConfig, generate};
+
     fn _assert_send_sync() {
         fn f<T: Send + Sync>() {}
-        f::<super::RewardModel>();
+        f::<RewardModel>();
+    }
+
+    fn demos(id: &str, n: usize, seed: u64) -> Dataset {
+        let cfg = GenerateConfig {
+            episodes: n,
+            seed,
+            ..Default::default()
+        };
+        generate(id, &EnvOptions::default(), &cfg, &|_| {}).unwrap()
+    }
+
+    pub(crate) fn grid_model(method: Method) -> RewardModel {
+        let target = demos("MPG-GridCorners-BottomLeft-v0", 3, 0);
+        let mut pool = demos("MPG-GridCorners-TopRight-v0", 4, 10);
+        pool.extend(&demos("MPG-GridCorners-TopLeft-v0", 4, 20))
+            .unwrap();
+        let spec =
+            mpg_envs::registry::spec("MPG-GridCorners-BottomLeft-v0", &EnvOptions::default())
+                .unwrap();
+        let config = RewardConfig {
+            method,
+            hidden: 24,
+            lstm_hidden: 12,
+            demo_len: 6,
+            batch_size: 16,
+            demos_per_step: 3,
+            ..Default::default()
+        };
+        RewardModel::new(config, &spec, &target, &pool, 3).unwrap()
+    }
+
+    fn random_batch(n: usize, seed: u64) -> (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let (mut o, mut a, mut n2) = (vec![], vec![], vec![]);
+        for _ in 0..n {
+            let (x, y) = (rng.random_range(1..=6), rng.random_range(1..=6));
+            let act = rng.random_range(0..4usize);
+            let (x2, y2) = mpg_envs::grid::GridCorners::transition(x, y, act);
+            o.extend([x as f32, y as f32, rng.random_range(0..4) as f32]);
+            a.push(act as f32);
+            n2.extend([x2 as f32, y2 as f32, act as f32]);
+        }
+        (o, a, n2, vec![0.0; n])
+    }
+
+    #[test]
+    fn every_parameter_receives_gradient() {
+        for m in [Method::Mpg, Method::Gail] {
+            let mut model = grid_model(m);
+            let losses = model.losses_for_test().unwrap();
+            let mut seen = std::collections::HashSet::new();
+            for loss in losses {
+                let grads = loss.backward().unwrap();
+                for (name, var) in model.params().named() {
+                    if let Some(g) = grads.get(var.as_tensor()) {
+                        let norm = g
+                            .sqr()
+                            .unwrap()
+                            .sum_all()
+                            .unwrap()
+                            .to_scalar::<f32>()
+                            .unwrap();
+                        if norm > 0.0 {
+                            seen.insert(name.to_string());
+                        }
+                    }
+                }
+            }
+            for (name, _) in model.params().named() {
+                assert!(seen.contains(name), "{m}: `{name}` got no gradient");
+            }
+        }
+    }
+
+    #[test]
+    fn fast_forward_equals_candle_forward() {
+        let (o, a, n2, d) = random_batch(300, 1);
+        for m in Method::ALL {
+            if m == Method::Sqil {
+                continue;
+            }
+            let mut model = grid_model(m);
+            model.pretrain(3, &mut |_, _| {}).unwrap();
+            model.observe(&o, &a, &n2, &d).unwrap();
+            model.update(2).unwrap();
+            let mut s = Scores::new();
+            model.score(&o, &a, &n2, &d, &mut s).unwrap();
+            let (rd, rp, rpn) = model.score_reference(&o, &a, &n2).unwrap();
+            for i in 0..d.len() {
+                assert!((s.discriminator[i] - rd[i]).abs() < 1e-5, "{m} d[{i}]");
+                assert!((s.proximity[i] - rp[i]).abs() < 1e-5, "{m} p[{i}]");
+                assert!((s.proximity_next[i] - rpn[i]).abs() < 1e-5, "{m} p'[{i}]");
+            }
+            // Large batches take the parallel path: same numbers.
+            let (o2, a2, n22, d2) = random_batch(2500, 2);
+            model.score(&o2, &a2, &n22, &d2, &mut s).unwrap();
+            let r = s.reward.clone();
+            let mut one = Scores::new();
+            for i in [0usize, 1023, 1024, 2499] {
+                model
+                    .score(
+                        &o2[i * 3..i * 3 + 3],
+                        &a2[i..i + 1],
+                        &n22[i * 3..i * 3 + 3],
+                        &d2[i..i + 1],
+                        &mut one,
+                    )
+                    .unwrap();
+                assert!((one.reward[0] - r[i]).abs() < 1e-4, "{m} row {i}");
+            }
+        }
+    }
+
+    #[test]
+    fn rewards_combine_components() {
+        let (o, a, n2, d) = random_batch(50, 4);
+        let model = grid_model(Method::Mpg);
+        let mut s = Scores::new();
+        model.score(&o, &a, &n2, &d, &mut s).unwrap();
+        for i in 0..50 {
+            let want = s.discriminator[i] + 100.0 * (s.proximity[i] - s.proximity_next[i]);
+            assert!((s.reward[i] - want).abs() < 1e-4);
+        }
+        let gail = grid_model(Method::Gail);
+        gail.score(&o, &a, &n2, &d, &mut s).unwrap();
+        assert!(s.proximity.iter().all(|&p| p == 0.0));
+        assert!((s.reward[0] + (1.0 - s.discriminator[0]).ln()).abs() < 1e-4);
+    }
+
+    #[test]
+    fn sqil_labels_demo_transitions() {
+        let model = grid_model(Method::Sqil);
+        let t = &model.target;
+        let mut s = Scores::new();
+        let n = t.num_steps();
+        model
+            .score(
+                &t.observations,
+                &t.actions,
+                &t.next_observations,
+                &vec![0.0; n],
+                &mut s,
+            )
+            .unwrap();
+        assert!(s.reward.iter().all(|&r| r == 1.0));
+        let (o, a, n2, d) = random_batch(40, 5);
+        model.score(&o, &a, &n2, &d, &mut s).unwrap();
+        assert!(s.reward.iter().any(|&r| r == 0.0));
+    }
+
+    #[test]
+    fn bad_inputs_are_clear_errors() {
+        let mut model = grid_model(Method::Mpg);
+        let mut s = Scores::new();
+        let e = model
+            .score(&[1.0; 5], &[0.0], &[1.0; 3], &[0.0], &mut s)
+            .unwrap_err();
+        assert!(matches!(e, RewardError::Shape { .. }), "{e}");
+        let e = model
+            .score(&[1.0, f32::NAN, 0.0], &[0.0], &[1.0; 3], &[0.0], &mut s)
+            .unwrap_err();
+        assert!(e.to_string().contains("obs[1]"), "{e}");
+        let e = model
+            .observe(&[1.0; 3], &[4.0], &[1.0; 3], &[0.0])
+            .unwrap_err();
+        assert!(e.to_string().contains("discrete"), "{e}");
+        let e = model
+            .observe(&[1.0; 3], &[0.0], &[1.0; 3], &[f32::INFINITY])
+            .unwrap_err();
+        assert!(matches!(e, RewardError::InvalidValue(_)));
+        // An empty batch is fine.
+        model.score(&[], &[], &[], &[], &mut s).unwrap();
+        assert!(s.is_empty());
     }
 }
