@@ -312,3 +312,48 @@ fn trace_random() {
         }
     }
 }
+
+/// A VecEnv of 4 gives the same bits as 4 single envs seeded `seed + i`.
+#[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "physics-heavy: run with cargo test --release"
+)]
+fn vec_env_matches_single_envs() {
+    use mpg_envs::{VecEnv, VecEnvConfig};
+    let id = TaskKind::DoorOpen.id();
+    let opts = EnvOptions::default();
+    let mut v = VecEnv::new(id, &opts, 4, VecEnvConfig::default()).unwrap();
+    v.reset(Some(100)).unwrap();
+    let mut singles: Vec<Box<dyn Env>> = (0..4).map(|_| make(id, &opts).unwrap()).collect();
+    let mut obs = vec![vec![0.0f32; 42]; 4];
+    for (i, e) in singles.iter_mut().enumerate() {
+        e.reset(Some(100 + i as u64), &mut obs[i]).unwrap();
+    }
+    let mut experts: Vec<Box<dyn Policy>> = singles.iter().map(|e| e.expert().unwrap()).collect();
+    for (i, x) in experts.iter_mut().enumerate() {
+        x.reset(i as u64);
+    }
+    let mut actions = vec![0.0f32; 16];
+    for _ in 0..150 {
+        for i in 0..4 {
+            experts[i]
+                .act(&obs[i], &mut actions[i * 4..i * 4 + 4])
+                .unwrap();
+        }
+        let b = v.step(&actions).unwrap();
+        let batched = b.obs.clone();
+        for i in 0..4 {
+            singles[i]
+                .step(&actions[i * 4..i * 4 + 4], &mut obs[i])
+                .unwrap();
+            let row = &batched[i * 42..(i + 1) * 42];
+            assert!(
+                row.iter()
+                    .zip(&obs[i])
+                    .all(|(a, b)| a.to_bits() == b.to_bits()),
+                "env {i} differs"
+            );
+        }
+    }
+}

@@ -441,3 +441,228 @@ pub(crate) fn entries() -> Vec<Entry> {
         Entry::new(TaskKind::ButtonPressWall.id(), f, button_press_wall),
     ]
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::options::FactorOptions;
+    use rapier3d::parry::bounding_volume::BoundingVolume;
+
+    fn opts(f: FactorOptions) -> EnvOptions {
+        EnvOptions {
+            factors: Some(f),
+            ..EnvOptions::default()
+        }
+    }
+
+    fn no_factors() -> FactorOptions {
+        FactorOptions {
+            arm_pos: false,
+            table_pos: false,
+            distractors: 0,
+            ..FactorOptions::default()
+        }
+    }
+
+    #[test]
+    fn every_target_task_is_registered_with_a_valid_spec() {
+        for kind in TaskKind::ALL {
+            let env = crate::make(kind.id(), &EnvOptions::default()).unwrap();
+            let s = env.spec();
+            assert_eq!(s.family, Family::FactorWorld);
+            assert_eq!((s.obs_dim(), s.act_dim(), s.horizon), (OBS_DIM, 4, HORIZON));
+            assert!(s.info_keys.iter().any(|k| k == "near_object"));
+            let Space::Box { low, high } = &s.observation_space else {
+                panic!("box expected");
+            };
+            assert!(
+                low.iter()
+                    .zip(high)
+                    .all(|(l, h)| l.is_finite() && h.is_finite() && l < h)
+            );
+        }
+    }
+
+    #[test]
+    fn table_factor_moves_fixture_goal_and_hand_bounds_together() {
+        let kind = TaskKind::DrawerOpen;
+        let mut obs = vec![0.0; OBS_DIM];
+        let mut fixed = make_task_env(kind, &opts(no_factors())).unwrap();
+        fixed.reset(Some(3), &mut obs).unwrap();
+        let moving_opts = opts(FactorOptions {
+            table_pos: true,
+            ..no_factors()
+        });
+        let mut moving = make_task_env(kind, &moving_opts).unwrap();
+        moving.reset(Some(3), &mut obs).unwrap();
+        let (a, b) = (fixed.task(), moving.task());
+        let (sa, sb) = (a.scene().unwrap(), b.scene().unwrap());
+        let d = sb.table_pos - sa.table_pos;
+        assert!(d.length() > 1e-3, "the table did not move");
+        let (fa, fb) = (a.fixture().unwrap(), b.fixture().unwrap());
+        for diff in [
+            fb.origin - fa.origin,
+            fb.goal - fa.goal,
+            sb.hand_low - sa.hand_low,
+            sb.hand_high - sa.hand_high,
+            sb.hand() - sa.hand(),
+            fb.reference(sb).0 - fa.reference(sa).0,
+        ] {
+            assert!((diff - d).length() < 1e-5, "{diff:?} vs {d:?}");
+        }
+        // The table position is in the observation.
+        assert!((Vector::new(obs[39], obs[40], obs[41]) - sb.table_pos).length() < 1e-6);
+    }
+
+    #[test]
+    fn distractors_are_present_apart_and_solid() {
+        let o = opts(FactorOptions {
+            distractors: 4,
+            ..FactorOptions::default()
+        });
+        let mut env = make_task_env(TaskKind::DoorLock, &o).unwrap();
+        let mut obs = vec![0.0; OBS_DIM];
+        env.reset(Some(11), &mut obs).unwrap();
+        let task = env.task();
+        let scene = task.scene().unwrap();
+        let ds = task.distractors();
+        assert_eq!(ds.len(), 4);
+        let boxes: Vec<_> = ds
+            .iter()
+            .map(|d| scene.world.bodies[d.body].colliders()[0])
+            .map(|c| scene.world.colliders[c].compute_aabb())
+            .collect();
+        for (i, a) in boxes.iter().enumerate() {
+            for b in &boxes[i + 1..] {
+                assert!(!a.intersects(b), "distractors overlap");
+            }
+        }
+        // Train and eval draw from disjoint prototype sets.
+        assert!(ds.iter().all(|d| d.prototype < factors::TRAIN_SHAPES));
+        let eval = opts(FactorOptions {
+            distractors: 4,
+            distractor_split: crate::Split::Eval,
+            ..FactorOptions::default()
+        });
+        let mut env2 = make_task_env(TaskKind::DoorLock, &eval).unwrap();
+        env2.reset(Some(11), &mut obs).unwrap();
+        assert!(
+            env2.task()
+                .distractors()
+                .iter()
+                .all(|d| d.prototype >= factors::TRAIN_SHAPES)
+        );
+        // Put the hand over one and lower it: the fingers push on it.
+        let mut scene = Scene::new(
+            TABLE_DEFAULT,
+            Vector::new(-0.5, 0.4, 0.05),
+            Vector::new(0.5, 1.0, 0.5),
+            Vector::new(0.0, 0.6, 0.12),
+        );
+        let proto = factors::Prototype::get(0);
+        let (c, _, _) = proto.collider(0.5);
+        let (body, _) = scene.add_dynamic(
+            rapier3d::prelude::RigidBodyBuilder::dynamic().translation(Vector::new(0.0, 0.6, 0.0)),
+            vec![c],
+        );
+        let mut touched = false;
+        for _ in 0..12 {
+            scene.step_control(&[0.0, 0.0, -1.0, 1.0]);
+            touched |= scene.gripper_touches(body);
+        }
+        assert!(touched, "the gripper passed through a distractor");
+    }
+
+    #[test]
+    fn options_that_do_not_apply_are_errors() {
+        let bad = opts(FactorOptions {
+            object_pos: Some(true),
+            ..FactorOptions::default()
+        });
+        let e = crate::make(TaskKind::PlateSlideBack.id(), &bad)
+            .err()
+            .unwrap();
+        assert!(e.to_string().contains("object_pos"), "{e}");
+        let e = crate::make_json(
+            TaskKind::DoorOpen.id(),
+            r#"{"factors": {"object_size": true}}"#,
+        )
+        .err()
+        .unwrap();
+        assert!(e.to_string().contains("object_size"), "{e}");
+        assert!(crate::make_json(TaskKind::DoorOpen.id(), r#"{"factors": {"bogus": 1}}"#).is_err());
+        // `false` for a factor that cannot apply is fine: it says what is already true.
+        assert!(
+            crate::make_json(
+                TaskKind::DoorOpen.id(),
+                r#"{"factors": {"object_pos": false}}"#
+            )
+            .is_ok()
+        );
+    }
+
+    #[test]
+    fn goal_is_hidden_unless_asked_for() {
+        let mut obs = vec![0.0; OBS_DIM];
+        let mut env = crate::make(TaskKind::DoorLock.id(), &EnvOptions::default()).unwrap();
+        env.reset(Some(0), &mut obs).unwrap();
+        assert_eq!(&obs[36..39], &[0.0; 3]);
+        assert_eq!(
+            &obs[0..18],
+            &obs[18..36],
+            "previous frame is a copy at reset"
+        );
+        let o = EnvOptions {
+            observe_goal: Some(true),
+            ..EnvOptions::default()
+        };
+        let mut env = make_task_env(TaskKind::DoorLock, &o).unwrap();
+        env.reset(Some(0), &mut obs).unwrap();
+        let goal = env.task().fixture().unwrap().goal;
+        assert!((Vector::new(obs[36], obs[37], obs[38]) - goal).length() < 1e-6);
+    }
+
+    #[test]
+    fn bad_input_is_rejected() {
+        let mut env = crate::make(TaskKind::DrawerOpen.id(), &EnvOptions::default()).unwrap();
+        let mut obs = vec![0.0; OBS_DIM];
+        assert!(env.step(&[0.0; 4], &mut obs).is_err(), "step before reset");
+        assert!(env.reset(Some(0), &mut [0.0; 41]).is_err());
+        env.reset(Some(0), &mut obs).unwrap();
+        assert!(env.step(&[0.0; 3], &mut obs).is_err());
+        assert!(env.step(&[0.0, f32::NAN, 0.0, 0.0], &mut obs).is_err());
+        assert!(env.step(&[0.0, 0.0, f32::INFINITY, 0.0], &mut obs).is_err());
+        assert!(env.step(&[0.0; 4], &mut [0.0; 43]).is_err());
+        let mut info = vec![0.0; 2];
+        assert!(env.info(&mut info).is_err());
+        let mut expert = env.expert().unwrap();
+        let mut a = [0.0; 4];
+        assert!(expert.act(&obs[..40], &mut a).is_err());
+        let mut nan = obs.clone();
+        nan[5] = f32::NAN;
+        assert!(expert.act(&nan, &mut a).is_err());
+        // Out-of-range but finite actions are clipped, as in Meta-World.
+        assert!(env.step(&[5.0, -7.0, 3.0, 2.0], &mut obs).is_ok());
+    }
+
+    #[test]
+    fn renders_the_scene() {
+        let mut env = crate::make(TaskKind::ButtonPressWall.id(), &EnvOptions::default()).unwrap();
+        let (w, h) = (48u32, 36u32);
+        let mut img = vec![0u8; (w * h * 3) as usize];
+        assert!(
+            env.render_rgb(w, h, &mut img).is_err(),
+            "render before reset"
+        );
+        let mut obs = vec![0.0; OBS_DIM];
+        env.reset(Some(0), &mut obs).unwrap();
+        env.render_rgb(w, h, &mut img).unwrap();
+        let distinct: std::collections::HashSet<&[u8]> = img.chunks(3).collect();
+        assert!(
+            distinct.len() > 8,
+            "a flat image: {} colours",
+            distinct.len()
+        );
+        assert!(env.render_rgb(w, h, &mut img[3..]).is_err());
+    }
+}

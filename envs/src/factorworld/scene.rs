@@ -99,7 +99,7 @@ pub struct Scene {
     pub hand_high: Vector,
     mocap: Vector,
     /// Static parts the hand cannot pass through (see [`Scene::step_control`]).
-    blockers: Vec<ColliderHandle>,
+    blockers: Vec<(ColliderHandle, Vector, Vector)>,
 }
 
 impl Scene {
@@ -202,7 +202,10 @@ impl Scene {
             self.world
                 .colliders
                 .insert_with_parent(collider, self.ground, &mut self.world.bodies);
-        self.blockers.push(h);
+        if let Some(c) = self.world.colliders.get(h) {
+            let a = c.compute_aabb();
+            self.blockers.push((h, a.mins, a.maxs));
+        }
         h
     }
 
@@ -243,7 +246,13 @@ impl Scene {
                 break;
             }
             let mut best: Option<(f32, Vector)> = None;
-            for &c in &self.blockers {
+            // Only parts near the swept box can stop it; most steps test none.
+            let lo = (pos + offset).min(pos + offset + rem) - shape.half_extents - 1e-3;
+            let hi = (pos + offset).max(pos + offset + rem) + shape.half_extents + 1e-3;
+            for &(c, amin, amax) in &self.blockers {
+                if lo.cmpgt(amax).any() || hi.cmplt(amin).any() {
+                    continue;
+                }
                 let Some(col) = self.world.colliders.get(c) else {
                     continue;
                 };
