@@ -50,16 +50,15 @@ impl Demos {
                 "demos contain NaN or infinity".into(),
             ));
         }
-        if let ActionKind::Discrete { n: k } = ActionKind::from_space(&spec.action_space)? {
-            if let Some(a) = data
+        if let ActionKind::Discrete { n: k } = ActionKind::from_space(&spec.action_space)?
+            && let Some(a) = data
                 .actions
                 .iter()
                 .find(|&&a| a.fract() != 0.0 || a < 0.0 || a as usize >= k)
-            {
-                return Err(TrainError::InvalidInput(format!(
-                    "demo action {a} is not in 0..{k}"
-                )));
-            }
+        {
+            return Err(TrainError::InvalidInput(format!(
+                "demo action {a} is not in 0..{k}"
+            )));
         }
         Ok(Demos {
             obs: data.observations.clone(),

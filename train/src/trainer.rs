@@ -742,7 +742,7 @@ impl Trainer {
         snap.values(&self.cur_obs, n, &mut last)?;
         let b = &mut self.buf;
         for t in 0..steps {
-            for e in 0..n {
+            for (e, &last_v) in last.iter().enumerate() {
                 let i = t * n + e;
                 if b.ended[i] {
                     continue;
@@ -750,7 +750,7 @@ impl Trainer {
                 b.next_values[i] = if t + 1 < steps {
                     b.values[i + n]
                 } else {
-                    last[e]
+                    last_v
                 };
             }
         }

@@ -1,5 +1,6 @@
 //! End-to-end tests of the trainer on the grid world: BC from expert demos, PPO with the
 //! env's reward, and checkpoint/resume.
+#![allow(clippy::unwrap_used)]
 
 use mpg_envs::EnvOptions;
 use mpg_envs::dataset::{GenerateConfig, generate};
