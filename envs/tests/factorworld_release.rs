@@ -182,7 +182,8 @@ fn same_seed_same_actions_same_bits() {
     }
 }
 
-/// Control steps per second of one env with the expert acting, for the report.
+/// Control steps per second of one env, Meta-World's `metaworld_bench.py` protocol: 5000
+/// steps with a reset every 500 (reset time included), policy time included, median of 3.
 #[test]
 #[cfg_attr(
     debug_assertions,
@@ -191,23 +192,32 @@ fn same_seed_same_actions_same_bits() {
 fn throughput_report() {
     for kind in TaskKind::ALL {
         let mut env = make(kind.id(), &EnvOptions::default()).unwrap();
-        let mut policy = RandomPolicy::new(env.spec());
         let mut obs = vec![0.0; env.spec().obs_dim()];
         let mut action = vec![0.0; 4];
-        let t = std::time::Instant::now();
-        let mut n = 0u64;
-        for ep in 0..4 {
-            env.reset(Some(ep), &mut obs).unwrap();
-            for _ in 0..500 {
-                policy.act(&obs, &mut action).unwrap();
-                env.step(&action, &mut obs).unwrap();
-                n += 1;
+        let mut rates = [Vec::new(), Vec::new()];
+        for (k, rate) in rates.iter_mut().enumerate() {
+            for rep in 0..3u64 {
+                let mut policy: Box<dyn Policy> = if k == 0 {
+                    Box::new(RandomPolicy::new(env.spec()))
+                } else {
+                    env.expert().unwrap()
+                };
+                let t = std::time::Instant::now();
+                for i in 0..5000u64 {
+                    if i % 500 == 0 {
+                        env.reset(Some(rep * 10 + i / 500), &mut obs).unwrap();
+                        policy.reset(i);
+                    }
+                    policy.act(&obs, &mut action).unwrap();
+                    env.step(&action, &mut obs).unwrap();
+                }
+                rate.push(5000.0 / t.elapsed().as_secs_f64());
             }
+            rate.sort_by(f64::total_cmp);
         }
-        let dt = t.elapsed().as_secs_f64();
         eprintln!(
-            "{kind:?}: {:.0} random-action steps/s (resets included)",
-            n as f64 / dt
+            "{kind:?}: random {:.0} steps/s (runs {:.0?}), expert {:.0} steps/s (runs {:.0?})",
+            rates[0][1], rates[0], rates[1][1], rates[1]
         );
     }
 }
@@ -354,6 +364,79 @@ fn vec_env_matches_single_envs() {
                     .all(|(a, b)| a.to_bits() == b.to_bits()),
                 "env {i} differs"
             );
+        }
+    }
+}
+
+/// A debugging aid: `FW_RENDER_DIR=/tmp/fw cargo test --release -p mpg-envs --test
+/// factorworld_release render_frames -- --ignored` writes PPM frames of every task (start,
+/// mid-episode, end of the expert's episode).
+#[test]
+#[ignore = "debugging aid; set FW_RENDER_DIR"]
+fn render_frames() {
+    let Ok(dir) = std::env::var("FW_RENDER_DIR") else {
+        return;
+    };
+    std::fs::create_dir_all(&dir).unwrap();
+    let (w, h) = (256u32, 192u32);
+    for kind in TaskKind::ALL {
+        let mut env = make(kind.id(), &EnvOptions::default()).unwrap();
+        let mut expert = env.expert().unwrap();
+        let mut obs = vec![0.0; 42];
+        let mut action = vec![0.0; 4];
+        let mut img = vec![0u8; (w * h * 3) as usize];
+        env.reset(Some(5), &mut obs).unwrap();
+        expert.reset(5);
+        let mut save = |env: &dyn Env, tag: &str| {
+            env.render_rgb(w, h, &mut img).unwrap();
+            let mut bytes = format!("P6\n{w} {h}\n255\n").into_bytes();
+            bytes.extend_from_slice(&img);
+            std::fs::write(format!("{dir}/{}_{tag}.ppm", kind.name()), bytes).unwrap();
+        };
+        save(env.as_ref(), "0start");
+        for t in 0..500 {
+            expert.act(&obs, &mut action).unwrap();
+            let out = env.step(&action, &mut obs).unwrap();
+            if t == 40 {
+                save(env.as_ref(), "1mid");
+            }
+            if out.success {
+                break;
+            }
+        }
+        save(env.as_ref(), "2end");
+    }
+}
+
+/// 10,000 random steps per task (20 episodes): every body's pose and velocity stays finite
+/// and nothing leaves the floor's reach (the observation clipping cannot hide a blow-up here).
+#[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "physics-heavy: run with cargo test --release"
+)]
+fn ten_thousand_random_steps_keep_the_state_finite() {
+    for kind in TaskKind::ALL {
+        let mut env = mpg_envs::factorworld::make_task_env(kind, &EnvOptions::default()).unwrap();
+        let mut policy = RandomPolicy::new(env.spec());
+        let mut obs = vec![0.0; 42];
+        let mut action = vec![0.0; 4];
+        for i in 0..10_000u64 {
+            if i % 500 == 0 {
+                env.reset(Some(7_000 + i), &mut obs).unwrap();
+                policy.reset(i);
+            }
+            policy.act(&obs, &mut action).unwrap();
+            env.step(&action, &mut obs).unwrap();
+            let scene = env.task().scene().unwrap();
+            assert!(scene.is_finite(), "{kind:?}: non-finite state at step {i}");
+            for (_, b) in scene.world.bodies.iter() {
+                let p = b.translation();
+                assert!(
+                    p.z > -1.0 && p.x.abs() < 3.0 && p.y.abs() < 3.5,
+                    "{kind:?}: a body escaped to {p:?} at step {i}"
+                );
+            }
         }
     }
 }

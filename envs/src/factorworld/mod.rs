@@ -35,6 +35,19 @@
 //! these tasks. `enhanced-determinism` is not enabled: the same binary gives bit-identical
 //! episodes (fresh world per reset, fixed insertion order), which is what the suite promises.
 //!
+//! The kinematic palm would pass through fixed parts (rapier computes no kinematic–fixed
+//! contacts), so each step's hand motion is shape-cast against the static fixture parts
+//! (the gripper's bounding box) and stopped and slid at contact, as the arm's contacts stop
+//! Meta-World's mocap. Without it a random policy opened the drawer from behind, through its
+//! case (5 % of episodes); with it random success is 0–2 % per task.
+//!
+//! Speed (release, one thread, Meta-World's bench protocol: 5000 steps, reset every 500,
+//! policy time included; `cargo test --release -p mpg-envs --test factorworld_release
+//! throughput -- --nocapture`), measured on the shared 2-core box under load average ~9, so
+//! noisy: random actions 30–43k steps/s (door-lock 41k, drawer-open 32k, vs Meta-World's 3.0k
+//! and 4.5k there); the scripted experts 4–14k steps/s, because a hooked handle keeps ~40
+//! contact points in the solver every substep.
+//!
 //! ## Observation space (42, `f32`)
 //! | index | value |
 //! |---|---|

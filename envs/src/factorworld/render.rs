@@ -8,11 +8,11 @@ use rapier3d::prelude::*;
 use super::scene::{Scene, unpack_rgb};
 
 /// Camera position (fixed in the world, like Meta-World's `corner` cameras).
-pub const EYE: Vector = Vector::new(0.85, 0.05, 0.75);
+pub const EYE: Vector = Vector::new(0.62, 0.18, 0.55);
 /// The point the camera looks at.
-pub const LOOK_AT: Vector = Vector::new(0.0, 0.7, 0.1);
+pub const LOOK_AT: Vector = Vector::new(0.0, 0.72, 0.12);
 /// Vertical field of view, radians.
-pub const FOV_Y: f32 = 0.8;
+pub const FOV_Y: f32 = 0.85;
 
 const SKY: [u8; 3] = [200, 210, 225];
 
