@@ -1,8 +1,8 @@
 //! Scripted phase experts, one per task, written for this physics.
 //!
 //! Like Meta-World's policies they are stateless functions of the observation: they read the
-//! hand (obs[0:3]), the task's reference point and orientation (obs[4:11]) and the table
-//! position (obs[39:42], which fixes where the fixture's goal is, as FactorWorld keeps the
+//! hand (`obs[0:3]`), the task's reference point and orientation (`obs[4:11]`) and the table
+//! position (`obs[39:42]`, which fixes where the fixture's goal is, as FactorWorld keeps the
 //! fixture at its default place on the table). None reads privileged state. Each phase moves
 //! the hand target with `p · (waypoint − hand)`, clipped to the action bounds, and Gaussian
 //! noise of σ = 0.002 is added to every action component (FactorWorld's data collection).

@@ -14,7 +14,7 @@ pub const SOLVER_ITERATIONS: usize = 4;
 /// Metres the hand target moves per unit action per step (Meta-World's `action_scale`).
 pub const ACTION_SCALE: f32 = 0.01;
 
-/// Half-extents of the palm. The hand position (obs[0:3]) is the palm's centre. The palm is
+/// Half-extents of the palm. The hand position (`obs[0:3]`) is the palm's centre. The palm is
 /// narrower than the open fingers' span (they slide beyond its ends) so that, with the fingers
 /// closed, the hand can reach down beside a lever hanging from a pivot.
 pub const PALM_HALF: Vector = Vector::new(0.03, 0.02, 0.008);

@@ -155,11 +155,11 @@ pub type Aabb3 = (Vector, Vector);
 pub struct Fixture {
     /// Which task.
     pub kind: TaskKind,
-    /// The body whose reference point is obs[4:7].
+    /// The body whose reference point is `obs[4:7]`.
     pub body: RigidBodyHandle,
     /// The fixture's anchor (drawer base, door position, ...), world frame.
     pub origin: Vector,
-    /// The goal (obs[36:39] when observed).
+    /// The goal (`obs[36:39]` when observed).
     pub goal: Vector,
     /// Regions kept free of distractors: where the fixture moves and the hand works.
     pub keepout: Vec<Aabb3>,
@@ -175,7 +175,7 @@ pub struct Evaluation {
 }
 
 impl Fixture {
-    /// The reference point (obs[4:7]) and the body's orientation as (w, x, y, z).
+    /// The reference point (`obs[4:7]`) and the body's orientation as (w, x, y, z).
     pub fn reference(&self, scene: &Scene) -> (Vector, [f32; 4]) {
         let pose = scene.pose(self.body);
         let q = pose.rotation;
