@@ -18,7 +18,7 @@ pub struct EnvOptions {
     /// End the episode (`terminated = true`) on the first step that succeeds. Off by default,
     /// as in the suite: the policy must learn to stay at the goal.
     pub terminate_on_success: bool,
-    /// FactorWorld only: whether the goal position appears in obs[36:39] (zeros otherwise).
+    /// FactorWorld only: whether the goal position appears in `obs[36:39]` (zeros otherwise).
     /// The paper hides it, so the default is `false`.
     pub observe_goal: Option<bool>,
     /// FactorWorld only: the factors of variation.

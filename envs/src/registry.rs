@@ -65,10 +65,7 @@ pub fn lookup(id: &str) -> Result<&'static Entry> {
     let all = entries();
     all.iter()
         .find(|e| e.id == id)
-        .or_else(|| {
-            all.iter()
-                .rfind(|e| e.id.strip_suffix("-v0") == Some(id))
-        })
+        .or_else(|| all.iter().rfind(|e| e.id.strip_suffix("-v0") == Some(id)))
         .ok_or_else(|| EnvError::UnknownId { id: id.to_string() })
 }
 
