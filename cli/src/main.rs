@@ -12,6 +12,7 @@ mod eval;
 mod inspect;
 mod progress;
 mod rollout;
+mod serve;
 
 use clap::{Parser, Subcommand};
 
@@ -55,6 +56,8 @@ enum Command {
     Inspect(inspect::Args),
     /// Print one episode's observations (for parity checks across front doors).
     Rollout(rollout::Args),
+    /// Serve environments (and rewards) over HTTP.
+    Serve(serve::Args),
     /// Measure speed.
     #[command(subcommand)]
     Bench(bench::Command),
@@ -68,6 +71,7 @@ fn main() {
         Command::Eval(a) => eval::run(a),
         Command::Inspect(a) => inspect::run(a),
         Command::Rollout(a) => rollout::run(a),
+        Command::Serve(a) => serve::run(a),
         Command::Bench(c) => bench::run(c),
     };
     if let Err(e) = result {

@@ -1,1 +1,260 @@
-//! placeholder
+//! # mpg-server: MPG over HTTP
+//!
+//! An axum application: environment sessions any HTTP client can drive (make, reset, step,
+//! render, close), health, and Prometheus metrics; reward scoring joins as the reward core
+//! lands. [`app`] builds the router apart from [`serve`], so tests drive it without a socket.
+//!
+//! Every bad input is a 4xx with a JSON body `{"error": {"code", "message"}}` ([`ApiError`]).
+//! Limits: body size, sessions, request time, concurrent requests. A bearer token is required
+//! when one is configured, and [`serve`] refuses to bind off loopback without one.
+//!
+//! ```no_run
+//! # async fn run() -> Result<(), mpg_server::ApiError> {
+//! let config = mpg_server::ServerConfig::default();
+//! mpg_server::serve("127.0.0.1:8080".parse().unwrap(), config).await
+//! # }
+//! ```
+
+#![warn(missing_docs)]
+
+mod error;
+mod metrics;
+mod sessions;
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+use axum::extract::{Request, State};
+use axum::http::{StatusCode, header};
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::{Json, Router};
+use serde_json::json;
+
+pub use error::ApiError;
+pub use metrics::Metrics;
+
+/// Server settings; every limit has a default a single user never hits.
+#[derive(Debug, Clone)]
+pub struct ServerConfig {
+    /// Required bearer token; `None` allows anyone (loopback only, see [`serve`]).
+    pub token: Option<String>,
+    /// Where models and checkpoints live.
+    pub data_dir: PathBuf,
+    /// Largest request body, bytes.
+    pub max_body_bytes: usize,
+    /// Most open env sessions.
+    pub max_sessions: usize,
+    /// Sessions idle longer than this are closed.
+    pub session_ttl: Duration,
+    /// Longest a request may take.
+    pub request_timeout: Duration,
+    /// Most requests served at once; more wait in line.
+    pub max_concurrency: usize,
+}
+
+impl Default for ServerConfig {
+    fn default() -> Self {
+        ServerConfig {
+            token: None,
+            data_dir: PathBuf::from("mpg-data"),
+            max_body_bytes: 16 << 20,
+            max_sessions: 1024,
+            session_ttl: Duration::from_secs(600),
+            request_timeout: Duration::from_secs(60),
+            max_concurrency: 256,
+        }
+    }
+}
+
+/// Shared state of the application.
+pub struct AppState {
+    config: ServerConfig,
+    sessions: sessions::Sessions,
+    metrics: Metrics,
+}
+
+impl AppState {
+    /// Fresh state for `config`.
+    pub fn new(config: ServerConfig) -> Arc<Self> {
+        Arc::new(AppState {
+            sessions: sessions::Sessions::new(config.max_sessions, config.session_ttl),
+            metrics: Metrics::new(),
+            config,
+        })
+    }
+
+    /// Close sessions idle past their time; returns how many were closed.
+    pub fn expire_sessions(&self) -> usize {
+        self.sessions.expire()
+    }
+}
+
+/// The router with every route and layer.
+pub fn app(state: Arc<AppState>) -> Router {
+    let api = Router::new()
+        .route("/v2", get(server_metadata))
+        .route("/v1/envs", get(sessions::list_ids).post(sessions::create))
+        .route(
+            "/v1/envs/{session}",
+            get(sessions::describe).delete(sessions::close),
+        )
+        .route("/v1/envs/{session}/reset", post(sessions::reset))
+        .route("/v1/envs/{session}/step", post(sessions::step))
+        .route("/v1/envs/{session}/render", get(sessions::render))
+        .route_layer(middleware::from_fn_with_state(state.clone(), auth));
+    Router::new()
+        .route("/v2/health/live", get(live))
+        .route("/v2/health/ready", get(ready))
+        .route("/metrics", get(metrics::render))
+        .merge(api)
+        .fallback(not_found)
+        .layer(middleware::from_fn_with_state(
+            state.clone(),
+            metrics::track,
+        ))
+        .layer(axum::extract::DefaultBodyLimit::max(
+            state.config.max_body_bytes,
+        ))
+        .layer(tower_http::timeout::TimeoutLayer::with_status_code(
+            StatusCode::REQUEST_TIMEOUT,
+            state.config.request_timeout,
+        ))
+        .layer(tower::limit::GlobalConcurrencyLimitLayer::new(
+            state.config.max_concurrency,
+        ))
+        .with_state(state)
+}
+
+async fn auth(State(state): State<Arc<AppState>>, req: Request, next: Next) -> Response {
+    if let Some(token) = &state.config.token {
+        let ok = req
+            .headers()
+            .get(header::AUTHORIZATION)
+            .and_then(|v| v.to_str().ok())
+            .and_then(|v| v.strip_prefix("Bearer "))
+            .is_some_and(|t| constant_time_eq(t.as_bytes(), token.as_bytes()));
+        if !ok {
+            return ApiError::Unauthorized.into_response();
+        }
+    }
+    next.run(req).await
+}
+
+/// Compare without an early exit, so the time taken does not reveal the token's prefix.
+fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
+    if a.len() != b.len() {
+        return false;
+    }
+    a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}
+
+async fn live() -> Json<serde_json::Value> {
+    Json(json!({"live": true}))
+}
+
+async fn ready() -> Json<serde_json::Value> {
+    Json(json!({"ready": true}))
+}
+
+async fn server_metadata() -> Json<serde_json::Value> {
+    Json(json!({
+        "name": "mpg",
+        "version": env!("CARGO_PKG_VERSION"),
+        "extensions": ["env_sessions"],
+    }))
+}
+
+async fn not_found(req: Request) -> ApiError {
+    ApiError::NotFound(format!(
+        "no route for {} {}",
+        req.method(),
+        req.uri().path()
+    ))
+}
+
+/// Parse a JSON body into `T`, turning every failure into a 4xx with a message.
+pub(crate) fn parse_body<T: serde::de::DeserializeOwned>(
+    body: Result<axum::body::Bytes, axum::extract::rejection::BytesRejection>,
+) -> Result<T, ApiError> {
+    let bytes = body.map_err(|e| {
+        if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+            ApiError::PayloadTooLarge(e.body_text())
+        } else {
+            ApiError::BadRequest(e.body_text())
+        }
+    })?;
+    if bytes.is_empty() {
+        return serde_json::from_slice(b"{}")
+            .map_err(|e| ApiError::BadRequest(format!("empty body: {e}")));
+    }
+    serde_json::from_slice(&bytes)
+        .map_err(|e| ApiError::BadRequest(format!("invalid JSON body: {e}")))
+}
+
+/// Bind `addr` and serve until SIGINT/SIGTERM, finishing in-flight requests.
+///
+/// Refuses to start on a non-loopback address without a token: an open env and reward server
+/// on a network is an invitation.
+pub async fn serve(addr: SocketAddr, config: ServerConfig) -> Result<(), ApiError> {
+    if !addr.ip().is_loopback() && config.token.is_none() {
+        return Err(ApiError::BadRequest(format!(
+            "refusing to listen on {addr} without a token: pass --token (or set MPG_TOKEN), or bind 127.0.0.1"
+        )));
+    }
+    std::fs::create_dir_all(&config.data_dir).map_err(|e| {
+        ApiError::Internal(format!(
+            "cannot create data dir {}: {e}",
+            config.data_dir.display()
+        ))
+    })?;
+    let state = AppState::new(config);
+    let sweeper = state.clone();
+    tokio::spawn(async move {
+        let mut tick = tokio::time::interval(Duration::from_secs(10));
+        loop {
+            tick.tick().await;
+            let n = sweeper.expire_sessions();
+            if n > 0 {
+                tracing::info!(closed = n, "expired idle env sessions");
+            }
+        }
+    });
+    let listener = tokio::net::TcpListener::bind(addr)
+        .await
+        .map_err(|e| ApiError::Internal(format!("cannot bind {addr}: {e}")))?;
+    let local = listener
+        .local_addr()
+        .map_err(|e| ApiError::Internal(e.to_string()))?;
+    tracing::info!(%local, "mpg server listening");
+    // A line on stdout that scripts (and tests) can wait for.
+    println!("listening on http://{local}");
+    axum::serve(listener, app(state))
+        .with_graceful_shutdown(shutdown_signal())
+        .await
+        .map_err(|e| ApiError::Internal(format!("server error: {e}")))?;
+    tracing::info!("mpg server stopped");
+    Ok(())
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        if let Ok(mut s) = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        {
+            s.recv().await;
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {},
+        _ = term => {},
+    }
+}

@@ -1,0 +1,90 @@
+//! The one error type of the server, and its JSON body.
+
+use axum::Json;
+use axum::http::StatusCode;
+use axum::response::{IntoResponse, Response};
+use serde_json::json;
+
+/// Every way a request can fail. Client mistakes are 4xx with a message; only a real fault of
+/// the server is a 5xx.
+#[derive(Debug, thiserror::Error)]
+pub enum ApiError {
+    /// Malformed JSON, a wrong field, a bad value or shape.
+    #[error("{0}")]
+    BadRequest(String),
+    /// Missing or wrong bearer token.
+    #[error("missing or invalid bearer token")]
+    Unauthorized,
+    /// No such env id, session or route.
+    #[error("{0}")]
+    NotFound(String),
+    /// The call is not valid now (step before reset, episode over).
+    #[error("{0}")]
+    Conflict(String),
+    /// The body is larger than the limit.
+    #[error("request body is too large: {0}")]
+    PayloadTooLarge(String),
+    /// Too many sessions or too large a batch.
+    #[error("{0}")]
+    TooMany(String),
+    /// The feature is not built yet.
+    #[error("{0}")]
+    NotImplemented(String),
+    /// A fault of the server itself.
+    #[error("internal error: {0}")]
+    Internal(String),
+}
+
+impl ApiError {
+    /// The HTTP status of this error.
+    pub fn status(&self) -> StatusCode {
+        match self {
+            ApiError::BadRequest(_) => StatusCode::BAD_REQUEST,
+            ApiError::Unauthorized => StatusCode::UNAUTHORIZED,
+            ApiError::NotFound(_) => StatusCode::NOT_FOUND,
+            ApiError::Conflict(_) => StatusCode::CONFLICT,
+            ApiError::PayloadTooLarge(_) => StatusCode::PAYLOAD_TOO_LARGE,
+            ApiError::TooMany(_) => StatusCode::TOO_MANY_REQUESTS,
+            ApiError::NotImplemented(_) => StatusCode::NOT_IMPLEMENTED,
+            ApiError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
+        }
+    }
+
+    fn code(&self) -> &'static str {
+        match self {
+            ApiError::BadRequest(_) => "bad_request",
+            ApiError::Unauthorized => "unauthorized",
+            ApiError::NotFound(_) => "not_found",
+            ApiError::Conflict(_) => "conflict",
+            ApiError::PayloadTooLarge(_) => "payload_too_large",
+            ApiError::TooMany(_) => "too_many",
+            ApiError::NotImplemented(_) => "not_implemented",
+            ApiError::Internal(_) => "internal",
+        }
+    }
+}
+
+impl From<mpg_envs::EnvError> for ApiError {
+    fn from(e: mpg_envs::EnvError) -> Self {
+        use mpg_envs::EnvError as E;
+        match &e {
+            E::UnknownId { .. } => ApiError::NotFound(e.to_string()),
+            E::InvalidOptions(_) | E::Shape { .. } | E::InvalidValue(_) | E::Format { .. } => {
+                ApiError::BadRequest(e.to_string())
+            }
+            E::State(_) => ApiError::Conflict(e.to_string()),
+            E::NotImplemented(_) => ApiError::NotImplemented(e.to_string()),
+            E::Expert(_) | E::Io { .. } => ApiError::Internal(e.to_string()),
+        }
+    }
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        if matches!(self, ApiError::Internal(_)) {
+            tracing::error!(error = %self, "request failed");
+        }
+        let body = Json(json!({"error": {"code": self.code(), "message": self.to_string()}}));
+        (self.status(), body).into_response()
+    }
+}
