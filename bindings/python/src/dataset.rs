@@ -55,7 +55,7 @@ fn array<T: Element + Copy>(d: &Bound<'_, PyDict>, key: &str) -> Result<(Vec<T>,
     Ok((a.as_array().iter().copied().collect(), a.shape().to_vec()))
 }
 
-fn from_dict(d: &Bound<'_, PyDict>) -> Result<Dataset> {
+pub(crate) fn from_dict(d: &Bound<'_, PyDict>) -> Result<Dataset> {
     let tasks: Vec<String> = d
         .get_item("tasks")
         .ok()

@@ -7,6 +7,7 @@
 use std::panic::{AssertUnwindSafe, catch_unwind};
 
 use mpg_envs::EnvError;
+use mpg_reward::RewardError;
 use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
@@ -18,6 +19,9 @@ pub(crate) enum Error {
     /// An error of the environment core.
     #[error(transparent)]
     Env(#[from] EnvError),
+    /// An error of the reward core.
+    #[error(transparent)]
+    Reward(#[from] RewardError),
     /// An array from Python has the wrong shape (the core only sees flat lengths).
     #[error("{what}: expected shape {expected:?}, got {got:?}")]
     Shape {
@@ -58,23 +62,39 @@ pub(crate) fn guard<T>(f: impl FnOnce() -> Result<T>) -> Result<T> {
 /// The name of the `mpg.errors` class for an error, and the path it names if any.
 fn class_of(e: &Error) -> (&'static str, Option<String>) {
     match e {
-        Error::Env(e) => match e {
-            EnvError::UnknownId { .. } => ("UnknownEnvError", None),
-            EnvError::InvalidOptions(_) => ("InvalidOptionsError", None),
-            EnvError::Shape { .. } => ("ShapeError", None),
-            EnvError::InvalidValue(_) => ("InvalidValueError", None),
-            EnvError::State(_) => ("StateError", None),
-            EnvError::NotImplemented(_) => ("UnimplementedError", None),
-            EnvError::Format { path, .. } => {
-                ("DatasetFormatError", Some(path.display().to_string()))
+        Error::Env(e) => env_class(e),
+        Error::Reward(e) => match e {
+            RewardError::Shape { .. } => ("ShapeError", None),
+            RewardError::InvalidValue(_) | RewardError::Data(_) => ("InvalidValueError", None),
+            RewardError::InvalidConfig(_) | RewardError::UnknownMethod(_) => {
+                ("InvalidOptionsError", None)
             }
-            EnvError::Io { path, .. } => ("MpgIOError", Some(path.display().to_string())),
-            EnvError::Expert(_) => ("ExpertError", None),
+            RewardError::NotImplemented(_) => ("UnimplementedError", None),
+            RewardError::Checkpoint { path, .. } => {
+                ("CheckpointError", Some(path.display().to_string()))
+            }
+            RewardError::Io { path, .. } => ("MpgIOError", Some(path.display().to_string())),
+            RewardError::Solver(_) | RewardError::Nn(_) => ("RewardError", None),
+            RewardError::Env(e) => env_class(e),
         },
         Error::Shape { .. } => ("ShapeError", None),
         Error::InvalidValue(_) => ("InvalidValueError", None),
         Error::Poisoned => ("StateError", None),
         Error::Panic(_) => ("InternalError", None),
+    }
+}
+
+fn env_class(e: &EnvError) -> (&'static str, Option<String>) {
+    match e {
+        EnvError::UnknownId { .. } => ("UnknownEnvError", None),
+        EnvError::InvalidOptions(_) => ("InvalidOptionsError", None),
+        EnvError::Shape { .. } => ("ShapeError", None),
+        EnvError::InvalidValue(_) => ("InvalidValueError", None),
+        EnvError::State(_) => ("StateError", None),
+        EnvError::NotImplemented(_) => ("UnimplementedError", None),
+        EnvError::Format { path, .. } => ("DatasetFormatError", Some(path.display().to_string())),
+        EnvError::Io { path, .. } => ("MpgIOError", Some(path.display().to_string())),
+        EnvError::Expert(_) => ("ExpertError", None),
     }
 }
 
@@ -104,6 +124,8 @@ classes!(
     DatasetFormatError,
     MpgIOError,
     ExpertError,
+    CheckpointError,
+    RewardError,
     InternalError,
 );
 

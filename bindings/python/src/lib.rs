@@ -2,7 +2,7 @@
 //!
 //! The native half of the `mpg` Python package: the extension module `mpg._mpg`, built by
 //! maturin as one abi3 wheel. It is deliberately thin: it converts numpy arrays and JSON
-//! options, calls `mpg-envs`, and maps every error to the exception tree of `mpg.errors` in
+//! options, calls `mpg-envs` and `mpg-reward`, and maps every error to the exception tree of `mpg.errors` in
 //! one place ([`error`]). No panic reaches the interpreter.
 //!
 //! The gymnasium layer (spaces, seeding through `np_random`, info dicts, registration,
@@ -19,6 +19,7 @@
 mod dataset;
 mod env;
 mod error;
+mod reward;
 mod vec_env;
 
 use pyo3::prelude::*;
@@ -60,5 +61,6 @@ fn _mpg(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<env::PyEnv>()?;
     m.add_class::<env::PyPolicy>()?;
     m.add_class::<vec_env::PyVecEnv>()?;
+    m.add_class::<reward::PyRewardModel>()?;
     Ok(())
 }

@@ -18,12 +18,14 @@ import gymnasium
 from . import _mpg
 from .errors import (
     DatasetFormatError,
+    CheckpointError,
     ExpertError,
     InternalError,
     InvalidOptionsError,
     InvalidValueError,
     MpgError,
     MpgIOError,
+    RewardError,
     ShapeError,
     StateError,
     UnimplementedError,
@@ -31,6 +33,7 @@ from .errors import (
 )
 from .envs import ExpertPolicy, MPGEnv, MPGVectorEnv
 from . import datasets, wrappers
+from .reward import RewardModel
 
 __version__: str = _mpg.__version__
 
@@ -53,7 +56,10 @@ __all__ = [
     "DatasetFormatError",
     "MpgIOError",
     "ExpertError",
+    "CheckpointError",
+    "RewardError",
     "InternalError",
+    "RewardModel",
 ]
 
 

@@ -23,7 +23,7 @@ from . import _mpg
 from ._util import check_seed, options_json
 from .errors import InvalidValueError, UnimplementedError
 
-__all__ = ["generate", "save", "load", "preset", "episodes", "to_minari"]
+__all__ = ["generate", "save", "load", "preset", "episodes", "concat", "to_minari"]
 
 PathLike = Union[str, "os.PathLike[str]"]
 
@@ -143,6 +143,34 @@ def episodes(data: Dict[str, Any]) -> List[Dict[str, Any]]:
         ep["seed"] = int(data["episode_seeds"][e])
         ep["task"] = data["tasks"][int(data["task_ids"][s])] if n else None
         out.append(ep)
+    return out
+
+
+def concat(parts: List[Dict[str, Any]]) -> Dict[str, Any]:
+    """One dataset of several (e.g. a multi-task pool): tasks are merged and ``task_ids``
+    remapped; episode starts are shifted."""
+    if not parts:
+        raise InvalidValueError("concat needs at least one dataset")
+    tasks: List[str] = []
+    for p in parts:
+        for t in p["tasks"]:
+            if t not in tasks:
+                tasks.append(t)
+    out: Dict[str, Any] = {"tasks": tasks}
+    offset = 0
+    chunks: Dict[str, List[np.ndarray]] = {k: [] for k in _DTYPES}
+    for p in parts:
+        remap = np.array([tasks.index(t) for t in p["tasks"]], dtype=np.int32)
+        for k in _DTYPES:
+            v = np.asarray(p[k], dtype=_DTYPES[k])
+            if k == "task_ids":
+                v = remap[v] if len(v) else v
+            elif k == "episode_starts":
+                v = v + offset
+            chunks[k].append(v)
+        offset += int(np.asarray(p["rewards"]).shape[0])
+    for k, vs in chunks.items():
+        out[k] = np.concatenate(vs, axis=0)
     return out
 
 

@@ -20,6 +20,8 @@ __all__ = [
     "DatasetFormatError",
     "MpgIOError",
     "ExpertError",
+    "CheckpointError",
+    "RewardError",
     "InternalError",
 ]
 
@@ -80,6 +82,18 @@ class MpgIOError(MpgError, OSError):
 
 class ExpertError(MpgError, RuntimeError):
     """A scripted expert could not act, or too few of its episodes succeeded."""
+
+
+class CheckpointError(MpgError, ValueError):
+    """A reward checkpoint is malformed, incomplete, or for another env; ``path`` names it."""
+
+    def __init__(self, message: str, path: Optional[str] = None) -> None:
+        super().__init__(message)
+        self.path = path
+
+
+class RewardError(MpgError, RuntimeError):
+    """The reward's networks or its LP solver failed."""
 
 
 class InternalError(MpgError, RuntimeError):

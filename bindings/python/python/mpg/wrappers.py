@@ -18,13 +18,14 @@ from __future__ import annotations
 import importlib.util
 from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple, Type, Union
 
+import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from .envs import MPGVectorEnv
 from .errors import UnimplementedError
 
-__all__ = ["SB3VecEnv"]
+__all__ = ["SB3VecEnv", "RewardWrapper", "RewardVecEnv"]
 
 _registered: set = set()
 
@@ -172,3 +173,129 @@ class SB3VecEnv:
         if hasattr(self, name) and already_found:
             return f"{type(self).__module__}.{type(self).__name__}"
         return None
+
+
+class _Trainer:
+    """Buffers policy transitions and trains the reward every ``update_every`` of them."""
+
+    def __init__(self, model: Any, update_every: int, update_steps: int) -> None:
+        if update_every < 1 or update_steps < 0:
+            raise ValueError("update_every must be >= 1 and update_steps >= 0")
+        self.model = model
+        self.update_every = int(update_every)
+        self.update_steps = int(update_steps)
+        self._rows: List[Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+        self._count = 0
+        self.last_stats: Optional[Dict[str, Any]] = None
+
+    def add(self, s: np.ndarray, a: np.ndarray, s2: np.ndarray, d: np.ndarray) -> None:
+        self._rows.append((s, a, s2, d))
+        self._count += len(s)
+        if self._count >= self.update_every:
+            self.flush()
+
+    def flush(self) -> None:
+        if not self._rows:
+            return
+        s, a, s2, d = (np.concatenate(x) for x in zip(*self._rows))
+        self._rows, self._count = [], 0
+        self.model.observe(s, a, s2, d)
+        if self.update_steps:
+            self.last_stats = self.model.update(self.update_steps)
+
+
+class RewardWrapper(gym.Wrapper):
+    """Replace a gymnasium env's reward by ``model`` (an :class:`mpg.RewardModel`), training it
+    online: every ``update_every`` steps the transitions go to ``model.observe`` and
+    ``model.update(update_steps)`` runs (``update_steps=0`` scores without training). The
+    env's own reward stays in ``info["original_env_rew"]``."""
+
+    def __init__(self, env: gym.Env, model: Any, update_every: int = 2048, update_steps: int = 1) -> None:
+        super().__init__(env)
+        self.trainer = _Trainer(model, update_every, update_steps)
+        self._obs: Optional[np.ndarray] = None
+
+    def reset(self, **kwargs: Any) -> Tuple[Any, Dict[str, Any]]:
+        obs, info = self.env.reset(**kwargs)
+        self._obs = np.asarray(obs, dtype=np.float32)
+        return obs, info
+
+    def step(self, action: Any) -> Tuple[Any, float, bool, bool, Dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        s = self._obs[None]
+        a = np.asarray(action, dtype=np.float32).reshape(1, -1)
+        s2 = np.asarray(obs, dtype=np.float32)[None]
+        d = np.array([terminated or truncated], dtype=np.float32)
+        info["original_env_rew"] = reward
+        learned = float(self.trainer.model(s, a, s2, d)[0])
+        self.trainer.add(s, a, s2, d)
+        self._obs = s2[0]
+        return obs, learned, terminated, truncated, info
+
+
+class RewardVecEnv:
+    """An SB3-style VecEnv wrapper (around :class:`SB3VecEnv` or any SB3 ``VecEnv``) whose
+    rewards come from ``model``, trained online as in :class:`RewardWrapper`. The env's reward
+    stays in ``info["original_env_rew"]``; at an episode end the reward scores the
+    transition into ``info["terminal_observation"]``, not into the reset observation."""
+
+    def __init__(self, venv: Any, model: Any, update_every: int = 2048, update_steps: int = 1) -> None:
+        self.venv = venv
+        self.trainer = _Trainer(model, update_every, update_steps)
+        self.num_envs: int = venv.num_envs
+        self.observation_space = venv.observation_space
+        self.action_space = venv.action_space
+        self._obs: Optional[np.ndarray] = None
+        self._actions: Optional[np.ndarray] = None
+        _register_with_sb3(type(self))
+
+    def reset(self) -> np.ndarray:
+        obs = self.venv.reset()
+        self._obs = np.asarray(obs, dtype=np.float32)
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions)
+        self.venv.step_async(actions)
+
+    def step_wait(self) -> Tuple[np.ndarray, np.ndarray, np.ndarray, List[Dict[str, Any]]]:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        if self._obs is None or self._actions is None:
+            raise UnimplementedError("reset the env before stepping it")
+        s2 = np.array(obs, dtype=np.float32, copy=True)
+        for i in np.flatnonzero(dones):
+            s2[i] = np.asarray(infos[i]["terminal_observation"], dtype=np.float32)
+        a = self._actions.astype(np.float32).reshape(self.num_envs, -1)
+        d = np.asarray(dones, dtype=np.float32)
+        learned = self.trainer.model(self._obs, a, s2, d).astype(np.float32)
+        for i, info in enumerate(infos):
+            info["original_env_rew"] = float(rewards[i])
+        self.trainer.add(self._obs, a, s2, d)
+        self._obs = np.asarray(obs, dtype=np.float32)
+        self._actions = None
+        return obs, learned, dones, infos
+
+    def step(self, actions: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray, List[Dict[str, Any]]]:
+        self.step_async(actions)
+        return self.step_wait()
+
+    def close(self) -> None:
+        self.trainer.flush()
+        self.venv.close()
+
+    @property
+    def unwrapped(self) -> Any:
+        return getattr(self.venv, "unwrapped", self.venv)
+
+    def getattr_depth_check(self, name: str, already_found: bool) -> Optional[str]:
+        own = name in self.__dict__ or hasattr(type(self), name)
+        if own and already_found:
+            return f"{type(self).__module__}.{type(self).__name__}"
+        return self.venv.getattr_depth_check(name, already_found or own)
+
+    def __getattr__(self, name: str) -> Any:
+        # Everything else of the VecEnv interface (seed, get_attr, env_method, ...) is the
+        # wrapped env's.
+        if name in ("venv", "trainer"):
+            raise AttributeError(name)
+        return getattr(self.venv, name)
