@@ -243,11 +243,14 @@ pub(crate) fn sgemm(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &mut 
 
 /// Adam (no weight decay) whose moment estimates can be saved and restored, so a resumed run
 /// continues exactly where it stopped; candle's own optimiser keeps its state private.
+///
+/// The step runs on plain `f32` buffers: one pass per variable instead of a dozen candle
+/// ops, each allocating a tensor, which dominated small-network updates.
 #[derive(Debug)]
 pub struct Adam {
     vars: Vec<Var>,
-    m: Vec<Tensor>,
-    v: Vec<Tensor>,
+    m: Vec<Vec<f32>>,
+    v: Vec<Vec<f32>>,
     /// Steps taken.
     pub t: u64,
     /// Learning rate.
@@ -260,10 +263,7 @@ pub struct Adam {
 impl Adam {
     /// Adam over `vars` with PyTorch's defaults (β = 0.9, 0.999; ε = 1e-8).
     pub fn new(vars: Vec<Var>, lr: f64) -> Result<Self> {
-        let m = vars
-            .iter()
-            .map(|v| v.as_tensor().zeros_like())
-            .collect::<candle_core::Result<Vec<_>>>()?;
+        let m: Vec<Vec<f32>> = vars.iter().map(|v| vec![0.0; v.elem_count()]).collect();
         let v = m.clone();
         Ok(Adam {
             vars,
@@ -277,17 +277,6 @@ impl Adam {
         })
     }
 
-    /// The global L2 norm of this optimiser's gradients in `grads`.
-    pub fn grad_norm(&self, grads: &candle_core::backprop::GradStore) -> Result<f64> {
-        let mut sq = 0.0f64;
-        for var in &self.vars {
-            if let Some(g) = grads.get(var.as_tensor()) {
-                sq += g.sqr()?.sum_all()?.to_scalar::<f32>()? as f64;
-            }
-        }
-        Ok(sq.sqrt())
-    }
-
     /// One Adam step; gradients are first scaled so their global norm is at most `max_norm`.
     /// Returns the norm before clipping. A non-finite norm changes nothing and is an error.
     pub fn step(
@@ -295,48 +284,66 @@ impl Adam {
         grads: &candle_core::backprop::GradStore,
         max_norm: Option<f64>,
     ) -> Result<f64> {
-        let norm = self.grad_norm(grads)?;
+        let mut gs: Vec<Option<Vec<f32>>> = Vec::with_capacity(self.vars.len());
+        let mut sq = 0.0f64;
+        for var in &self.vars {
+            match grads.get(var.as_tensor()) {
+                Some(g) => {
+                    let g = g.flatten_all()?.to_vec1::<f32>()?;
+                    sq += g.iter().map(|&x| (x as f64) * (x as f64)).sum::<f64>();
+                    gs.push(Some(g));
+                }
+                None => gs.push(None),
+            }
+        }
+        let norm = sq.sqrt();
         if !norm.is_finite() {
             return Err(TrainError::Diverged(format!("gradient norm is {norm}")));
         }
         let scale = match max_norm {
-            Some(c) if norm > c => c / (norm + 1e-6),
+            Some(c) if norm > c => (c / (norm + 1e-6)) as f32,
             _ => 1.0,
         };
         self.t += 1;
-        let bc1 = 1.0 - self.beta1.powi(self.t.min(i32::MAX as u64) as i32);
-        let bc2 = 1.0 - self.beta2.powi(self.t.min(i32::MAX as u64) as i32);
-        let step = self.lr / bc1;
-        for ((var, m), v) in self.vars.iter().zip(&mut self.m).zip(&mut self.v) {
-            let Some(g) = grads.get(var.as_tensor()) else {
-                continue;
-            };
-            let g = if scale != 1.0 {
-                g.affine(scale, 0.0)?
-            } else {
-                g.clone()
-            };
-            *m = m
-                .affine(self.beta1, 0.0)?
-                .add(&g.affine(1.0 - self.beta1, 0.0)?)?;
-            *v = v
-                .affine(self.beta2, 0.0)?
-                .add(&g.sqr()?.affine(1.0 - self.beta2, 0.0)?)?;
-            let denom = v.affine(1.0 / bc2, 0.0)?.sqrt()?.affine(1.0, self.eps)?;
-            let update = m.div(&denom)?.affine(step, 0.0)?;
-            var.set(&var.as_tensor().sub(&update)?)?;
+        let t = self.t.min(i32::MAX as u64) as i32;
+        let bc1 = 1.0 - self.beta1.powi(t);
+        let bc2 = 1.0 - self.beta2.powi(t);
+        let step = (self.lr / bc1) as f32;
+        let inv_bc2 = (1.0 / bc2) as f32;
+        let (b1, b2, eps) = (self.beta1 as f32, self.beta2 as f32, self.eps as f32);
+        for (k, g) in gs.into_iter().enumerate() {
+            let Some(g) = g else { continue };
+            let var = &self.vars[k];
+            let mut w = var.as_tensor().flatten_all()?.to_vec1::<f32>()?;
+            let (m, v) = (&mut self.m[k], &mut self.v[k]);
+            for i in 0..w.len() {
+                let gi = g[i] * scale;
+                m[i] = b1 * m[i] + (1.0 - b1) * gi;
+                v[i] = b2 * v[i] + (1.0 - b2) * gi * gi;
+                w[i] -= step * m[i] / ((v[i] * inv_bc2).sqrt() + eps);
+            }
+            let t = Tensor::from_vec(w, var.as_tensor().shape(), var.as_tensor().device())?;
+            var.set(&t)?;
         }
         Ok(norm)
     }
 
     /// Named moment tensors for a checkpoint.
-    pub fn named(&self, prefix: &str) -> Vec<(String, Tensor)> {
+    pub fn named(&self, prefix: &str) -> Result<Vec<(String, Tensor)>> {
         let mut out = Vec::new();
-        for (i, (m, v)) in self.m.iter().zip(&self.v).enumerate() {
-            out.push((format!("{prefix}.m.{i}"), m.clone()));
-            out.push((format!("{prefix}.v.{i}"), v.clone()));
+        for (i, var) in self.vars.iter().enumerate() {
+            let shape = var.as_tensor().shape();
+            let dev = var.as_tensor().device();
+            out.push((
+                format!("{prefix}.m.{i}"),
+                Tensor::from_slice(&self.m[i], shape, dev)?,
+            ));
+            out.push((
+                format!("{prefix}.v.{i}"),
+                Tensor::from_slice(&self.v[i], shape, dev)?,
+            ));
         }
-        out
+        Ok(out)
     }
 
     /// Restore moments saved by [`Adam::named`] (and the step count from elsewhere).
@@ -346,20 +353,20 @@ impl Adam {
         tensors: &std::collections::HashMap<String, Tensor>,
         t: u64,
     ) -> Result<()> {
-        for i in 0..self.m.len() {
+        for (i, var) in self.vars.iter().enumerate() {
             for (kind, slot) in [("m", &mut self.m[i]), ("v", &mut self.v[i])] {
                 let name = format!("{prefix}.{kind}.{i}");
                 let src = tensors.get(&name).ok_or_else(|| {
                     TrainError::InvalidInput(format!("checkpoint lacks `{name}`"))
                 })?;
-                if src.dims() != slot.dims() {
+                if src.dims() != var.as_tensor().dims() {
                     return Err(TrainError::InvalidInput(format!(
                         "`{name}` has shape {:?} in the checkpoint, {:?} here",
                         src.dims(),
-                        slot.dims()
+                        var.as_tensor().dims()
                     )));
                 }
-                *slot = src.to_dtype(DType::F32)?;
+                *slot = src.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
             }
         }
         self.t = t;

@@ -417,8 +417,8 @@ impl Trainer {
         let weights = format!("weights-{:08}.safetensors", self.iteration);
         let reward_dir = format!("reward-{:08}", self.iteration);
         let mut named = self.ac.named();
-        named.extend(self.opt_policy.named("opt_policy"));
-        named.extend(self.opt_critic.named("opt_critic"));
+        named.extend(self.opt_policy.named("opt_policy")?);
+        named.extend(self.opt_critic.named("opt_critic")?);
         let bytes = safetensors_bytes(&named)?;
         write_atomic(&dir.join(&weights), &bytes)?;
         let rdir = dir.join(&reward_dir);
