@@ -4,6 +4,7 @@
 
 #![allow(clippy::unwrap_used)]
 
+use mpg_envs::factorworld::PoolTask;
 use mpg_envs::factorworld::tasks::TaskKind;
 use mpg_envs::{Env, EnvOptions, Policy, RandomPolicy, make};
 
@@ -106,6 +107,58 @@ fn expert_button_press_wall() {
     check_expert(TaskKind::ButtonPressWall);
 }
 
+/// Every pool task's expert, the same bar as the targets.
+macro_rules! pool_expert_tests {
+    ($($test:ident => $task:ident),* $(,)?) => {$(
+        #[test]
+        #[cfg_attr(
+            debug_assertions,
+            ignore = "physics-heavy: run with cargo test --release"
+        )]
+        fn $test() {
+            check_expert(TaskKind::Pool(PoolTask::$task));
+        }
+    )*};
+}
+
+pool_expert_tests!(
+    expert_reach => Reach,
+    expert_push => Push,
+    expert_dial_turn => DialTurn,
+    expert_drawer_close => DrawerClose,
+    expert_button_press => ButtonPress,
+    expert_window_open => WindowOpen,
+    expert_sweep_into => SweepInto,
+    expert_door_close => DoorClose,
+    expert_faucet_open => FaucetOpen,
+    expert_handle_press_side => HandlePressSide,
+    expert_plate_slide => PlateSlide,
+    expert_plate_slide_side => PlateSlideSide,
+    expert_handle_pull => HandlePull,
+);
+
+/// The target tasks and the registered pool tasks.
+fn every_kind() -> Vec<TaskKind> {
+    TaskKind::ALL
+        .into_iter()
+        .chain(
+            mpg_envs::factorworld::POOL_REGISTERED
+                .iter()
+                .map(|&p| TaskKind::Pool(p)),
+        )
+        .collect()
+}
+
+#[test]
+fn every_registered_pool_task_is_in_the_registry_and_has_a_test() {
+    let ids = mpg_envs::registry::ids();
+    for &p in mpg_envs::factorworld::POOL_REGISTERED {
+        assert!(ids.contains(&p.id()), "{} is not registered", p.id());
+    }
+    // The expert tests above name every registered task.
+    assert_eq!(mpg_envs::factorworld::POOL_REGISTERED.len(), 13);
+}
+
 /// Random actions rarely solve a task and never blow the physics up.
 #[test]
 #[cfg_attr(
@@ -113,7 +166,7 @@ fn expert_button_press_wall() {
     ignore = "physics-heavy: run with cargo test --release"
 )]
 fn random_rollouts_stay_finite_and_mostly_fail() {
-    for kind in TaskKind::ALL {
+    for kind in every_kind() {
         let mut env = make(kind.id(), &EnvOptions::default()).unwrap();
         let mut policy = RandomPolicy::new(env.spec());
         let mut obs = vec![0.0; env.spec().obs_dim()];
@@ -146,8 +199,17 @@ fn random_rollouts_stay_finite_and_mostly_fail() {
             episodes_solved += u32::from(solved);
         }
         eprintln!("{kind:?}: random solved {episodes_solved}/{episodes}");
+        // The targets are held to issue 4's ≤ 5 %. Some pool tasks are easy for a random walk
+        // of 500 steps from a random start (Reach only asks the hand to pass near a point,
+        // DrawerClose to bump an open drawer 8.5 cm), as they are in Meta-World; the pool
+        // only supplies demonstrations, so they are held to ≤ 15 %.
+        let limit = if matches!(kind, TaskKind::Pool(_)) {
+            15
+        } else {
+            2
+        };
         assert!(
-            episodes_solved <= 2,
+            episodes_solved <= limit,
             "{kind:?}: random solved {episodes_solved}/{episodes}"
         );
     }
@@ -160,7 +222,7 @@ fn random_rollouts_stay_finite_and_mostly_fail() {
     ignore = "physics-heavy: run with cargo test --release"
 )]
 fn same_seed_same_actions_same_bits() {
-    for kind in TaskKind::ALL {
+    for kind in every_kind() {
         let run = || {
             let mut env = make(kind.id(), &EnvOptions::default()).unwrap();
             let mut expert = env.expert().unwrap();
@@ -232,10 +294,7 @@ fn trace() {
     };
     let (name, seed) = spec.split_once(':').unwrap();
     let seed: u64 = seed.parse().unwrap();
-    let kind = TaskKind::ALL
-        .into_iter()
-        .find(|k| k.name() == name)
-        .unwrap();
+    let kind = by_name(name);
     let mut env = make(kind.id(), &EnvOptions::default()).unwrap();
     let mut expert = env.expert().unwrap();
     let mut obs = vec![0.0; env.spec().obs_dim()];
@@ -295,10 +354,7 @@ fn trace_random() {
     let Ok(name) = std::env::var("FW_RANDOM") else {
         return;
     };
-    let kind = TaskKind::ALL
-        .into_iter()
-        .find(|k| k.name() == name)
-        .unwrap();
+    let kind = by_name(&name);
     let mut env = make(kind.id(), &EnvOptions::default()).unwrap();
     let mut policy = RandomPolicy::new(env.spec());
     let mut obs = vec![0.0; env.spec().obs_dim()];
@@ -416,7 +472,7 @@ fn render_frames() {
     ignore = "physics-heavy: run with cargo test --release"
 )]
 fn ten_thousand_random_steps_keep_the_state_finite() {
-    for kind in TaskKind::ALL {
+    for kind in every_kind() {
         let mut env = mpg_envs::factorworld::make_task_env(kind, &EnvOptions::default()).unwrap();
         let mut policy = RandomPolicy::new(env.spec());
         let mut obs = vec![0.0; 42];
@@ -438,5 +494,62 @@ fn ten_thousand_random_steps_keep_the_state_finite() {
                 );
             }
         }
+    }
+}
+
+/// A target or pool task by its name in ids.
+fn by_name(name: &str) -> TaskKind {
+    TaskKind::ALL
+        .into_iter()
+        .chain(PoolTask::ALL.into_iter().map(TaskKind::Pool))
+        .find(|k| k.name() == name)
+        .unwrap()
+}
+
+/// A debugging aid: `FW_SURVEY=20 cargo test --release -p mpg-envs --test factorworld_release
+/// pool_survey -- --ignored --nocapture` runs every pool task's expert for that many seeds
+/// (`FW_ONLY=Push,Reach` to pick tasks).
+#[test]
+#[ignore = "debugging aid; set FW_SURVEY=<episodes>"]
+fn pool_survey() {
+    let Ok(n) = std::env::var("FW_SURVEY") else {
+        return;
+    };
+    let n: u64 = n.parse().unwrap();
+    let only = std::env::var("FW_ONLY").unwrap_or_default();
+    for p in PoolTask::ALL {
+        if !only.is_empty() && !only.split(',').any(|s| s == p.name()) {
+            continue;
+        }
+        let kind = TaskKind::Pool(p);
+        let mut env = mpg_envs::factorworld::make(kind, &EnvOptions::default()).unwrap();
+        let t = std::time::Instant::now();
+        let mut expert = env.expert().unwrap();
+        let mut obs = vec![0.0; 42];
+        let mut action = vec![0.0; 4];
+        let (mut ok, mut steps, mut failed) = (0, 0u64, Vec::new());
+        for seed in 0..n {
+            env.reset(Some(seed), &mut obs).unwrap();
+            expert.reset(seed);
+            let mut solved = false;
+            for _ in 0..500 {
+                expert.act(&obs, &mut action).unwrap();
+                steps += 1;
+                if env.step(&action, &mut obs).unwrap().success {
+                    solved = true;
+                    break;
+                }
+            }
+            if solved {
+                ok += 1;
+            } else {
+                failed.push(seed);
+            }
+        }
+        eprintln!(
+            "{}: {ok}/{n}, failed {failed:?}, {:.0} steps/s",
+            p.name(),
+            steps as f64 / t.elapsed().as_secs_f64()
+        );
     }
 }

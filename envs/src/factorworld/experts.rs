@@ -25,9 +25,9 @@ pub const EXPERT_NOISE: f32 = 0.002;
 /// Proportional gain from waypoint error (m) to action.
 const GAIN: f32 = 25.0;
 /// Half-extent of the closed fingers along y (they hook into handle slots with this).
-const BLOCK_HALF_Y: f32 = 0.02;
+pub(super) const BLOCK_HALF_Y: f32 = 0.02;
 /// Half-extent of the closed fingers along x.
-const BLOCK_HALF_X: f32 = 0.018;
+pub(super) const BLOCK_HALF_X: f32 = 0.018;
 
 /// The scripted expert of one FactorWorld task.
 pub struct FactorWorldExpert {
@@ -53,31 +53,39 @@ impl FactorWorldExpert {
 }
 
 /// What one phase asks for: a hand waypoint and the gripper command.
-struct Command {
-    to: Vector,
-    grip: f32,
+pub(super) struct Command {
+    /// The hand waypoint.
+    pub(super) to: Vector,
+    /// The gripper command, −1 open to +1 closed.
+    pub(super) grip: f32,
 }
 
-struct View {
-    hand: Vector,
-    obj: Vector,
-    rot: Rotation,
+/// What an expert reads from the observation.
+pub(super) struct View {
+    /// Hand position, `obs[0:3]`.
+    pub(super) hand: Vector,
+    /// Gripper opening, `obs[3]`.
+    pub(super) opening: f32,
+    /// The task's reference point, `obs[4:7]`.
+    pub(super) obj: Vector,
+    /// Its orientation, `obs[7:11]`.
+    pub(super) rot: Rotation,
     /// The table factor's offset: where the default fixture has moved.
-    delta: Vector,
+    pub(super) delta: Vector,
 }
 
 fn v3(o: &[f32], i: usize) -> Vector {
     Vector::new(o[i], o[i + 1], o[i + 2])
 }
 
-fn dist_xy(a: Vector, b: Vector) -> f32 {
+pub(super) fn dist_xy(a: Vector, b: Vector) -> f32 {
     ((a.x - b.x).powi(2) + (a.y - b.y).powi(2)).sqrt()
 }
 
 /// Reach `target` from above: rise to `safe_z` if the hand is low and far, travel at that
 /// height, then descend. Rising first keeps the fingers out of fixtures the hand starts
 /// beside or behind.
-fn from_above(hand: Vector, target: Vector, safe_z: f32) -> Vector {
+pub(super) fn from_above(hand: Vector, target: Vector, safe_z: f32) -> Vector {
     let dxy = dist_xy(hand, target);
     if dxy <= 0.012 {
         target
@@ -97,6 +105,7 @@ impl FactorWorldExpert {
         let h = v.hand;
         let closed = 1.0;
         match self.kind {
+            TaskKind::Pool(p) => super::pool::command(p, v),
             TaskKind::DrawerOpen => {
                 // Closed fingers hook into the slot behind the handle bar, then pull.
                 let base = Vector::new(0.0, 0.9, 0.0) + v.delta;
@@ -185,25 +194,29 @@ impl FactorWorldExpert {
                 to: lever_waypoint(v),
                 grip: closed,
             },
-            TaskKind::ButtonPressWall => {
-                let box_pos = Vector::new(0.0, 0.9, 0.115) + v.delta;
-                let goal_y = box_pos.y + BUTTON_FACE.y + BUTTON_TRAVEL;
-                let pre = v.obj + Vector::new(0.0, -BLOCK_HALF_Y - 0.012, 0.028);
-                let pushing = (h.x - v.obj.x).abs() < 0.015
-                    && (h.z - pre.z).abs() < 0.015
-                    && h.y > v.obj.y - 0.06
-                    && h.y < v.obj.y;
-                let to = if v.obj.y >= goal_y - 0.012 {
-                    h
-                } else if pushing {
-                    Vector::new(v.obj.x, v.obj.y + 0.02, pre.z)
-                } else {
-                    from_above(h, pre, v.delta.z + 0.3)
-                };
-                Command { to, grip: closed }
-            }
+            TaskKind::ButtonPressWall => button_command(v),
         }
     }
+}
+
+/// Button presses (with or without the wall): come in from above, then push the face in +y.
+pub(super) fn button_command(v: &View) -> Command {
+    let h = v.hand;
+    let box_pos = Vector::new(0.0, 0.9, 0.115) + v.delta;
+    let goal_y = box_pos.y + BUTTON_FACE.y + BUTTON_TRAVEL;
+    let pre = v.obj + Vector::new(0.0, -BLOCK_HALF_Y - 0.012, 0.028);
+    let pushing = (h.x - v.obj.x).abs() < 0.015
+        && (h.z - pre.z).abs() < 0.015
+        && h.y > v.obj.y - 0.06
+        && h.y < v.obj.y;
+    let to = if v.obj.y >= goal_y - 0.012 {
+        h
+    } else if pushing {
+        Vector::new(v.obj.x, v.obj.y + 0.02, pre.z)
+    } else {
+        from_above(h, pre, v.delta.z + 0.3)
+    };
+    Command { to, grip: 1.0 }
 }
 
 /// Lever-pull: get under the lever's tip from the front (never through the lever), then push
@@ -269,6 +282,7 @@ impl Policy for FactorWorldExpert {
         let q = Rotation::from_xyzw(obs[8], obs[9], obs[10], obs[7]).normalize();
         let view = View {
             hand: v3(obs, 0),
+            opening: obs[3],
             obj: v3(obs, 4),
             rot: q,
             delta: v3(obs, 39) - TABLE_DEFAULT,

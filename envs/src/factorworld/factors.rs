@@ -38,6 +38,10 @@ pub struct Factors {
     pub arm_pos: bool,
     /// Randomise the table position.
     pub table_pos: bool,
+    /// Randomise the free object's start (tasks with a free object only; on by default there).
+    pub object_pos: bool,
+    /// Randomise the free object's size (tasks with a free object only; off by default).
+    pub object_size: bool,
     /// Number of distractors.
     pub distractors: u32,
     /// Which prototype set distractors come from.
@@ -67,6 +71,9 @@ impl Factors {
         Ok(Factors {
             arm_pos: o.arm_pos,
             table_pos: o.table_pos,
+            // FactorWorld's object_pos wrapper acts on every task with a free object.
+            object_pos: o.object_pos.unwrap_or(kind.has_free_object()),
+            object_size: o.object_size.unwrap_or(false),
             distractors: o.distractors,
             split: o.distractor_split,
         })

@@ -105,6 +105,7 @@
 
 pub mod experts;
 pub mod factors;
+pub mod pool;
 mod render;
 pub mod scene;
 pub mod tasks;
@@ -122,6 +123,7 @@ use crate::space::Space;
 use crate::spec::{EnvSpec, Family};
 
 use factors::{Factors, Placed};
+pub use pool::PoolTask;
 use scene::{Scene, TABLE_DEFAULT};
 use tasks::{Evaluation, Fixture, TaskKind};
 
@@ -225,22 +227,25 @@ impl FactorWorld {
         let (lo, hi) = self.kind.hand_bounds();
         let (lo, hi) = (lo + delta, hi + delta);
         let default_hand = self.kind.hand_init() + delta;
+        let obj = pool::sample_object(self.kind, &self.factors, rng);
         let mut hand = default_hand;
         if self.factors.arm_pos {
             // Probe the fixture once with the hand at its default, then test shifted copies of
             // the gripper's box against the fixture's colliders.
             let mut probe = Scene::new(table, lo, hi, default_hand);
-            self.kind.build(&mut probe, delta);
+            self.kind.build_with(&mut probe, delta, &obj);
             for _ in 0..50 {
                 let h = (default_hand + factors::uniform_in(rng, factors::ARM_RANGE)).clamp(lo, hi);
-                if gripper_clear_at(&probe, h - default_hand) {
+                if gripper_clear_at(&probe, h - default_hand)
+                    && pool::hand_start_ok(self.kind, h, delta)
+                {
                     hand = h;
                     break;
                 }
             }
         }
         let mut scene = Scene::new(table, lo, hi, hand);
-        let fixture = self.kind.build(&mut scene, delta);
+        let fixture = self.kind.build_with(&mut scene, delta, &obj);
         let distractors = factors::place_distractors(
             &mut scene,
             &fixture.keepout,
@@ -394,8 +399,8 @@ fn spec(kind: TaskKind, options: &EnvOptions, factors: &Factors) -> Result<EnvSp
             "factors": {
                 "arm_pos": factors.arm_pos,
                 "table_pos": factors.table_pos,
-                "object_pos": false,
-                "object_size": false,
+                "object_pos": factors.object_pos,
+                "object_size": factors.object_size,
                 "distractors": factors.distractors,
                 "distractor_split": factors.split,
                 "arm_range": [factors::ARM_RANGE.0.to_array(), factors::ARM_RANGE.1.to_array()],
@@ -444,7 +449,7 @@ pub(crate) fn entries() -> Vec<Entry> {
         make(TaskKind::ButtonPressWall, o)
     }
     let f = Family::FactorWorld;
-    vec![
+    let mut v = vec![
         Entry::new(TaskKind::DrawerOpen.id(), f, drawer_open),
         Entry::new(TaskKind::DoorLock.id(), f, door_lock),
         Entry::new(TaskKind::DoorUnlock.id(), f, door_unlock),
@@ -452,7 +457,62 @@ pub(crate) fn entries() -> Vec<Entry> {
         Entry::new(TaskKind::DoorOpen.id(), f, door_open),
         Entry::new(TaskKind::LeverPull.id(), f, lever_pull),
         Entry::new(TaskKind::ButtonPressWall.id(), f, button_press_wall),
-    ]
+    ];
+    v.extend(pool_entries());
+    v
+}
+
+/// The pool tasks whose experts pass the suite's bar (≥ 95 % over 100 seeded episodes).
+pub const POOL_REGISTERED: &[PoolTask] = &[
+    PoolTask::Reach,
+    PoolTask::Push,
+    PoolTask::DialTurn,
+    PoolTask::DrawerClose,
+    PoolTask::ButtonPress,
+    PoolTask::WindowOpen,
+    PoolTask::SweepInto,
+    PoolTask::DoorClose,
+    PoolTask::FaucetOpen,
+    PoolTask::HandlePressSide,
+    PoolTask::PlateSlide,
+    PoolTask::PlateSlideSide,
+    PoolTask::HandlePull,
+];
+
+/// A registry constructor.
+type MakeFn = fn(&EnvOptions) -> Result<Box<dyn Env>>;
+
+fn pool_entries() -> Vec<Entry> {
+    // Registry entries take plain function pointers, so one small function per task.
+    macro_rules! pool_fns {
+        ($($task:ident),* $(,)?) => {
+            vec![$({
+                fn make_it(o: &EnvOptions) -> Result<Box<dyn Env>> {
+                    make(TaskKind::Pool(PoolTask::$task), o)
+                }
+                (PoolTask::$task, make_it as MakeFn)
+            }),*]
+        };
+    }
+    let all: Vec<(PoolTask, MakeFn)> = pool_fns!(
+        Reach,
+        Push,
+        DialTurn,
+        DrawerClose,
+        ButtonPress,
+        WindowOpen,
+        SweepInto,
+        DoorClose,
+        FaucetOpen,
+        HandlePressSide,
+        PlateSlide,
+        PlateSlideSide,
+        HandlePull,
+    );
+    all.into_iter()
+        .filter(|(p, _)| POOL_REGISTERED.contains(p))
+        .map(|(p, m)| Entry::new(p.id(), Family::FactorWorld, m))
+        .collect()
 }
 
 #[cfg(test)]

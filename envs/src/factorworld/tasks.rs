@@ -8,6 +8,7 @@ use std::f32::consts::{FRAC_PI_2, PI};
 
 use rapier3d::prelude::*;
 
+use super::pool::{self, ObjectInit, PoolTask};
 use super::scene::{Scene, colours};
 
 /// Depth of the slot between a handle bar and the face it is mounted on. The closed fingers
@@ -58,6 +59,8 @@ pub enum TaskKind {
     LeverPull,
     /// Press a button that sits behind a wall.
     ButtonPressWall,
+    /// One of the multi-task pool's tasks ([`pool`]).
+    Pool(PoolTask),
 }
 
 impl TaskKind {
@@ -82,6 +85,7 @@ impl TaskKind {
             TaskKind::DoorOpen => "DoorOpen",
             TaskKind::LeverPull => "LeverPull",
             TaskKind::ButtonPressWall => "ButtonPressWall",
+            TaskKind::Pool(p) => p.name(),
         }
     }
 
@@ -95,6 +99,7 @@ impl TaskKind {
             TaskKind::DoorOpen => "MPG-DoorOpen-v0",
             TaskKind::LeverPull => "MPG-LeverPull-v0",
             TaskKind::ButtonPressWall => "MPG-ButtonPressWall-v0",
+            TaskKind::Pool(p) => p.id(),
         }
     }
 
@@ -108,6 +113,7 @@ impl TaskKind {
             TaskKind::DoorOpen => "door-open-v3",
             TaskKind::LeverPull => "lever-pull-v3",
             TaskKind::ButtonPressWall => "button-press-wall-v3",
+            TaskKind::Pool(p) => p.metaworld_name(),
         }
     }
 
@@ -115,6 +121,7 @@ impl TaskKind {
     pub fn hand_init(self) -> Vector {
         match self {
             TaskKind::LeverPull | TaskKind::ButtonPressWall => Vector::new(0.0, 0.4, 0.2),
+            TaskKind::Pool(p) => p.hand_init(),
             _ => Vector::new(0.0, 0.6, 0.2),
         }
     }
@@ -130,19 +137,26 @@ impl TaskKind {
     /// Whether the task has a free object (for the object position and size factors).
     /// None of the seven target tasks does: their objects are on joints.
     pub fn has_free_object(self) -> bool {
-        false
+        matches!(self, TaskKind::Pool(p) if p.has_free_object())
     }
 
-    /// Build the task's fixtures into `scene`, shifted by the table offset `delta`.
+    /// Build the task's fixtures into `scene`, shifted by the table offset `delta`, with any
+    /// free object at its default place and size.
     pub fn build(self, scene: &mut Scene, delta: Vector) -> Fixture {
+        self.build_with(scene, delta, &ObjectInit::default())
+    }
+
+    /// Build the task's fixtures, with the free object (if any) placed as `obj` says.
+    pub fn build_with(self, scene: &mut Scene, delta: Vector, obj: &ObjectInit) -> Fixture {
         match self {
-            TaskKind::DrawerOpen => build_drawer(scene, delta),
+            TaskKind::Pool(p) => pool::build(p, scene, delta, obj),
+            TaskKind::DrawerOpen => build_drawer(scene, delta, 0.0),
             TaskKind::DoorLock => build_lock(scene, delta, false),
             TaskKind::DoorUnlock => build_lock(scene, delta, true),
             TaskKind::PlateSlideBack => build_puck(scene, delta),
-            TaskKind::DoorOpen => build_door(scene, delta),
+            TaskKind::DoorOpen => build_door(scene, delta, 0.0),
             TaskKind::LeverPull => build_lever(scene, delta),
-            TaskKind::ButtonPressWall => build_button(scene, delta),
+            TaskKind::ButtonPressWall => build_button(scene, delta, true),
         }
     }
 }
@@ -181,6 +195,7 @@ impl Fixture {
         let q = pose.rotation;
         let quat = [q.w, q.x, q.y, q.z];
         let local = match self.kind {
+            TaskKind::Pool(p) => return pool::reference(p, self, scene),
             TaskKind::DrawerOpen => DRAWER_HANDLE,
             TaskKind::DoorLock | TaskKind::DoorUnlock => Vector::new(LOCK_RADIUS, 0.0, 0.0),
             TaskKind::PlateSlideBack | TaskKind::ButtonPressWall => Vector::ZERO,
@@ -195,6 +210,7 @@ impl Fixture {
         let (p, _) = self.reference(scene);
         let g = self.goal;
         let (d, thr) = match self.kind {
+            TaskKind::Pool(p) => pool::distance(p, self, scene),
             TaskKind::DrawerOpen => (p.distance(g), 0.03),
             TaskKind::DoorLock => ((g.z - p.z).abs(), 0.02),
             TaskKind::DoorUnlock => ((g.x - p.x).abs(), 0.02),
@@ -216,20 +232,25 @@ pub fn lever_angle(scene: &Scene, body: RigidBodyHandle) -> f32 {
     arm.z.atan2(-arm.y)
 }
 
-fn cuboid(h: Vector, at: Vector, colour: u128) -> ColliderBuilder {
+pub(super) fn cuboid(h: Vector, at: Vector, colour: u128) -> ColliderBuilder {
     ColliderBuilder::cuboid(h.x, h.y, h.z)
         .translation(at)
         .friction(1.0)
         .user_data(colour)
 }
 
-fn damped(axis: JointAxis, joint: GenericJointBuilder, damping: f32) -> GenericJointBuilder {
+pub(super) fn damped(
+    axis: JointAxis,
+    joint: GenericJointBuilder,
+    damping: f32,
+) -> GenericJointBuilder {
     joint
         .motor_model(axis, MotorModel::ForceBased)
         .motor_velocity(axis, 0.0, damping)
 }
 
-fn build_drawer(scene: &mut Scene, delta: Vector) -> Fixture {
+/// The drawer, pulled out by `open` metres (0 closed).
+pub(super) fn build_drawer(scene: &mut Scene, delta: Vector, open: f32) -> Fixture {
     let b = Vector::new(0.0, 0.9, 0.0) + delta;
     scene.add_static(cuboid(
         Vector::new(0.11, 0.0875, 0.07),
@@ -239,7 +260,7 @@ fn build_drawer(scene: &mut Scene, delta: Vector) -> Fixture {
     let hy = DRAWER_HANDLE.y;
     let post_y = -0.1 - SLOT * 0.5;
     let (body, _) = scene.add_dynamic(
-        RigidBodyBuilder::dynamic().translation(b),
+        RigidBodyBuilder::dynamic().translation(b - Vector::new(0.0, open, 0.0)),
         vec![
             cuboid(
                 Vector::new(0.1, 0.09, 0.04),
@@ -355,10 +376,28 @@ fn build_lock(scene: &mut Scene, delta: Vector, locked: bool) -> Fixture {
 fn build_puck(scene: &mut Scene, delta: Vector) -> Fixture {
     let start = Vector::new(0.0, 0.85, 0.015) + delta;
     let goal = Vector::new(0.0, 0.6, 0.015) + delta;
+    let mut f = build_slide_puck(scene, start, goal, [-0.2, 0.2], [-0.3, 0.05], delta.z);
+    f.keepout = vec![(
+        start + Vector::new(-0.12, -0.36, -0.1),
+        start + Vector::new(0.12, 0.12, 0.3),
+    )];
+    f
+}
+
+/// A puck on Meta-World's two slides at `start`, travelling `lim_x` and `lim_y` from there,
+/// with a flat goal marker at `goal` on the table top at height `top`.
+pub(super) fn build_slide_puck(
+    scene: &mut Scene,
+    start: Vector,
+    goal: Vector,
+    lim_x: [f32; 2],
+    lim_y: [f32; 2],
+    top: f32,
+) -> Fixture {
     // A flat goal marker, flush with the table top.
     scene.add_decoration(
         ColliderBuilder::cylinder(0.0005, 0.05)
-            .translation(Vector::new(goal.x, goal.y, delta.z + 0.0005))
+            .translation(Vector::new(goal.x, goal.y, top + 0.0005))
             .rotation(Vector::new(FRAC_PI_2, 0.0, 0.0))
             .user_data(0x3c_b4_50),
     );
@@ -378,8 +417,8 @@ fn build_puck(scene: &mut Scene, delta: Vector) -> Fixture {
     )
     .local_anchor1(start)
     .local_anchor2(Vector::ZERO)
-    .limits(JointAxis::LinX, [-0.2, 0.2])
-    .limits(JointAxis::LinY, [-0.3, 0.05])
+    .limits(JointAxis::LinX, lim_x)
+    .limits(JointAxis::LinY, lim_y)
     .contacts_enabled(false);
     let joint = damped(JointAxis::LinY, damped(JointAxis::LinX, joint, 1.0), 1.0);
     scene.attach(body, joint.build());
@@ -388,14 +427,12 @@ fn build_puck(scene: &mut Scene, delta: Vector) -> Fixture {
         body,
         origin: start,
         goal,
-        keepout: vec![(
-            start + Vector::new(-0.12, -0.36, -0.1),
-            start + Vector::new(0.12, 0.12, 0.3),
-        )],
+        keepout: Vec::new(),
     }
 }
 
-fn build_door(scene: &mut Scene, delta: Vector) -> Fixture {
+/// The door, swung to `angle` (0 closed, negative open).
+pub(super) fn build_door(scene: &mut Scene, delta: Vector, angle: f32) -> Fixture {
     let d = Vector::new(0.1, 0.95, 0.15) + delta;
     let hinge = d + DOOR_HINGE;
     scene.add_static(
@@ -406,7 +443,9 @@ fn build_door(scene: &mut Scene, delta: Vector) -> Fixture {
     );
     let post_y = -0.015 - SLOT * 0.5;
     let (body, _) = scene.add_dynamic(
-        RigidBodyBuilder::dynamic().translation(hinge),
+        RigidBodyBuilder::dynamic()
+            .translation(hinge)
+            .rotation(Vector::new(0.0, 0.0, angle)),
         vec![
             cuboid(
                 Vector::new(0.15, 0.015, 0.13),
@@ -506,7 +545,8 @@ fn build_lever(scene: &mut Scene, delta: Vector) -> Fixture {
     }
 }
 
-fn build_button(scene: &mut Scene, delta: Vector) -> Fixture {
+/// The button box, with the wall in front of it when `wall`.
+pub(super) fn build_button(scene: &mut Scene, delta: Vector, wall: bool) -> Fixture {
     let c = Vector::new(0.0, 0.9, 0.115) + delta;
     let face = c + BUTTON_FACE;
     scene.add_static(cuboid(
@@ -514,12 +554,14 @@ fn build_button(scene: &mut Scene, delta: Vector) -> Fixture {
         c + Vector::new(0.0, 0.04, 0.0),
         colours::FIXTURE,
     ));
-    // The wall between the hand and the button, 0.2 high.
-    scene.add_static(cuboid(
-        Vector::new(0.12, 0.01, 0.1),
-        Vector::new(c.x, face.y - 0.1, delta.z + 0.1),
-        colours::PANEL,
-    ));
+    if wall {
+        // The wall between the hand and the button, 0.2 high.
+        scene.add_static(cuboid(
+            Vector::new(0.12, 0.01, 0.1),
+            Vector::new(c.x, face.y - 0.1, delta.z + 0.1),
+            colours::PANEL,
+        ));
+    }
     let (body, _) = scene.add_dynamic(
         RigidBodyBuilder::dynamic().translation(face),
         vec![

@@ -1,0 +1,935 @@
+//! The multi-task pool: Meta-World's pool tasks of the paper on the shared scene.
+//!
+//! ## Description
+//! The paper draws its multi-task demonstrations from 18 Meta-World tasks. Each is built here
+//! on the same table and gripper as the targets ([`super::scene`]), reusing the target
+//! fixtures where Meta-World does (the drawer, the door, the button box, the puck on two
+//! slides), and adding the free objects and the other fixtures:
+//!
+//! | id | what moves | success (Meta-World's `evaluate_state`) |
+//! |---|---|---|
+//! | `MPG-Reach-v0` | the hand to a point in the air (a free cube lies on the table, unused) | ‖tcp − goal‖ ≤ 0.05 |
+//! | `MPG-Push-v0` | a free puck (r 0.025) over the table | ‖puck − goal‖ ≤ 0.05 |
+//! | `MPG-SweepInto-v0` | a free cube (0.04) to the hole's place, a marked disc | ‖cube − goal‖ ≤ 0.05 |
+//! | `MPG-DrawerClose-v0` | the target drawer, starting 0.15 m open | ‖handle − goal‖ ≤ 0.065 |
+//! | `MPG-ButtonPress-v0` | the target button box without its wall | \|goal_y − face_y\| ≤ 0.02 |
+//! | `MPG-DoorClose-v0` | the target door, starting open at −π/2 | ‖handle − goal‖ ≤ 0.08 |
+//! | `MPG-PlateSlide-v0` | the puck on two slides, pushed away from the robot | ‖puck − goal‖ ≤ 0.07 |
+//! | `MPG-PlateSlideSide-v0` | the puck on two slides, pushed sideways (−x) | ‖puck − goal‖ ≤ 0.07 |
+//! | `MPG-HandlePressSide-v0` | a handle on a vertical slide (0.1, damping 30), pressed down | ‖tip − goal‖ ≤ 0.02 |
+//! | `MPG-HandlePull-v0` | the same handle facing the robot, starting pressed, pulled up | ‖tip − goal‖ ≤ 0.05 |
+//! | `MPG-WindowOpen-v0` | a window pane on a horizontal slide (0.2, damping 2) | ‖handle − goal‖ ≤ 0.05 |
+//! | `MPG-DialTurn-v0` | a dial on a vertical hinge, turned by a peg on its rim | ‖peg − goal‖ ≤ 0.07 |
+//! | `MPG-FaucetOpen-v0` | a faucet arm (0.175) on a vertical hinge (±π/2) | ‖arm end − goal‖ ≤ 0.07 |
+//!
+//! Not built yet (not registered): PickPlace, Basketball, PickOutOfHole, Hammer and
+//! PegInsertSide, the tasks that lift and carry a grasped object.
+//!
+//! Where Meta-World's geometry is a mesh we use boxes and cylinders, sized so the same motion
+//! solves the task; where a Meta-World number did not fit, the constant here says so.
+//!
+//! ## Observation, action, rewards, episode end, arguments
+//! As for every FactorWorld task ([`super`]): 42 values with `obs[4:7]` the task's
+//! reference point (object centre, handle tip, peg, arm end), 4 actions, a sparse 0/1
+//! reward, truncation at 500 steps, the same options.
+//!
+//! ## Starting state
+//! As FactorWorld (`random_init` off), fixtures and goals sit at Meta-World's default place
+//! on the table and the variation comes from the factors: table position, arm position and
+//! distractors as for the targets, and for the tasks with a free object (Reach, Push,
+//! SweepInto) FactorWorld's **object position** factor, which is **on by default** there
+//! (FactorWorld applies it to every task with a free `objjoint`): the object starts at its
+//! default place + Δ with Δ ∈ x ±0.3, y −0.1–0.2, and a random yaw (FactorWorld adds its
+//! angle to an Euler angle of the object's quaternion; on a puck or cube only a turn about
+//! the vertical keeps it resting on the table, so we turn about z). A start within 0.12 m of
+//! the goal is drawn again (up to 50 times), so an episode never begins solved.
+//! **Object size** (scale 0.7–1.6 of the object's dimensions, FactorWorld's `object_size`)
+//! is off unless asked for, as `FactorOptions::object_size` documents. Both are
+//! `InvalidOptions` errors when set `true` on a task whose object is on a joint (as
+//! FactorWorld's `object_pos` wrapper does nothing there).
+//!
+//! ## Experts
+//! Stateless phase scripts on the observation alone (`obs[0:11]` and the table position),
+//! as for the targets: pushes with the closed fingers for the articulated tasks, and for the
+//! free objects a grasp at table height, then a slide to the goal (Meta-World's push and
+//! sweep policies also close on the object and drag it).
+
+use std::f32::consts::{FRAC_PI_2, TAU};
+
+use rand::RngExt;
+use rapier3d::prelude::*;
+
+use super::experts::{BLOCK_HALF_X, BLOCK_HALF_Y, Command, View, button_command, from_above};
+use super::factors::{Factors, uniform_in};
+use super::scene::{FINGER_DROP, FINGER_REACH, Scene, colours};
+use super::tasks::{
+    BUTTON_TRAVEL, DOOR_HANDLE, DOOR_HINGE, DRAWER_HANDLE, Fixture, PUCK_RADIUS, TaskKind,
+    build_button, build_door, build_drawer, build_slide_puck, cuboid, damped,
+};
+use crate::env::Rng;
+
+/// The pool tasks built so far.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum PoolTask {
+    /// Move the hand to a point in the air.
+    Reach,
+    /// Move a free puck to a goal on the table.
+    Push,
+    /// Move a free cube to the place of the hole.
+    SweepInto,
+    /// Push an open drawer closed.
+    DrawerClose,
+    /// Press a button (no wall).
+    ButtonPress,
+    /// Swing an open door closed.
+    DoorClose,
+    /// Push a puck on slides away from the robot.
+    PlateSlide,
+    /// Push a puck on slides sideways.
+    PlateSlideSide,
+    /// Press a sideways handle down.
+    HandlePressSide,
+    /// Pull a pressed handle up.
+    HandlePull,
+    /// Slide a window open.
+    WindowOpen,
+    /// Turn a dial half a turn.
+    DialTurn,
+    /// Turn a faucet arm a quarter turn.
+    FaucetOpen,
+}
+
+/// Object position factor range (FactorWorld's `object_pos`): x ±0.3, y −0.1–0.2, z 0.
+pub const OBJECT_RANGE: (Vector, Vector) =
+    (Vector::new(-0.3, -0.1, 0.0), Vector::new(0.3, 0.2, 0.0));
+/// Object size factor range (FactorWorld's `object_size`).
+pub const OBJECT_SCALE: (f32, f32) = (0.7, 1.6);
+/// A free object's start is drawn again while it is this close to the goal (xy).
+const MIN_START_TO_GOAL: f32 = 0.12;
+
+/// Half-size of the cube (Reach, SweepInto).
+pub const CUBE_HALF: f32 = 0.02;
+/// Radius and half-height of the push puck.
+pub const PUSH_PUCK: (f32, f32) = (0.025, 0.02);
+/// How far the drawer starts open (Meta-World's `maxDist` 0.15).
+pub const DRAWER_CLOSE_OPEN: f32 = 0.15;
+/// Handle travel of the handle tasks (their slide's range).
+pub const HANDLE_TRAVEL: f32 = 0.1;
+/// Height of the raised handle bar's centre above the table.
+pub const HANDLE_TOP_Z: f32 = 0.17;
+/// Half-extents of the handle box (the fixed part).
+const HANDLE_BOX_HALF: Vector = Vector::new(0.04, 0.04, 0.1);
+/// Half-length of the handle bar, and the tip's distance from the bar's centre.
+const HANDLE_BAR_HALF_LEN: f32 = 0.06;
+const HANDLE_TIP: f32 = 0.05;
+/// Window travel (Meta-World's slide range) and the handle's place on the pane.
+pub const WINDOW_TRAVEL: f32 = 0.2;
+const WINDOW_HANDLE: Vector = Vector::new(-0.08, -0.035, 0.0);
+const WINDOW_HANDLE_HALF: Vector = Vector::new(0.01, 0.025, 0.03);
+/// Dial: disc radius, peg radius (its distance from the axis), heights.
+pub const DIAL_RADIUS: f32 = 0.055;
+/// Distance of the dial's peg from the axis.
+pub const DIAL_PEG_RADIUS: f32 = 0.045;
+const DIAL_DISC_Z: f32 = 0.04;
+const DIAL_PEG_Z: f32 = 0.08;
+const DIAL_PEG_HALF: f32 = 0.008;
+/// Faucet arm length (Meta-World's `handle_length` 0.175) and its height.
+pub const FAUCET_LENGTH: f32 = 0.175;
+const FAUCET_Z: f32 = 0.125;
+const FAUCET_ARM_HALF: f32 = 0.01;
+
+impl PoolTask {
+    /// Every pool task built, in the paper's order.
+    pub const ALL: [PoolTask; 13] = [
+        PoolTask::Reach,
+        PoolTask::Push,
+        PoolTask::DialTurn,
+        PoolTask::DrawerClose,
+        PoolTask::ButtonPress,
+        PoolTask::WindowOpen,
+        PoolTask::SweepInto,
+        PoolTask::DoorClose,
+        PoolTask::FaucetOpen,
+        PoolTask::HandlePressSide,
+        PoolTask::PlateSlide,
+        PoolTask::PlateSlideSide,
+        PoolTask::HandlePull,
+    ];
+
+    /// The name in ids.
+    pub fn name(self) -> &'static str {
+        match self {
+            PoolTask::Reach => "Reach",
+            PoolTask::Push => "Push",
+            PoolTask::SweepInto => "SweepInto",
+            PoolTask::DrawerClose => "DrawerClose",
+            PoolTask::ButtonPress => "ButtonPress",
+            PoolTask::DoorClose => "DoorClose",
+            PoolTask::PlateSlide => "PlateSlide",
+            PoolTask::PlateSlideSide => "PlateSlideSide",
+            PoolTask::HandlePressSide => "HandlePressSide",
+            PoolTask::HandlePull => "HandlePull",
+            PoolTask::WindowOpen => "WindowOpen",
+            PoolTask::DialTurn => "DialTurn",
+            PoolTask::FaucetOpen => "FaucetOpen",
+        }
+    }
+
+    /// The registered id.
+    pub fn id(self) -> &'static str {
+        match self {
+            PoolTask::Reach => "MPG-Reach-v0",
+            PoolTask::Push => "MPG-Push-v0",
+            PoolTask::SweepInto => "MPG-SweepInto-v0",
+            PoolTask::DrawerClose => "MPG-DrawerClose-v0",
+            PoolTask::ButtonPress => "MPG-ButtonPress-v0",
+            PoolTask::DoorClose => "MPG-DoorClose-v0",
+            PoolTask::PlateSlide => "MPG-PlateSlide-v0",
+            PoolTask::PlateSlideSide => "MPG-PlateSlideSide-v0",
+            PoolTask::HandlePressSide => "MPG-HandlePressSide-v0",
+            PoolTask::HandlePull => "MPG-HandlePull-v0",
+            PoolTask::WindowOpen => "MPG-WindowOpen-v0",
+            PoolTask::DialTurn => "MPG-DialTurn-v0",
+            PoolTask::FaucetOpen => "MPG-FaucetOpen-v0",
+        }
+    }
+
+    /// The Meta-World task this one re-makes.
+    pub fn metaworld_name(self) -> &'static str {
+        match self {
+            PoolTask::Reach => "reach-v3",
+            PoolTask::Push => "push-v3",
+            PoolTask::SweepInto => "sweep-into-v3",
+            PoolTask::DrawerClose => "drawer-close-v3",
+            PoolTask::ButtonPress => "button-press-v3",
+            PoolTask::DoorClose => "door-close-v3",
+            PoolTask::PlateSlide => "plate-slide-v3",
+            PoolTask::PlateSlideSide => "plate-slide-side-v3",
+            PoolTask::HandlePressSide => "handle-press-side-v3",
+            PoolTask::HandlePull => "handle-pull-v3",
+            PoolTask::WindowOpen => "window-open-v3",
+            PoolTask::DialTurn => "dial-turn-v3",
+            PoolTask::FaucetOpen => "faucet-open-v3",
+        }
+    }
+
+    /// Meta-World's `hand_init_pos`.
+    pub fn hand_init(self) -> Vector {
+        match self {
+            PoolTask::ButtonPress | PoolTask::WindowOpen | PoolTask::FaucetOpen => {
+                Vector::new(0.0, 0.4, 0.2)
+            }
+            PoolTask::DoorClose => Vector::new(-0.5, 0.6, 0.2),
+            _ => Vector::new(0.0, 0.6, 0.2),
+        }
+    }
+
+    /// Whether the task's object is free (not on a joint).
+    pub fn has_free_object(self) -> bool {
+        matches!(self, PoolTask::Reach | PoolTask::Push | PoolTask::SweepInto)
+    }
+
+    /// The free object's default centre and the goal, before the table offset.
+    fn object_and_goal(self) -> (Vector, Vector) {
+        match self {
+            PoolTask::Reach => (
+                Vector::new(0.0, 0.6, CUBE_HALF),
+                Vector::new(-0.1, 0.8, 0.2),
+            ),
+            PoolTask::Push => (
+                Vector::new(0.0, 0.6, PUSH_PUCK.1),
+                Vector::new(0.1, 0.8, PUSH_PUCK.1),
+            ),
+            PoolTask::SweepInto => (
+                Vector::new(0.0, 0.6, CUBE_HALF),
+                Vector::new(0.0, 0.84, CUBE_HALF),
+            ),
+            _ => (Vector::ZERO, Vector::ZERO),
+        }
+    }
+}
+
+/// Where and how big a free object starts (the object factors' draw).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ObjectInit {
+    /// Offset from the default place, in the table plane.
+    pub offset: Vector,
+    /// Turn about the vertical, radians.
+    pub yaw: f32,
+    /// Scale of the object's dimensions.
+    pub scale: f32,
+}
+
+impl Default for ObjectInit {
+    fn default() -> Self {
+        ObjectInit {
+            offset: Vector::ZERO,
+            yaw: 0.0,
+            scale: 1.0,
+        }
+    }
+}
+
+/// Draw the free object's start for `kind` under `factors`. Draws nothing (and leaves the
+/// random stream as it is) for tasks without a free object, so their episodes do not change.
+pub fn sample_object(kind: TaskKind, factors: &Factors, rng: &mut Rng) -> ObjectInit {
+    let TaskKind::Pool(p) = kind else {
+        return ObjectInit::default();
+    };
+    if !p.has_free_object() {
+        return ObjectInit::default();
+    }
+    let mut init = ObjectInit::default();
+    if factors.object_pos {
+        let (obj, goal) = p.object_and_goal();
+        for _ in 0..50 {
+            let d = uniform_in(rng, OBJECT_RANGE);
+            let s = obj + d;
+            // Reach's goal is in the air: its cube never starts near it.
+            if p == PoolTask::Reach || (s.x - goal.x).hypot(s.y - goal.y) >= MIN_START_TO_GOAL {
+                init.offset = d;
+                break;
+            }
+        }
+        init.yaw = rng.random_range(0.0..TAU);
+    }
+    if factors.object_size {
+        init.scale = rng.random_range(OBJECT_SCALE.0..OBJECT_SCALE.1);
+    }
+    init
+}
+
+/// Whether a hand start `hand` (table offset `delta`) leaves the task unsolved: Reach's goal
+/// is a point in the air that the arm factor's range covers, so starts whose tcp is within
+/// 0.1 of it are drawn again. Every other task accepts any start.
+pub fn hand_start_ok(kind: TaskKind, hand: Vector, delta: Vector) -> bool {
+    if kind != TaskKind::Pool(PoolTask::Reach) {
+        return true;
+    }
+    let (_, goal) = PoolTask::Reach.object_and_goal();
+    (hand - Vector::new(0.0, 0.0, FINGER_DROP)).distance(goal + delta) >= 0.1
+}
+
+/// Build `p`'s fixtures into `scene`, shifted by the table offset `delta`.
+pub(super) fn build(p: PoolTask, scene: &mut Scene, delta: Vector, obj: &ObjectInit) -> Fixture {
+    let kind = TaskKind::Pool(p);
+    let mut f = match p {
+        PoolTask::Reach | PoolTask::Push | PoolTask::SweepInto => build_free(p, scene, delta, obj),
+        PoolTask::DrawerClose => {
+            let mut f = build_drawer(scene, delta, DRAWER_CLOSE_OPEN);
+            f.goal = f.origin + DRAWER_HANDLE;
+            f
+        }
+        PoolTask::ButtonPress => {
+            let mut f = build_button(scene, delta, false);
+            f.goal = f.origin + super::tasks::BUTTON_FACE + Vector::new(0.0, BUTTON_TRAVEL, 0.0);
+            f
+        }
+        PoolTask::DoorClose => {
+            let mut f = build_door(scene, delta, -FRAC_PI_2);
+            let hinge = f.origin + DOOR_HINGE;
+            f.goal = hinge + DOOR_HANDLE;
+            // The hand comes in from −x to push the open door's outer face.
+            f.keepout.push((
+                hinge + Vector::new(-0.25, -0.4, -0.2),
+                hinge + Vector::new(0.05, 0.06, 0.3),
+            ));
+            f
+        }
+        PoolTask::PlateSlide | PoolTask::PlateSlideSide => {
+            let start = Vector::new(0.0, 0.6, 0.015) + delta;
+            let (goal, lx, ly) = if p == PoolTask::PlateSlide {
+                (Vector::new(0.0, 0.85, 0.015), [-0.2, 0.2], [-0.05, 0.3])
+            } else {
+                (Vector::new(-0.25, 0.6, 0.015), [-0.3, 0.05], [-0.1, 0.1])
+            };
+            let goal = goal + delta;
+            let mut f = build_slide_puck(scene, start, goal, lx, ly, delta.z);
+            let lo = start.min(goal);
+            let hi = start.max(goal);
+            f.keepout = vec![(
+                lo + Vector::new(-0.12, -0.12, -0.1),
+                hi + Vector::new(0.12, 0.12, 0.3),
+            )];
+            f
+        }
+        PoolTask::HandlePressSide | PoolTask::HandlePull => build_handle(p, scene, delta),
+        PoolTask::WindowOpen => build_window(scene, delta),
+        PoolTask::DialTurn => build_dial(scene, delta),
+        PoolTask::FaucetOpen => build_faucet(scene, delta),
+    };
+    f.kind = kind;
+    f
+}
+
+/// The reference point (`obs[4:7]`) and orientation (w, x, y, z).
+pub(super) fn reference(p: PoolTask, f: &Fixture, scene: &Scene) -> (Vector, [f32; 4]) {
+    let pose = scene.pose(f.body);
+    let q = pose.rotation;
+    let local = match p {
+        PoolTask::DrawerClose => DRAWER_HANDLE,
+        PoolTask::DoorClose => DOOR_HANDLE,
+        PoolTask::HandlePressSide => Vector::new(HANDLE_TIP, 0.0, 0.0),
+        PoolTask::HandlePull => Vector::new(0.0, -HANDLE_TIP, 0.0),
+        PoolTask::WindowOpen => WINDOW_HANDLE,
+        PoolTask::DialTurn => Vector::new(0.0, -DIAL_PEG_RADIUS, DIAL_PEG_Z - DIAL_DISC_Z),
+        PoolTask::FaucetOpen => Vector::new(0.0, -FAUCET_LENGTH, 0.0),
+        _ => Vector::ZERO,
+    };
+    (pose.transform_point(local), [q.w, q.x, q.y, q.z])
+}
+
+/// The distance the success test thresholds, and its threshold (`factorworld.md` §2).
+pub(super) fn distance(p: PoolTask, f: &Fixture, scene: &Scene) -> (f32, f32) {
+    let (r, _) = reference(p, f, scene);
+    let g = f.goal;
+    match p {
+        PoolTask::Reach => (scene.tcp().distance(g), 0.05),
+        PoolTask::Push | PoolTask::SweepInto => (r.distance(g), 0.05),
+        PoolTask::DrawerClose => (r.distance(g), 0.065),
+        PoolTask::ButtonPress => ((g.y - r.y).abs(), 0.02),
+        PoolTask::DoorClose => (r.distance(g), 0.08),
+        PoolTask::PlateSlide | PoolTask::PlateSlideSide => (r.distance(g), 0.07),
+        PoolTask::HandlePressSide => (r.distance(g), 0.02),
+        PoolTask::HandlePull => (r.distance(g), 0.05),
+        PoolTask::WindowOpen => (r.distance(g), 0.05),
+        PoolTask::DialTurn | PoolTask::FaucetOpen => (r.distance(g), 0.07),
+    }
+}
+
+fn build_free(p: PoolTask, scene: &mut Scene, delta: Vector, obj: &ObjectInit) -> Fixture {
+    let (start, goal) = p.object_and_goal();
+    let s = obj.scale;
+    let (collider, half_z) = if p == PoolTask::Push {
+        let (r, h) = (PUSH_PUCK.0 * s, PUSH_PUCK.1 * s);
+        // parry's cylinders stand along y; turn it upright.
+        let c = ColliderBuilder::cylinder(h, r).rotation(Vector::new(FRAC_PI_2, 0.0, 0.0));
+        (c, h)
+    } else {
+        let h = CUBE_HALF * s;
+        (ColliderBuilder::cuboid(h, h, h), h)
+    };
+    let centre = Vector::new(start.x, start.y, half_z) + obj.offset + delta;
+    let goal = goal + delta;
+    if p != PoolTask::Reach {
+        // Sweep-into's hole and push's goal, as a flat disc on the table top; a sensor, so
+        // the object slides onto it instead of catching on its 1 mm edge.
+        scene.add_decoration(
+            ColliderBuilder::cylinder(0.0005, 0.05)
+                .sensor(true)
+                .translation(Vector::new(goal.x, goal.y, delta.z + 0.0005))
+                .rotation(Vector::new(FRAC_PI_2, 0.0, 0.0))
+                .user_data(0x3c_b4_50),
+        );
+    }
+    let (body, _) = scene.add_dynamic(
+        RigidBodyBuilder::dynamic()
+            .translation(centre)
+            .rotation(Vector::new(0.0, 0.0, obj.yaw)),
+        vec![collider.friction(1.0).mass(0.1).user_data(colours::TARGET)],
+    );
+    let goal = if p == PoolTask::Reach {
+        goal
+    } else {
+        Vector::new(goal.x, goal.y, delta.z + half_z)
+    };
+    let (lo, hi) = (centre.min(goal), centre.max(goal));
+    Fixture {
+        kind: TaskKind::Pool(p),
+        body,
+        origin: centre,
+        goal,
+        keepout: vec![(
+            Vector::new(lo.x - 0.1, lo.y - 0.1, delta.z - 0.1),
+            Vector::new(hi.x + 0.1, hi.y + 0.1, delta.z + 0.3),
+        )],
+    }
+}
+
+/// The handle tasks: a box with a bar on a vertical slide. HandlePressSide's bar points +x
+/// and starts up; HandlePull's points at the robot (−y) and starts pressed down.
+fn build_handle(p: PoolTask, scene: &mut Scene, delta: Vector) -> Fixture {
+    let side = p == PoolTask::HandlePressSide;
+    let b = if side {
+        Vector::new(-0.3, 0.7, 0.0)
+    } else {
+        Vector::new(0.0, 0.9, 0.0)
+    } + delta;
+    scene.add_static(cuboid(
+        HANDLE_BOX_HALF,
+        b + Vector::new(0.0, 0.0, HANDLE_BOX_HALF.z),
+        colours::FIXTURE,
+    ));
+    let out = if side { Vector::X } else { -Vector::Y };
+    let start_z = if side {
+        HANDLE_TOP_Z
+    } else {
+        HANDLE_TOP_Z - HANDLE_TRAVEL
+    };
+    let reach = HANDLE_BOX_HALF.x + HANDLE_BAR_HALF_LEN;
+    let centre = b + out * reach + Vector::new(0.0, 0.0, start_z);
+    let half = if side {
+        Vector::new(HANDLE_BAR_HALF_LEN, 0.015, 0.01)
+    } else {
+        Vector::new(0.015, HANDLE_BAR_HALF_LEN, 0.01)
+    };
+    let (body, _) = scene.add_dynamic(
+        // The handle keeps its height when let go (Meta-World's handle does not fall).
+        RigidBodyBuilder::dynamic()
+            .translation(centre)
+            .gravity_scale(0.0),
+        vec![cuboid(half, Vector::ZERO, colours::TARGET).mass(0.1)],
+    );
+    let limits = if side {
+        [-HANDLE_TRAVEL, 0.0]
+    } else {
+        [0.0, HANDLE_TRAVEL]
+    };
+    let joint = GenericJointBuilder::new(JointAxesMask::LOCKED_PRISMATIC_AXES)
+        .local_frame1(Pose::from_parts(
+            centre,
+            Rotation::from_rotation_arc(Vector::X, Vector::Z),
+        ))
+        .local_frame2(Pose::from_rotation(Rotation::from_rotation_arc(
+            Vector::X,
+            Vector::Z,
+        )))
+        .limits(JointAxis::LinX, limits)
+        .contacts_enabled(false);
+    scene.attach(body, damped(JointAxis::LinX, joint, 30.0).build());
+    let tip = centre + out * HANDLE_TIP;
+    let goal = if side {
+        tip - Vector::new(0.0, 0.0, HANDLE_TRAVEL)
+    } else {
+        tip + Vector::new(0.0, 0.0, HANDLE_TRAVEL)
+    };
+    Fixture {
+        kind: TaskKind::Pool(p),
+        body,
+        origin: b,
+        goal,
+        keepout: vec![(
+            tip.min(b) - Vector::new(0.15, 0.15, 0.1),
+            tip.max(b) + Vector::new(0.15, 0.15, 0.4),
+        )],
+    }
+}
+
+fn build_window(scene: &mut Scene, delta: Vector) -> Fixture {
+    // Meta-World's window handle starts at (−0.1, 0.785, 0.16).
+    let handle = Vector::new(-0.1, 0.785, 0.16) + delta;
+    let pane = handle - WINDOW_HANDLE;
+    // The frame: a top rail over the pane's whole travel and two posts beyond its ends.
+    let (x0, x1) = (pane.x - 0.12, pane.x + WINDOW_TRAVEL + 0.12);
+    scene.add_static(cuboid(
+        Vector::new((x1 - x0) * 0.5 + 0.01, 0.015, 0.01),
+        Vector::new((x0 + x1) * 0.5, pane.y, pane.z + 0.115),
+        colours::FIXTURE,
+    ));
+    for x in [x0, x1] {
+        scene.add_static(cuboid(
+            Vector::new(0.01, 0.015, (pane.z + 0.125 - delta.z) * 0.5),
+            Vector::new(x, pane.y, (pane.z + 0.125 + delta.z) * 0.5),
+            colours::FIXTURE,
+        ));
+    }
+    let (body, _) = scene.add_dynamic(
+        RigidBodyBuilder::dynamic().translation(pane),
+        vec![
+            cuboid(Vector::new(0.1, 0.01, 0.1), Vector::ZERO, colours::PANEL).mass(0.3),
+            cuboid(WINDOW_HANDLE_HALF, WINDOW_HANDLE, colours::TARGET).mass(0.02),
+        ],
+    );
+    let joint = GenericJointBuilder::new(JointAxesMask::LOCKED_PRISMATIC_AXES)
+        .local_anchor1(pane)
+        .local_anchor2(Vector::ZERO)
+        .limits(JointAxis::LinX, [0.0, WINDOW_TRAVEL])
+        .contacts_enabled(false);
+    scene.attach(body, damped(JointAxis::LinX, joint, 2.0).build());
+    Fixture {
+        kind: TaskKind::Pool(PoolTask::WindowOpen),
+        body,
+        origin: pane,
+        goal: handle + Vector::new(WINDOW_TRAVEL, 0.0, 0.0),
+        keepout: vec![(
+            Vector::new(x0 - 0.15, handle.y - 0.3, delta.z - 0.1),
+            Vector::new(x1 + 0.05, pane.y + 0.05, delta.z + 0.4),
+        )],
+    }
+}
+
+fn build_dial(scene: &mut Scene, delta: Vector) -> Fixture {
+    let c = Vector::new(0.0, 0.7, 0.0) + delta;
+    // parry's cylinders stand along y; these stand upright.
+    let upright = Vector::new(FRAC_PI_2, 0.0, 0.0);
+    scene.add_static(
+        ColliderBuilder::cylinder(0.015, DIAL_RADIUS)
+            .translation(c + Vector::new(0.0, 0.0, 0.015))
+            .rotation(upright)
+            .friction(1.0)
+            .user_data(colours::FIXTURE),
+    );
+    let disc = c + Vector::new(0.0, 0.0, DIAL_DISC_Z);
+    let (body, _) = scene.add_dynamic(
+        RigidBodyBuilder::dynamic().translation(disc),
+        vec![
+            ColliderBuilder::cylinder(0.01, DIAL_RADIUS)
+                .rotation(upright)
+                .friction(1.0)
+                .mass(0.1)
+                .user_data(colours::PANEL),
+            cuboid(
+                Vector::new(DIAL_PEG_HALF, DIAL_PEG_HALF, 0.03),
+                Vector::new(0.0, -DIAL_PEG_RADIUS, DIAL_PEG_Z - DIAL_DISC_Z),
+                colours::TARGET,
+            )
+            .mass(0.01),
+        ],
+    );
+    // Meta-World's knob joint has damping 1; with our kinematic palm that resists a push with
+    // ~7 N·m at full speed, which only makes the contact violent, so 0.2 is used.
+    let joint = RevoluteJointBuilder::new(Vector::Z)
+        .local_anchor1(disc)
+        .local_anchor2(Vector::ZERO)
+        .motor_model(MotorModel::ForceBased)
+        .motor_velocity(0.0, 0.2)
+        .contacts_enabled(false);
+    scene.attach(body, joint.build());
+    Fixture {
+        kind: TaskKind::Pool(PoolTask::DialTurn),
+        body,
+        origin: c,
+        // Half a turn from the start: the success radius (0.07) then needs ≥ 78°.
+        goal: c + Vector::new(0.0, DIAL_PEG_RADIUS, DIAL_PEG_Z),
+        keepout: vec![(
+            c + Vector::new(-0.15, -0.2, -0.1),
+            c + Vector::new(0.15, 0.15, 0.4),
+        )],
+    }
+}
+
+fn build_faucet(scene: &mut Scene, delta: Vector) -> Fixture {
+    let c = Vector::new(0.0, 0.8, 0.0) + delta;
+    let upright = Vector::new(FRAC_PI_2, 0.0, 0.0);
+    scene.add_static(
+        ColliderBuilder::cylinder(0.055, 0.02)
+            .translation(c + Vector::new(0.0, 0.0, 0.055))
+            .rotation(upright)
+            .user_data(colours::FIXTURE),
+    );
+    let hub = c + Vector::new(0.0, 0.0, FAUCET_Z);
+    let (body, _) = scene.add_dynamic(
+        RigidBodyBuilder::dynamic().translation(hub),
+        vec![
+            ColliderBuilder::cylinder(0.012, 0.025)
+                .rotation(upright)
+                .mass(0.05)
+                .user_data(colours::FIXTURE),
+            cuboid(
+                Vector::new(FAUCET_ARM_HALF, FAUCET_LENGTH * 0.5, FAUCET_ARM_HALF),
+                Vector::new(0.0, -FAUCET_LENGTH * 0.5, 0.0),
+                colours::TARGET,
+            )
+            .mass(0.05),
+            cuboid(
+                Vector::splat(0.015),
+                Vector::new(0.0, -FAUCET_LENGTH, 0.0),
+                colours::TARGET,
+            )
+            .mass(0.02),
+        ],
+    );
+    let joint = RevoluteJointBuilder::new(Vector::Z)
+        .local_anchor1(hub)
+        .local_anchor2(Vector::ZERO)
+        .limits([-FRAC_PI_2, FRAC_PI_2])
+        .motor_model(MotorModel::ForceBased)
+        .motor_velocity(0.0, 0.5)
+        .contacts_enabled(false);
+    scene.attach(body, joint.build());
+    Fixture {
+        kind: TaskKind::Pool(PoolTask::FaucetOpen),
+        body,
+        origin: c,
+        // Opened a quarter turn: the arm points +x.
+        goal: hub + Vector::new(FAUCET_LENGTH, 0.0, 0.0),
+        keepout: vec![(
+            c + Vector::new(-0.25, -0.3, -0.1),
+            c + Vector::new(0.25, 0.25, 0.4),
+        )],
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Experts
+// ---------------------------------------------------------------------------------------
+
+/// The expert's phase command for `p`.
+pub(super) fn command(p: PoolTask, v: &View) -> Command {
+    let h = v.hand;
+    let d = v.delta;
+    let closed = 1.0;
+    match p {
+        PoolTask::Reach => {
+            let (_, g) = p.object_and_goal();
+            // The tcp is between the pads, FINGER_DROP under the hand.
+            Command {
+                to: g + d + Vector::new(0.0, 0.0, FINGER_DROP),
+                grip: -1.0,
+            }
+        }
+        PoolTask::Push | PoolTask::SweepInto => {
+            let (_, g) = p.object_and_goal();
+            grasp_and_slide(v, g + d)
+        }
+        PoolTask::DrawerClose => {
+            // Push the handle bar's front face with the closed fingers until closed.
+            let base = Vector::new(0.0, 0.9, 0.0) + d;
+            let goal_y = base.y + DRAWER_HANDLE.y;
+            let pre = v.obj + Vector::new(0.0, -0.008 - BLOCK_HALF_Y - 0.012, FINGER_DROP);
+            let pushing = (h.x - pre.x).abs() < 0.02
+                && (h.z - pre.z).abs() < 0.015
+                && h.y > v.obj.y - 0.07
+                && h.y < v.obj.y;
+            let to = if v.obj.y >= goal_y - 0.01 {
+                h
+            } else if pushing {
+                Vector::new(pre.x, v.obj.y + 0.03, pre.z)
+            } else {
+                from_above(h, pre, base.z + 0.3)
+            };
+            Command { to, grip: closed }
+        }
+        PoolTask::ButtonPress => button_command(v),
+        PoolTask::DoorClose => Command {
+            to: door_close_waypoint(v),
+            grip: closed,
+        },
+        PoolTask::PlateSlide | PoolTask::PlateSlideSide => {
+            let goal = if p == PoolTask::PlateSlide {
+                Vector::new(0.0, 0.85, 0.015)
+            } else {
+                Vector::new(-0.25, 0.6, 0.015)
+            } + d;
+            Command {
+                to: push_puck(v, goal),
+                grip: closed,
+            }
+        }
+        PoolTask::HandlePressSide => {
+            let tip = v.obj;
+            let goal_z = d.z + HANDLE_TOP_Z - HANDLE_TRAVEL;
+            let over = Vector::new(tip.x - 0.02, tip.y, tip.z + 0.01 + FINGER_REACH + 0.004);
+            let pressing =
+                (h.x - over.x).abs() < 0.015 && (h.y - over.y).abs() < 0.015 && h.z < over.z + 0.02;
+            let to = if tip.z <= goal_z + 0.006 {
+                h
+            } else if pressing {
+                Vector::new(over.x, over.y, over.z - 0.03)
+            } else {
+                from_above(h, over, tip.z + 0.15)
+            };
+            Command { to, grip: closed }
+        }
+        PoolTask::HandlePull => {
+            // Close the open fingers around the bar near its tip, then lift slowly enough that
+            // the slide's damping (30 N·s/m) stays well under the grip's friction.
+            let tip = v.obj;
+            let goal_z = d.z + HANDLE_TOP_Z;
+            let at = Vector::new(tip.x, tip.y + 0.015, tip.z + FINGER_DROP - 0.004);
+            let there = (h.x - at.x).abs() < 0.01
+                && (h.y - at.y).abs() < 0.012
+                && (h.z - at.z).abs() < 0.01;
+            if there {
+                if tip.z >= goal_z - 0.008 {
+                    Command {
+                        to: h,
+                        grip: closed,
+                    }
+                } else if v.opening < 0.6 {
+                    Command {
+                        to: at + Vector::new(0.0, 0.0, 0.012),
+                        grip: closed,
+                    }
+                } else {
+                    Command {
+                        to: at,
+                        grip: closed,
+                    }
+                }
+            } else {
+                Command {
+                    to: from_above(h, at, tip.z + 0.15),
+                    grip: -1.0,
+                }
+            }
+        }
+        PoolTask::WindowOpen => {
+            let handle = v.obj;
+            let goal_x = Vector::new(-0.1, 0.785, 0.16).x + d.x + WINDOW_TRAVEL;
+            // The palm (half-width 0.03) is level with the handle's top, so it leads.
+            let pre = Vector::new(
+                handle.x - WINDOW_HANDLE_HALF.x - 0.03 - 0.008,
+                handle.y - 0.004,
+                handle.z + FINGER_DROP,
+            );
+            let pushing = (h.y - pre.y).abs() < 0.01
+                && (h.z - pre.z).abs() < 0.015
+                && h.x > handle.x - 0.07
+                && h.x < handle.x;
+            let to = if handle.x >= goal_x - 0.01 {
+                h
+            } else if pushing {
+                pre + Vector::new(0.05, 0.0, 0.0)
+            } else {
+                from_above(h, pre, handle.z + 0.2)
+            };
+            Command { to, grip: closed }
+        }
+        PoolTask::DialTurn => {
+            let c = Vector::new(0.0, 0.7, 0.0) + d;
+            let goal = c + Vector::new(0.0, DIAL_PEG_RADIUS, DIAL_PEG_Z);
+            let to = if v.obj.distance(goal) < 0.025 {
+                h
+            } else {
+                turn(v, c, DIAL_PEG_RADIUS, v.obj.z, DIAL_PEG_HALF, true)
+            };
+            Command { to, grip: closed }
+        }
+        PoolTask::FaucetOpen => {
+            let hub = Vector::new(0.0, 0.8, FAUCET_Z) + d;
+            let goal = hub + Vector::new(FAUCET_LENGTH, 0.0, 0.0);
+            let to = if v.obj.distance(goal) < 0.03 {
+                h
+            } else {
+                turn(v, hub, 0.14, hub.z, FAUCET_ARM_HALF, false)
+            };
+            Command { to, grip: closed }
+        }
+    }
+}
+
+/// Free objects: open fingers down around the object at table height, close, then slide it
+/// to `goal` in the grasp.
+fn grasp_and_slide(v: &View, goal: Vector) -> Command {
+    let h = v.hand;
+    let o = v.obj;
+    // Pads a little under the object's centre, but never under the hand's lower bound.
+    let z = (o.z + FINGER_DROP - 0.004).max(v.delta.z + 0.052);
+    let at = Vector::new(o.x, o.y, z);
+    let dxy = (h.x - o.x).hypot(h.y - o.y);
+    let level = (h.z - z).abs() < 0.012;
+    // The two finger servos let a grasped object sit off the palm's centre (rapier-notes.md,
+    // "lateral sway"), so a held object is recognised by the fingers' opening instead.
+    let held = level && dxy < 0.035 && v.opening < 0.85 && v.opening > 0.3;
+    if held {
+        let to = if (o.x - goal.x).hypot(o.y - goal.y) < 0.01 {
+            h
+        } else {
+            // Steer the object (not the hand) onto the goal.
+            Vector::new(h.x + goal.x - o.x, h.y + goal.y - o.y, z)
+        };
+        return Command { to, grip: 1.0 };
+    }
+    if dxy < 0.012 && level {
+        // In place: close (the fingers take a few steps to reach it).
+        return Command { to: at, grip: 1.0 };
+    }
+    Command {
+        to: from_above(h, at, o.z + 0.15),
+        grip: -1.0,
+    }
+}
+
+/// A puck on slides: put the closed fingers on its far side from the goal and push, steering
+/// across the push direction.
+fn push_puck(v: &View, goal: Vector) -> Vector {
+    let h = v.hand;
+    let o = v.obj;
+    let to_goal = Vector::new(goal.x - o.x, goal.y - o.y, 0.0);
+    if to_goal.length() < 0.015 {
+        return h;
+    }
+    let dir = to_goal.normalize();
+    let z = v.delta.z + 0.052;
+    let support = BLOCK_HALF_X * dir.x.abs() + BLOCK_HALF_Y * dir.y.abs();
+    let behind = Vector::new(o.x, o.y, z) - dir * (PUCK_RADIUS + support + 0.006);
+    let rel = h - behind;
+    let along = rel.dot(dir);
+    let across = (rel - dir * along).length();
+    let pushing = across < 0.02 && along > -0.02 && along < 0.02 && (h.z - z).abs() < 0.02;
+    if pushing {
+        behind + dir * 0.05
+    } else {
+        from_above(h, behind, z + 0.12)
+    }
+}
+
+/// Turn a part about a vertical axis at `centre` counter-clockwise: put the closed fingers
+/// (and the palm when `palm`, for parts that reach its height) against the part's side at
+/// `radius` and push along the tangent.
+fn turn(v: &View, centre: Vector, radius: f32, z: f32, part_half: f32, palm: bool) -> Vector {
+    let h = v.hand;
+    let r = Vector::new(v.obj.x - centre.x, v.obj.y - centre.y, 0.0);
+    let u = r.normalize_or_zero();
+    let t = Vector::new(-u.y, u.x, 0.0);
+    let support = if palm {
+        0.03 * t.x.abs() + 0.02 * t.y.abs()
+    } else {
+        BLOCK_HALF_X * t.x.abs() + BLOCK_HALF_Y * t.y.abs()
+    };
+    let q = Vector::new(centre.x, centre.y, z + FINGER_DROP) + u * radius;
+    let pre = q - t * (support + part_half + 0.006);
+    if h.distance(pre) < 0.015 {
+        pre + t * 0.03
+    } else {
+        from_above(h, pre, z + 0.15)
+    }
+}
+
+/// Door-close: push the open door's outer face at 0.11 from the hinge, inside the handle
+/// (which spans 0.17–0.31 along the door; a descent beside it would land on it), along the
+/// direction the face moves as the door closes.
+fn door_close_waypoint(v: &View) -> Vector {
+    let h = v.hand;
+    let d = Vector::new(0.1, 0.95, 0.15) + v.delta;
+    let hinge = d + DOOR_HINGE;
+    // The door's angle, 0 closed, −π/2 fully open.
+    let angle = 2.0 * v.rot.z.atan2(v.rot.w);
+    let along = Vector::new(angle.cos(), angle.sin(), 0.0);
+    let out = Vector::new(angle.sin(), -angle.cos(), 0.0);
+    let z = d.z - 0.05 + FINGER_DROP;
+    let face = hinge + along * 0.11 + out * 0.015;
+    let support = 0.03 * out.x.abs() + 0.02 * out.y.abs();
+    let pre = Vector::new(face.x, face.y, z) + out * (support + 0.008);
+    if angle > -0.05 {
+        return h;
+    }
+    if h.distance(pre) < 0.02 {
+        pre - out * 0.04
+    } else {
+        from_above(h, pre, d.z + 0.25)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::scene::TABLE_DEFAULT;
+    use super::*;
+
+    #[test]
+    fn pool_fixtures_start_unsolved_and_stay_put() {
+        for p in PoolTask::ALL {
+            let kind = TaskKind::Pool(p);
+            let (lo, hi) = kind.hand_bounds();
+            let mut s = Scene::new(TABLE_DEFAULT, lo, hi, kind.hand_init());
+            let f = kind.build(&mut s, Vector::ZERO);
+            let (p0, _) = f.reference(&s);
+            assert!(!f.evaluate(&s).success, "{p:?} starts solved");
+            s.settle(20);
+            let (p1, _) = f.reference(&s);
+            assert!(p0.distance(p1) < 3e-3, "{p:?} drifted {p0:?} -> {p1:?}");
+            assert!(s.is_finite());
+        }
+    }
+}
