@@ -24,6 +24,15 @@ use crate::nn::{LstmConfig, ParamStore, accuracy, bce_with_logits, mse, proximit
 const BLOCK: usize = 256;
 /// Batches from this many rows up are scored on several threads.
 const PARALLEL_ROWS: usize = 1024;
+/// One block of the output buffers with its index: reward, discriminator, proximity,
+/// proximity_next.
+type Block<'a> = (
+    usize,
+    (
+        ((&'a mut [f32], &'a mut [f32]), &'a mut [f32]),
+        &'a mut [f32],
+    ),
+);
 /// Clamp of `d` before a log in the GAIL and MT-AIRL rewards.
 const EPS: f32 = 1e-6;
 
@@ -177,6 +186,19 @@ pub struct RewardModel {
     sqil_rows: Vec<f32>,
     fast: FastNets,
     pub(crate) updates: u64,
+}
+
+impl std::fmt::Debug for RewardModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RewardModel")
+            .field("method", &self.config.method)
+            .field("env", &self.spec.id)
+            .field("tasks", &self.demos.tasks.len())
+            .field("params", &self.store.num_params())
+            .field("policy_transitions", &self.policy_sa.len())
+            .field("updates", &self.updates)
+            .finish()
+    }
 }
 
 fn adam(vars: Vec<candle_core::Var>, lr: f64) -> Result<AdamW> {
@@ -543,8 +565,7 @@ impl RewardModel {
                     .sa(&r[..od], &r[od..od + ad], &mut sa[i * w..(i + 1) * w]);
             }
             let mut s = Scratch::default();
-            for (c, (sa_c, d_c)) in sa.chunks(BLOCK * w).zip(d.chunks_mut(BLOCK)).enumerate() {
-                let _ = c;
+            for (sa_c, d_c) in sa.chunks(BLOCK * w).zip(d.chunks_mut(BLOCK)) {
                 fd.forward(sa_c, d_c.len(), &mut s, d_c);
             }
         }
@@ -794,8 +815,8 @@ impl RewardModel {
             for _ in n_exp..b {
                 let r = self.non_expert.row(self.non_expert.sample(&mut self.rng));
                 x.extend_from_slice(&r[..od]);
-                y.push(0.0);
             }
+            y.resize(b, 0.0);
             let xt = Tensor::from_vec(x, (b, od), &Device::Cpu)?;
             let yt = Tensor::from_vec(y, b, &Device::Cpu)?;
             let loss = mse(&g.forward(&xt)?, &yt)?;
@@ -844,11 +865,7 @@ impl RewardModel {
             proximity_next,
             scratch,
         } = out;
-        let job = |(i, (((r, d), p), pn)): (
-            usize,
-            (((&mut [f32], &mut [f32]), &mut [f32]), &mut [f32]),
-        ),
-                   s: &mut Scratch| {
+        let job = |(i, (((r, d), p), pn)): Block<'_>, s: &mut Scratch| {
             let lo = i * chunk;
             let m = r.len();
             self.score_block(
@@ -1093,10 +1110,7 @@ impl RewardModel {
     }
 
     /// Replace every weight (from a checkpoint) and refresh the scoring copies.
-    pub(crate) fn set_weights(
-        &mut self,
-        lookup: &dyn Fn(&str) -> Option<(Vec<usize>, Vec<f32>)>,
-    ) -> Result<()> {
+    pub(crate) fn set_weights(&mut self, lookup: &crate::nn::WeightLookup<'_>) -> Result<()> {
         self.store.assign(lookup)?;
         self.refresh_fast()
     }
@@ -1303,7 +1317,7 @@ mod tests {
         assert!(s.reward.iter().all(|&r| r == 1.0));
         let (o, a, n2, d) = random_batch(40, 5);
         model.score(&o, &a, &n2, &d, &mut s).unwrap();
-        assert!(s.reward.iter().any(|&r| r == 0.0));
+        assert!(s.reward.contains(&0.0));
     }
 
     #[test]

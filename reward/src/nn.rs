@@ -11,6 +11,9 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::error::{Result, RewardError};
 
+/// A source of weights by name: `(shape, values)`.
+pub type WeightLookup<'a> = dyn Fn(&str) -> Option<(Vec<usize>, Vec<f32>)> + 'a;
+
 /// Named trainable parameters, in creation order.
 ///
 /// candle's own initialisers draw from an unseeded RNG; drawing here from the model's
@@ -57,7 +60,7 @@ impl ParamStore {
 
     /// Overwrite every parameter from `(name, shape, values)`; every name must be present
     /// with its exact shape.
-    pub fn assign(&self, lookup: &dyn Fn(&str) -> Option<(Vec<usize>, Vec<f32>)>) -> Result<()> {
+    pub fn assign(&self, lookup: &WeightLookup<'_>) -> Result<()> {
         for (name, var) in self.named() {
             let (shape, data) = lookup(name).ok_or_else(|| {
                 RewardError::InvalidConfig(format!("weights lack the tensor `{name}`"))

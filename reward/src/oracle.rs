@@ -140,8 +140,8 @@ impl TabularProximity {
     ) -> Result<Self> {
         if obs_dim == 0
             || obs.len() != next_obs.len()
-            || obs.len() % obs_dim != 0
-            || expert.len() % obs_dim != 0
+            || !obs.len().is_multiple_of(obs_dim)
+            || !expert.len().is_multiple_of(obs_dim)
         {
             return Err(RewardError::Shape {
                 what: "oracle transitions (obs and next_obs rows × obs_dim)",
