@@ -553,3 +553,25 @@ fn pool_survey() {
         );
     }
 }
+
+/// The FactorWorld preset follows the paper: 10 registered pool tasks, 200 demos each, drawn
+/// with the seed its note records.
+#[test]
+fn factorworld_preset_draws_ten_pool_tasks() {
+    let p = mpg_envs::dataset::preset("factorworld").unwrap();
+    eprintln!("{}", p.note);
+    assert_eq!(p.pool.len(), 10);
+    let ids = mpg_envs::registry::ids();
+    let mut seen = std::collections::HashSet::new();
+    for (id, n) in &p.pool {
+        assert_eq!(*n, 200);
+        assert!(ids.contains(&id.as_str()), "{id} is not registered");
+        assert!(
+            TaskKind::ALL.iter().all(|k| k.id() != id),
+            "{id} is a target"
+        );
+        assert!(seen.insert(id.clone()), "{id} drawn twice");
+    }
+    assert!(p.note.contains("seed 2023"), "{}", p.note);
+    assert_eq!(p, mpg_envs::dataset::preset("factorworld").unwrap());
+}
