@@ -226,15 +226,22 @@ class MPGVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         return int(self._raw.num_threads)
 
     def _infos(self, success: np.ndarray, values: np.ndarray, mask: np.ndarray) -> Dict[str, Any]:
-        # Gymnasium's batched-info layout: one array per key plus a "_key" bool mask.
+        # Gymnasium's batched-info layout: one array per key plus a "_key" bool mask. Rows
+        # outside the mask hold zeros, as in SyncVectorEnv.
+        if mask.all():
+            ok = success.copy()
+            vals = values.astype(np.float64)
+        else:
+            ok = success & mask
+            vals = np.where(mask[:, None], values, 0.0).astype(np.float64)
         infos: Dict[str, Any] = {
-            "success": np.where(mask, success, False).astype(np.float64),
+            "success": ok.astype(np.float64),
             "_success": mask.copy(),
-            "is_success": np.where(mask, success, False),
+            "is_success": ok,
             "_is_success": mask.copy(),
         }
         for k, key in enumerate(self.spec_info_keys):
-            infos[key] = np.where(mask, values[:, k], 0.0).astype(np.float64)
+            infos[key] = vals[:, k].copy()
             infos["_" + key] = mask.copy()
         return infos
 
