@@ -124,6 +124,7 @@ macro_rules! pool_expert_tests {
 pool_expert_tests!(
     expert_reach => Reach,
     expert_push => Push,
+    expert_pick_place => PickPlace,
     expert_dial_turn => DialTurn,
     expert_drawer_close => DrawerClose,
     expert_button_press => ButtonPress,
@@ -156,7 +157,7 @@ fn every_registered_pool_task_is_in_the_registry_and_has_a_test() {
         assert!(ids.contains(&p.id()), "{} is not registered", p.id());
     }
     // The expert tests above name every registered task.
-    assert_eq!(mpg_envs::factorworld::POOL_REGISTERED.len(), 13);
+    assert_eq!(mpg_envs::factorworld::POOL_REGISTERED.len(), 14);
 }
 
 /// Random actions rarely solve a task and never blow the physics up.
@@ -295,7 +296,8 @@ fn trace() {
     let (name, seed) = spec.split_once(':').unwrap();
     let seed: u64 = seed.parse().unwrap();
     let kind = by_name(name);
-    let mut env = make(kind.id(), &EnvOptions::default()).unwrap();
+    // Through the task kind, so that a task not registered yet can be traced too.
+    let mut env = mpg_envs::factorworld::make(kind, &EnvOptions::default()).unwrap();
     let mut expert = env.expert().unwrap();
     let mut obs = vec![0.0; env.spec().obs_dim()];
     let mut action = vec![0.0; 4];

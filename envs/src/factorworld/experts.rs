@@ -66,6 +66,8 @@ pub(super) struct View {
     pub(super) hand: Vector,
     /// Gripper opening, `obs[3]`.
     pub(super) opening: f32,
+    /// The previous step's gripper opening, `obs[21]`.
+    pub(super) prev_opening: f32,
     /// The task's reference point, `obs[4:7]`.
     pub(super) obj: Vector,
     /// Its orientation, `obs[7:11]`.
@@ -283,6 +285,7 @@ impl Policy for FactorWorldExpert {
         let view = View {
             hand: v3(obs, 0),
             opening: obs[3],
+            prev_opening: obs[21],
             obj: v3(obs, 4),
             rot: q,
             delta: v3(obs, 39) - TABLE_DEFAULT,

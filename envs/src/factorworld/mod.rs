@@ -466,6 +466,7 @@ pub(crate) fn entries() -> Vec<Entry> {
 pub const POOL_REGISTERED: &[PoolTask] = &[
     PoolTask::Reach,
     PoolTask::Push,
+    PoolTask::PickPlace,
     PoolTask::DialTurn,
     PoolTask::DrawerClose,
     PoolTask::ButtonPress,
@@ -497,6 +498,7 @@ fn pool_entries() -> Vec<Entry> {
     let all: Vec<(PoolTask, MakeFn)> = pool_fns!(
         Reach,
         Push,
+        PickPlace,
         DialTurn,
         DrawerClose,
         ButtonPress,

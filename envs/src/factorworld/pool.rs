@@ -10,6 +10,7 @@
 //! |---|---|---|
 //! | `MPG-Reach-v0` | the hand to a point in the air (a free cube lies on the table, unused) | ‖tcp − goal‖ ≤ 0.05 |
 //! | `MPG-Push-v0` | a free puck (r 0.025) over the table | ‖puck − goal‖ ≤ 0.05 |
+//! | `MPG-PickPlace-v0` | a free cube (0.04), picked up and carried to a point 0.2 m up | ‖cube − goal‖ ≤ 0.07 |
 //! | `MPG-SweepInto-v0` | a free cube (0.04) to the hole's place, a marked disc | ‖cube − goal‖ ≤ 0.05 |
 //! | `MPG-DrawerClose-v0` | the target drawer, starting 0.15 m open | ‖handle − goal‖ ≤ 0.065 |
 //! | `MPG-ButtonPress-v0` | the target button box without its wall | \|goal_y − face_y\| ≤ 0.02 |
@@ -22,8 +23,13 @@
 //! | `MPG-DialTurn-v0` | a dial on a vertical hinge, turned by a peg on its rim | ‖peg − goal‖ ≤ 0.07 |
 //! | `MPG-FaucetOpen-v0` | a faucet arm (0.175) on a vertical hinge (±π/2) | ‖arm end − goal‖ ≤ 0.07 |
 //!
-//! Not built yet (not registered): PickPlace, Basketball, PickOutOfHole, Hammer and
-//! PegInsertSide, the tasks that lift and carry a grasped object.
+//! Not built yet (not registered): Basketball, PickOutOfHole, Hammer and PegInsertSide.
+//!
+//! ## Physics of the carried object
+//! PickPlace lifts and carries its cube at the shared setting (1 pipeline step × 4 solver
+//! iterations, 20 N fingers): the grasp holds through the carry once the expert waits for
+//! the fingers to finish closing before it lifts (its lifts began mid-squeeze at first and
+//! slipped: 4/100). No task raises the iteration count.
 //!
 //! Where Meta-World's geometry is a mesh we use boxes and cylinders, sized so the same motion
 //! solves the task; where a Meta-World number did not fit, the constant here says so.
@@ -75,6 +81,8 @@ pub enum PoolTask {
     Reach,
     /// Move a free puck to a goal on the table.
     Push,
+    /// Pick a free cube up and hold it at a goal in the air.
+    PickPlace,
     /// Move a free cube to the place of the hole.
     SweepInto,
     /// Push an open drawer closed.
@@ -140,9 +148,10 @@ const FAUCET_ARM_HALF: f32 = 0.01;
 
 impl PoolTask {
     /// Every pool task built, in the paper's order.
-    pub const ALL: [PoolTask; 13] = [
+    pub const ALL: [PoolTask; 14] = [
         PoolTask::Reach,
         PoolTask::Push,
+        PoolTask::PickPlace,
         PoolTask::DialTurn,
         PoolTask::DrawerClose,
         PoolTask::ButtonPress,
@@ -161,6 +170,7 @@ impl PoolTask {
         match self {
             PoolTask::Reach => "Reach",
             PoolTask::Push => "Push",
+            PoolTask::PickPlace => "PickPlace",
             PoolTask::SweepInto => "SweepInto",
             PoolTask::DrawerClose => "DrawerClose",
             PoolTask::ButtonPress => "ButtonPress",
@@ -180,6 +190,7 @@ impl PoolTask {
         match self {
             PoolTask::Reach => "MPG-Reach-v0",
             PoolTask::Push => "MPG-Push-v0",
+            PoolTask::PickPlace => "MPG-PickPlace-v0",
             PoolTask::SweepInto => "MPG-SweepInto-v0",
             PoolTask::DrawerClose => "MPG-DrawerClose-v0",
             PoolTask::ButtonPress => "MPG-ButtonPress-v0",
@@ -199,6 +210,7 @@ impl PoolTask {
         match self {
             PoolTask::Reach => "reach-v3",
             PoolTask::Push => "push-v3",
+            PoolTask::PickPlace => "pick-place-v3",
             PoolTask::SweepInto => "sweep-into-v3",
             PoolTask::DrawerClose => "drawer-close-v3",
             PoolTask::ButtonPress => "button-press-v3",
@@ -226,7 +238,15 @@ impl PoolTask {
 
     /// Whether the task's object is free (not on a joint).
     pub fn has_free_object(self) -> bool {
-        matches!(self, PoolTask::Reach | PoolTask::Push | PoolTask::SweepInto)
+        matches!(
+            self,
+            PoolTask::Reach | PoolTask::Push | PoolTask::PickPlace | PoolTask::SweepInto
+        )
+    }
+
+    /// Whether the goal is a point in the air (not on the table).
+    fn goal_in_air(self) -> bool {
+        matches!(self, PoolTask::Reach | PoolTask::PickPlace)
     }
 
     /// The free object's default centre and the goal, before the table offset.
@@ -236,6 +256,7 @@ impl PoolTask {
                 Vector::new(0.0, 0.6, CUBE_HALF),
                 Vector::new(-0.1, 0.8, 0.2),
             ),
+            PoolTask::PickPlace => (Vector::new(0.0, 0.6, CUBE_HALF), Vector::new(0.1, 0.8, 0.2)),
             PoolTask::Push => (
                 Vector::new(0.0, 0.6, PUSH_PUCK.1),
                 Vector::new(0.1, 0.8, PUSH_PUCK.1),
@@ -285,8 +306,8 @@ pub fn sample_object(kind: TaskKind, factors: &Factors, rng: &mut Rng) -> Object
         for _ in 0..50 {
             let d = uniform_in(rng, OBJECT_RANGE);
             let s = obj + d;
-            // Reach's goal is in the air: its cube never starts near it.
-            if p == PoolTask::Reach || (s.x - goal.x).hypot(s.y - goal.y) >= MIN_START_TO_GOAL {
+            // Reach's and PickPlace's goals are in the air: the cube never starts near them.
+            if p.goal_in_air() || (s.x - goal.x).hypot(s.y - goal.y) >= MIN_START_TO_GOAL {
                 init.offset = d;
                 break;
             }
@@ -314,7 +335,9 @@ pub fn hand_start_ok(kind: TaskKind, hand: Vector, delta: Vector) -> bool {
 pub(super) fn build(p: PoolTask, scene: &mut Scene, delta: Vector, obj: &ObjectInit) -> Fixture {
     let kind = TaskKind::Pool(p);
     let mut f = match p {
-        PoolTask::Reach | PoolTask::Push | PoolTask::SweepInto => build_free(p, scene, delta, obj),
+        PoolTask::Reach | PoolTask::Push | PoolTask::PickPlace | PoolTask::SweepInto => {
+            build_free(p, scene, delta, obj)
+        }
         PoolTask::DrawerClose => {
             let mut f = build_drawer(scene, delta, DRAWER_CLOSE_OPEN);
             f.goal = f.origin + DRAWER_HANDLE;
@@ -386,6 +409,7 @@ pub(super) fn distance(p: PoolTask, f: &Fixture, scene: &Scene) -> (f32, f32) {
     match p {
         PoolTask::Reach => (scene.tcp().distance(g), 0.05),
         PoolTask::Push | PoolTask::SweepInto => (r.distance(g), 0.05),
+        PoolTask::PickPlace => (r.distance(g), 0.07),
         PoolTask::DrawerClose => (r.distance(g), 0.065),
         PoolTask::ButtonPress => ((g.y - r.y).abs(), 0.02),
         PoolTask::DoorClose => (r.distance(g), 0.08),
@@ -411,7 +435,7 @@ fn build_free(p: PoolTask, scene: &mut Scene, delta: Vector, obj: &ObjectInit) -
     };
     let centre = Vector::new(start.x, start.y, half_z) + obj.offset + delta;
     let goal = goal + delta;
-    if p != PoolTask::Reach {
+    if !p.goal_in_air() {
         // Sweep-into's hole and push's goal, as a flat disc on the table top; a sensor, so
         // the object slides onto it instead of catching on its 1 mm edge.
         scene.add_decoration(
@@ -428,7 +452,7 @@ fn build_free(p: PoolTask, scene: &mut Scene, delta: Vector, obj: &ObjectInit) -
             .rotation(Vector::new(0.0, 0.0, obj.yaw)),
         vec![collider.friction(1.0).mass(0.1).user_data(colours::TARGET)],
     );
-    let goal = if p == PoolTask::Reach {
+    let goal = if p.goal_in_air() {
         goal
     } else {
         Vector::new(goal.x, goal.y, delta.z + half_z)
@@ -678,7 +702,7 @@ pub(super) fn command(p: PoolTask, v: &View) -> Command {
                 grip: -1.0,
             }
         }
-        PoolTask::Push | PoolTask::SweepInto => {
+        PoolTask::Push | PoolTask::SweepInto | PoolTask::PickPlace => {
             let (_, g) = p.object_and_goal();
             grasp_and_slide(v, g + d)
         }
@@ -809,8 +833,8 @@ pub(super) fn command(p: PoolTask, v: &View) -> Command {
     }
 }
 
-/// Free objects: open fingers down around the object at table height, close, then slide it
-/// to `goal` in the grasp.
+/// Free objects: open fingers down around the object at table height, close, then carry it
+/// to `goal` in the grasp (along the table when the goal is on it, else lifting it).
 fn grasp_and_slide(v: &View, goal: Vector) -> Command {
     let h = v.hand;
     let o = v.obj;
@@ -821,13 +845,25 @@ fn grasp_and_slide(v: &View, goal: Vector) -> Command {
     let level = (h.z - z).abs() < 0.012;
     // The two finger servos let a grasped object sit off the palm's centre (rapier-notes.md,
     // "lateral sway"), so a held object is recognised by the fingers' opening instead.
-    let held = level && dxy < 0.035 && v.opening < 0.85 && v.opening > 0.3;
+    let lift = goal.z - o.z > 0.03;
+    let held = if lift {
+        // Lifting before the fingers have finished squeezing lets the object slip, so wait
+        // until the opening has settled (against the previous frame's, `obs[21]`).
+        (h.z - z).abs() < 0.02
+            && dxy < 0.035
+            && v.opening < 0.85
+            && v.opening > 0.3
+            && (v.opening < 0.8 || (v.opening - v.prev_opening).abs() < 0.002)
+            && (o.z > v.delta.z + 0.03 || (v.opening - v.prev_opening).abs() < 0.002)
+    } else {
+        level && dxy < 0.035 && v.opening < 0.85 && v.opening > 0.3
+    };
     if held {
-        let to = if (o.x - goal.x).hypot(o.y - goal.y) < 0.01 {
+        let to = if o.distance(goal) < 0.01 {
             h
         } else {
             // Steer the object (not the hand) onto the goal.
-            Vector::new(h.x + goal.x - o.x, h.y + goal.y - o.y, z)
+            Vector::new(h.x + goal.x - o.x, h.y + goal.y - o.y, z + goal.z - o.z)
         };
         return Command { to, grip: 1.0 };
     }
