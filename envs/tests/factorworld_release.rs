@@ -130,6 +130,7 @@ pool_expert_tests!(
     expert_button_press => ButtonPress,
     expert_window_open => WindowOpen,
     expert_sweep_into => SweepInto,
+    expert_basketball => Basketball,
     expert_door_close => DoorClose,
     expert_faucet_open => FaucetOpen,
     expert_handle_press_side => HandlePressSide,
@@ -157,7 +158,7 @@ fn every_registered_pool_task_is_in_the_registry_and_has_a_test() {
         assert!(ids.contains(&p.id()), "{} is not registered", p.id());
     }
     // The expert tests above name every registered task.
-    assert_eq!(mpg_envs::factorworld::POOL_REGISTERED.len(), 14);
+    assert_eq!(mpg_envs::factorworld::POOL_REGISTERED.len(), 15);
 }
 
 /// Random actions rarely solve a task and never blow the physics up.

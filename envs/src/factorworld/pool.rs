@@ -85,6 +85,8 @@ pub enum PoolTask {
     PickPlace,
     /// Move a free cube to the place of the hole.
     SweepInto,
+    /// Put a free ball into a hoop.
+    Basketball,
     /// Push an open drawer closed.
     DrawerClose,
     /// Press a button (no wall).
@@ -115,6 +117,15 @@ pub const OBJECT_SCALE: (f32, f32) = (0.7, 1.6);
 /// A free object's start is drawn again while it is this close to the goal (xy).
 const MIN_START_TO_GOAL: f32 = 0.12;
 
+/// Ball radius (Basketball).
+pub const BALL_RADIUS: f32 = 0.025;
+/// The hoop's base (Meta-World's default basket position) and the ring centre above it
+/// (the goal: Meta-World's basket + (0, −0.083, 0.25)).
+pub const HOOP_BASE: Vector = Vector::new(0.0, 0.9, 0.0);
+/// The ring centre relative to the hoop's base.
+pub const HOOP_RING: Vector = Vector::new(0.0, -0.083, 0.25);
+/// Inner half-width of the (square) ring.
+const RING_HALF: f32 = 0.06;
 /// Half-size of the cube (Reach, SweepInto).
 pub const CUBE_HALF: f32 = 0.02;
 /// Radius and half-height of the push puck.
@@ -148,7 +159,7 @@ const FAUCET_ARM_HALF: f32 = 0.01;
 
 impl PoolTask {
     /// Every pool task built, in the paper's order.
-    pub const ALL: [PoolTask; 14] = [
+    pub const ALL: [PoolTask; 15] = [
         PoolTask::Reach,
         PoolTask::Push,
         PoolTask::PickPlace,
@@ -157,6 +168,7 @@ impl PoolTask {
         PoolTask::ButtonPress,
         PoolTask::WindowOpen,
         PoolTask::SweepInto,
+        PoolTask::Basketball,
         PoolTask::DoorClose,
         PoolTask::FaucetOpen,
         PoolTask::HandlePressSide,
@@ -172,6 +184,7 @@ impl PoolTask {
             PoolTask::Push => "Push",
             PoolTask::PickPlace => "PickPlace",
             PoolTask::SweepInto => "SweepInto",
+            PoolTask::Basketball => "Basketball",
             PoolTask::DrawerClose => "DrawerClose",
             PoolTask::ButtonPress => "ButtonPress",
             PoolTask::DoorClose => "DoorClose",
@@ -192,6 +205,7 @@ impl PoolTask {
             PoolTask::Push => "MPG-Push-v0",
             PoolTask::PickPlace => "MPG-PickPlace-v0",
             PoolTask::SweepInto => "MPG-SweepInto-v0",
+            PoolTask::Basketball => "MPG-Basketball-v0",
             PoolTask::DrawerClose => "MPG-DrawerClose-v0",
             PoolTask::ButtonPress => "MPG-ButtonPress-v0",
             PoolTask::DoorClose => "MPG-DoorClose-v0",
@@ -212,6 +226,7 @@ impl PoolTask {
             PoolTask::Push => "push-v3",
             PoolTask::PickPlace => "pick-place-v3",
             PoolTask::SweepInto => "sweep-into-v3",
+            PoolTask::Basketball => "basketball-v3",
             PoolTask::DrawerClose => "drawer-close-v3",
             PoolTask::ButtonPress => "button-press-v3",
             PoolTask::DoorClose => "door-close-v3",
@@ -240,7 +255,11 @@ impl PoolTask {
     pub fn has_free_object(self) -> bool {
         matches!(
             self,
-            PoolTask::Reach | PoolTask::Push | PoolTask::PickPlace | PoolTask::SweepInto
+            PoolTask::Reach
+                | PoolTask::Push
+                | PoolTask::PickPlace
+                | PoolTask::SweepInto
+                | PoolTask::Basketball
         )
     }
 
@@ -265,6 +284,7 @@ impl PoolTask {
                 Vector::new(0.0, 0.6, CUBE_HALF),
                 Vector::new(0.0, 0.84, CUBE_HALF),
             ),
+            PoolTask::Basketball => (Vector::new(0.0, 0.6, BALL_RADIUS), HOOP_BASE + HOOP_RING),
             _ => (Vector::ZERO, Vector::ZERO),
         }
     }
@@ -307,7 +327,13 @@ pub fn sample_object(kind: TaskKind, factors: &Factors, rng: &mut Rng) -> Object
             let d = uniform_in(rng, OBJECT_RANGE);
             let s = obj + d;
             // Reach's and PickPlace's goals are in the air: the cube never starts near them.
-            if p.goal_in_air() || (s.x - goal.x).hypot(s.y - goal.y) >= MIN_START_TO_GOAL {
+            // The ball must not start under the ring, where it could not be lifted out.
+            let min = if p == PoolTask::Basketball {
+                0.17
+            } else {
+                MIN_START_TO_GOAL
+            };
+            if p.goal_in_air() || (s.x - goal.x).hypot(s.y - goal.y) >= min {
                 init.offset = d;
                 break;
             }
@@ -336,6 +362,10 @@ pub(super) fn build(p: PoolTask, scene: &mut Scene, delta: Vector, obj: &ObjectI
     let kind = TaskKind::Pool(p);
     let mut f = match p {
         PoolTask::Reach | PoolTask::Push | PoolTask::PickPlace | PoolTask::SweepInto => {
+            build_free(p, scene, delta, obj)
+        }
+        PoolTask::Basketball => {
+            build_hoop(scene, delta);
             build_free(p, scene, delta, obj)
         }
         PoolTask::DrawerClose => {
@@ -410,6 +440,7 @@ pub(super) fn distance(p: PoolTask, f: &Fixture, scene: &Scene) -> (f32, f32) {
         PoolTask::Reach => (scene.tcp().distance(g), 0.05),
         PoolTask::Push | PoolTask::SweepInto => (r.distance(g), 0.05),
         PoolTask::PickPlace => (r.distance(g), 0.07),
+        PoolTask::Basketball => (r.distance(g), 0.08),
         PoolTask::DrawerClose => (r.distance(g), 0.065),
         PoolTask::ButtonPress => ((g.y - r.y).abs(), 0.02),
         PoolTask::DoorClose => (r.distance(g), 0.08),
@@ -424,7 +455,10 @@ pub(super) fn distance(p: PoolTask, f: &Fixture, scene: &Scene) -> (f32, f32) {
 fn build_free(p: PoolTask, scene: &mut Scene, delta: Vector, obj: &ObjectInit) -> Fixture {
     let (start, goal) = p.object_and_goal();
     let s = obj.scale;
-    let (collider, half_z) = if p == PoolTask::Push {
+    let (collider, half_z) = if p == PoolTask::Basketball {
+        let r = BALL_RADIUS * s;
+        (ColliderBuilder::ball(r), r)
+    } else if p == PoolTask::Push {
         let (r, h) = (PUSH_PUCK.0 * s, PUSH_PUCK.1 * s);
         // parry's cylinders stand along y; turn it upright.
         let c = ColliderBuilder::cylinder(h, r).rotation(Vector::new(FRAC_PI_2, 0.0, 0.0));
@@ -435,7 +469,7 @@ fn build_free(p: PoolTask, scene: &mut Scene, delta: Vector, obj: &ObjectInit) -
     };
     let centre = Vector::new(start.x, start.y, half_z) + obj.offset + delta;
     let goal = goal + delta;
-    if !p.goal_in_air() {
+    if !p.goal_in_air() && p != PoolTask::Basketball {
         // Sweep-into's hole and push's goal, as a flat disc on the table top; a sensor, so
         // the object slides onto it instead of catching on its 1 mm edge.
         scene.add_decoration(
@@ -452,7 +486,7 @@ fn build_free(p: PoolTask, scene: &mut Scene, delta: Vector, obj: &ObjectInit) -
             .rotation(Vector::new(0.0, 0.0, obj.yaw)),
         vec![collider.friction(1.0).mass(0.1).user_data(colours::TARGET)],
     );
-    let goal = if p.goal_in_air() {
+    let goal = if p.goal_in_air() || p == PoolTask::Basketball {
         goal
     } else {
         Vector::new(goal.x, goal.y, delta.z + half_z)
@@ -468,6 +502,39 @@ fn build_free(p: PoolTask, scene: &mut Scene, delta: Vector, obj: &ObjectInit) -
             Vector::new(hi.x + 0.1, hi.y + 0.1, delta.z + 0.3),
         )],
     }
+}
+
+/// The hoop: a pole, a backboard and a square ring of four bars around the goal.
+fn build_hoop(scene: &mut Scene, delta: Vector) {
+    let b = HOOP_BASE + delta;
+    let ring = b + HOOP_RING;
+    let top = ring.z + 0.13;
+    scene.add_static(cuboid(
+        Vector::new(0.012, 0.012, (top - delta.z) * 0.5),
+        Vector::new(b.x, b.y + 0.03, (top + delta.z) * 0.5),
+        colours::FIXTURE,
+    ));
+    scene.add_static(cuboid(
+        Vector::new(0.12, 0.008, 0.09),
+        Vector::new(b.x, b.y + 0.01, ring.z + 0.06),
+        colours::PANEL,
+    ));
+    let t = 0.006;
+    let o = RING_HALF + t;
+    for (half, at) in [
+        (Vector::new(o + t, t, t), Vector::new(0.0, -o, 0.0)),
+        (Vector::new(o + t, t, t), Vector::new(0.0, o, 0.0)),
+        (Vector::new(t, o, t), Vector::new(-o, 0.0, 0.0)),
+        (Vector::new(t, o, t), Vector::new(o, 0.0, 0.0)),
+    ] {
+        scene.add_static(cuboid(half, ring + at, colours::TARGET));
+    }
+    // The ring's back bar meets the backboard.
+    scene.add_static(cuboid(
+        Vector::new(0.02, (b.y - ring.y - o) * 0.5, t),
+        Vector::new(ring.x, (b.y + ring.y + o) * 0.5, ring.z),
+        colours::TARGET,
+    ));
 }
 
 /// The handle tasks: a box with a bar on a vertical slide. HandlePressSide's bar points +x
@@ -704,7 +771,23 @@ pub(super) fn command(p: PoolTask, v: &View) -> Command {
         }
         PoolTask::Push | PoolTask::SweepInto | PoolTask::PickPlace => {
             let (_, g) = p.object_and_goal();
-            grasp_and_slide(v, g + d)
+            grasp_and_slide(v, g + d, f32::INFINITY)
+        }
+        PoolTask::Basketball => {
+            // Lift the ball straight up to above the ring, carry it over, lower it in.
+            let g = HOOP_BASE + HOOP_RING + d;
+            let o = v.obj;
+            let over = g.z + 0.1;
+            let target = if (o.x - g.x).hypot(o.y - g.y) < 0.02 {
+                g
+            } else if o.z < over - 0.02 {
+                Vector::new(o.x, o.y, over)
+            } else {
+                Vector::new(g.x, g.y, over)
+            };
+            // A ball held at two points rolls out of a grasp that stops hard, so it is
+            // carried at 0.4 of full speed.
+            grasp_and_slide(v, target, 0.016)
         }
         PoolTask::DrawerClose => {
             // Push the handle bar's front face with the closed fingers until closed.
@@ -835,7 +918,7 @@ pub(super) fn command(p: PoolTask, v: &View) -> Command {
 
 /// Free objects: open fingers down around the object at table height, close, then carry it
 /// to `goal` in the grasp (along the table when the goal is on it, else lifting it).
-fn grasp_and_slide(v: &View, goal: Vector) -> Command {
+fn grasp_and_slide(v: &View, goal: Vector, max_step: f32) -> Command {
     let h = v.hand;
     let o = v.obj;
     // Pads a little under the object's centre, but never under the hand's lower bound.
@@ -856,14 +939,21 @@ fn grasp_and_slide(v: &View, goal: Vector) -> Command {
             && (v.opening < 0.8 || (v.opening - v.prev_opening).abs() < 0.002)
             && (o.z > v.delta.z + 0.03 || (v.opening - v.prev_opening).abs() < 0.002)
     } else {
-        level && dxy < 0.035 && v.opening < 0.85 && v.opening > 0.3
+        (h.z - z).abs() < 0.02 && dxy < 0.035 && v.opening < 0.85 && v.opening > 0.3
     };
     if held {
         let to = if o.distance(goal) < 0.01 {
             h
         } else {
-            // Steer the object (not the hand) onto the goal.
-            Vector::new(h.x + goal.x - o.x, h.y + goal.y - o.y, z + goal.z - o.z)
+            // Steer the object (not the hand) onto the goal, at most `max_step` per step.
+            let step = goal - o;
+            let len = step.length();
+            let step = if len > max_step {
+                step * (max_step / len)
+            } else {
+                step
+            };
+            h + step
         };
         return Command { to, grip: 1.0 };
     }
