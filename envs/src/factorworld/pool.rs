@@ -12,6 +12,7 @@
 //! | `MPG-Push-v0` | a free puck (r 0.025) over the table | ‖puck − goal‖ ≤ 0.05 |
 //! | `MPG-PickPlace-v0` | a free cube (0.04), picked up and carried to a point 0.2 m up | ‖cube − goal‖ ≤ 0.07 |
 //! | `MPG-SweepInto-v0` | a free cube (0.04) to the hole's place, a marked disc | ‖cube − goal‖ ≤ 0.05 |
+//! | `MPG-Basketball-v0` | a free ball (r 0.025), lifted over a square ring 0.25 m up and lowered in | ‖ball − ring centre‖ ≤ 0.08 |
 //! | `MPG-DrawerClose-v0` | the target drawer, starting 0.15 m open | ‖handle − goal‖ ≤ 0.065 |
 //! | `MPG-ButtonPress-v0` | the target button box without its wall | \|goal_y − face_y\| ≤ 0.02 |
 //! | `MPG-DoorClose-v0` | the target door, starting open at −π/2 | ‖handle − goal‖ ≤ 0.08 |
@@ -23,13 +24,15 @@
 //! | `MPG-DialTurn-v0` | a dial on a vertical hinge, turned by a peg on its rim | ‖peg − goal‖ ≤ 0.07 |
 //! | `MPG-FaucetOpen-v0` | a faucet arm (0.175) on a vertical hinge (±π/2) | ‖arm end − goal‖ ≤ 0.07 |
 //!
-//! Not built yet (not registered): Basketball, PickOutOfHole, Hammer and PegInsertSide.
+//! Not built yet (not registered): PickOutOfHole, Hammer and PegInsertSide.
 //!
 //! ## Physics of the carried object
-//! PickPlace lifts and carries its cube at the shared setting (1 pipeline step × 4 solver
+//! PickPlace and Basketball lift and carry their object at the shared setting (1 pipeline step × 4 solver
 //! iterations, 20 N fingers): the grasp holds through the carry once the expert waits for
 //! the fingers to finish closing before it lifts (its lifts began mid-squeeze at first and
-//! slipped: 4/100). No task raises the iteration count.
+//! slipped: 4/100), and Basketball's ball, held at two points, is carried at 0.4 of full
+//! speed (at full speed it rolled out when the hand stopped over the ring). No task raises
+//! the iteration count.
 //!
 //! Where Meta-World's geometry is a mesh we use boxes and cylinders, sized so the same motion
 //! solves the task; where a Meta-World number did not fit, the constant here says so.
@@ -43,9 +46,11 @@
 //! As FactorWorld (`random_init` off), fixtures and goals sit at Meta-World's default place
 //! on the table and the variation comes from the factors: table position, arm position and
 //! distractors as for the targets, and for the tasks with a free object (Reach, Push,
-//! SweepInto) FactorWorld's **object position** factor, which is **on by default** there
-//! (FactorWorld applies it to every task with a free `objjoint`): the object starts at its
-//! default place + Δ with Δ ∈ x ±0.3, y −0.1–0.2, and a random yaw (FactorWorld adds its
+//! PickPlace, SweepInto, Basketball) FactorWorld's **object position** factor, which is **on
+//! by default** there (FactorWorld applies it to every task with a free `objjoint`): the
+//! object starts at its
+//! default place + Δ with Δ ∈ x ±0.3, y −0.1–0.2 (the ball is drawn again while under the
+//! ring, within 0.17 of it), and a random yaw (FactorWorld adds its
 //! angle to an Euler angle of the object's quaternion; on a puck or cube only a turn about
 //! the vertical keeps it resting on the table, so we turn about z). A start within 0.12 m of
 //! the goal is drawn again (up to 50 times), so an episode never begins solved.
