@@ -134,6 +134,7 @@ pool_expert_tests!(
     expert_door_close => DoorClose,
     expert_faucet_open => FaucetOpen,
     expert_handle_press_side => HandlePressSide,
+    expert_pick_out_of_hole => PickOutOfHole,
     expert_plate_slide => PlateSlide,
     expert_plate_slide_side => PlateSlideSide,
     expert_handle_pull => HandlePull,
@@ -158,7 +159,7 @@ fn every_registered_pool_task_is_in_the_registry_and_has_a_test() {
         assert!(ids.contains(&p.id()), "{} is not registered", p.id());
     }
     // The expert tests above name every registered task.
-    assert_eq!(mpg_envs::factorworld::POOL_REGISTERED.len(), 15);
+    assert_eq!(mpg_envs::factorworld::POOL_REGISTERED.len(), 16);
 }
 
 /// Random actions rarely solve a task and never blow the physics up.

@@ -13,6 +13,7 @@
 //! | `MPG-PickPlace-v0` | a free cube (0.04), picked up and carried to a point 0.2 m up | ‖cube − goal‖ ≤ 0.07 |
 //! | `MPG-SweepInto-v0` | a free cube (0.04) to the hole's place, a marked disc | ‖cube − goal‖ ≤ 0.05 |
 //! | `MPG-Basketball-v0` | a free ball (r 0.025), lifted over a square ring 0.25 m up and lowered in | ‖ball − ring centre‖ ≤ 0.08 |
+//! | `MPG-PickOutOfHole-v0` | a free cube lifted out of a 0.05 deep pit to a point 0.2 m up | ‖cube − goal‖ ≤ 0.07 |
 //! | `MPG-DrawerClose-v0` | the target drawer, starting 0.15 m open | ‖handle − goal‖ ≤ 0.065 |
 //! | `MPG-ButtonPress-v0` | the target button box without its wall | \|goal_y − face_y\| ≤ 0.02 |
 //! | `MPG-DoorClose-v0` | the target door, starting open at −π/2 | ‖handle − goal‖ ≤ 0.08 |
@@ -24,10 +25,10 @@
 //! | `MPG-DialTurn-v0` | a dial on a vertical hinge, turned by a peg on its rim | ‖peg − goal‖ ≤ 0.07 |
 //! | `MPG-FaucetOpen-v0` | a faucet arm (0.175) on a vertical hinge (±π/2) | ‖arm end − goal‖ ≤ 0.07 |
 //!
-//! Not built yet (not registered): PickOutOfHole, Hammer and PegInsertSide.
+//! Not built yet (not registered): Hammer and PegInsertSide.
 //!
 //! ## Physics of the carried object
-//! PickPlace and Basketball lift and carry their object at the shared setting (1 pipeline step × 4 solver
+//! PickPlace, PickOutOfHole and Basketball lift and carry their object at the shared setting (1 pipeline step × 4 solver
 //! iterations, 20 N fingers): the grasp holds through the carry once the expert waits for
 //! the fingers to finish closing before it lifts (its lifts began mid-squeeze at first and
 //! slipped: 4/100), and Basketball's ball, held at two points, is carried at 0.4 of full
@@ -46,11 +47,11 @@
 //! As FactorWorld (`random_init` off), fixtures and goals sit at Meta-World's default place
 //! on the table and the variation comes from the factors: table position, arm position and
 //! distractors as for the targets, and for the tasks with a free object (Reach, Push,
-//! PickPlace, SweepInto, Basketball) FactorWorld's **object position** factor, which is **on
+//! PickPlace, SweepInto, Basketball, PickOutOfHole) FactorWorld's **object position** factor, which is **on
 //! by default** there (FactorWorld applies it to every task with a free `objjoint`): the
 //! object starts at its
 //! default place + Δ with Δ ∈ x ±0.3, y −0.1–0.2 (the ball is drawn again while under the
-//! ring, within 0.17 of it), and a random yaw (FactorWorld adds its
+//! ring, within 0.17 of it; PickOutOfHole's pit moves with its cube), and a random yaw (FactorWorld adds its
 //! angle to an Euler angle of the object's quaternion; on a puck or cube only a turn about
 //! the vertical keeps it resting on the table, so we turn about z). A start within 0.12 m of
 //! the goal is drawn again (up to 50 times), so an episode never begins solved.
@@ -92,6 +93,8 @@ pub enum PoolTask {
     SweepInto,
     /// Put a free ball into a hoop.
     Basketball,
+    /// Lift a free cube out of a pit to a point in the air.
+    PickOutOfHole,
     /// Push an open drawer closed.
     DrawerClose,
     /// Press a button (no wall).
@@ -164,7 +167,7 @@ const FAUCET_ARM_HALF: f32 = 0.01;
 
 impl PoolTask {
     /// Every pool task built, in the paper's order.
-    pub const ALL: [PoolTask; 15] = [
+    pub const ALL: [PoolTask; 16] = [
         PoolTask::Reach,
         PoolTask::Push,
         PoolTask::PickPlace,
@@ -177,6 +180,7 @@ impl PoolTask {
         PoolTask::DoorClose,
         PoolTask::FaucetOpen,
         PoolTask::HandlePressSide,
+        PoolTask::PickOutOfHole,
         PoolTask::PlateSlide,
         PoolTask::PlateSlideSide,
         PoolTask::HandlePull,
@@ -190,6 +194,7 @@ impl PoolTask {
             PoolTask::PickPlace => "PickPlace",
             PoolTask::SweepInto => "SweepInto",
             PoolTask::Basketball => "Basketball",
+            PoolTask::PickOutOfHole => "PickOutOfHole",
             PoolTask::DrawerClose => "DrawerClose",
             PoolTask::ButtonPress => "ButtonPress",
             PoolTask::DoorClose => "DoorClose",
@@ -211,6 +216,7 @@ impl PoolTask {
             PoolTask::PickPlace => "MPG-PickPlace-v0",
             PoolTask::SweepInto => "MPG-SweepInto-v0",
             PoolTask::Basketball => "MPG-Basketball-v0",
+            PoolTask::PickOutOfHole => "MPG-PickOutOfHole-v0",
             PoolTask::DrawerClose => "MPG-DrawerClose-v0",
             PoolTask::ButtonPress => "MPG-ButtonPress-v0",
             PoolTask::DoorClose => "MPG-DoorClose-v0",
@@ -232,6 +238,7 @@ impl PoolTask {
             PoolTask::PickPlace => "pick-place-v3",
             PoolTask::SweepInto => "sweep-into-v3",
             PoolTask::Basketball => "basketball-v3",
+            PoolTask::PickOutOfHole => "pick-out-of-hole-v3",
             PoolTask::DrawerClose => "drawer-close-v3",
             PoolTask::ButtonPress => "button-press-v3",
             PoolTask::DoorClose => "door-close-v3",
@@ -265,12 +272,16 @@ impl PoolTask {
                 | PoolTask::PickPlace
                 | PoolTask::SweepInto
                 | PoolTask::Basketball
+                | PoolTask::PickOutOfHole
         )
     }
 
     /// Whether the goal is a point in the air (not on the table).
     fn goal_in_air(self) -> bool {
-        matches!(self, PoolTask::Reach | PoolTask::PickPlace)
+        matches!(
+            self,
+            PoolTask::Reach | PoolTask::PickPlace | PoolTask::PickOutOfHole
+        )
     }
 
     /// The free object's default centre and the goal, before the table offset.
@@ -290,6 +301,10 @@ impl PoolTask {
                 Vector::new(0.0, 0.84, CUBE_HALF),
             ),
             PoolTask::Basketball => (Vector::new(0.0, 0.6, BALL_RADIUS), HOOP_BASE + HOOP_RING),
+            PoolTask::PickOutOfHole => (
+                Vector::new(0.0, 0.75, CUBE_HALF),
+                Vector::new(0.0, 0.6, 0.2),
+            ),
             _ => (Vector::ZERO, Vector::ZERO),
         }
     }
@@ -373,6 +388,11 @@ pub(super) fn build(p: PoolTask, scene: &mut Scene, delta: Vector, obj: &ObjectI
             build_hoop(scene, delta);
             build_free(p, scene, delta, obj)
         }
+        PoolTask::PickOutOfHole => {
+            let f = build_free(p, scene, delta, obj);
+            build_pit(scene, f.origin, delta.z);
+            f
+        }
         PoolTask::DrawerClose => {
             let mut f = build_drawer(scene, delta, DRAWER_CLOSE_OPEN);
             f.goal = f.origin + DRAWER_HANDLE;
@@ -444,7 +464,7 @@ pub(super) fn distance(p: PoolTask, f: &Fixture, scene: &Scene) -> (f32, f32) {
     match p {
         PoolTask::Reach => (scene.tcp().distance(g), 0.05),
         PoolTask::Push | PoolTask::SweepInto => (r.distance(g), 0.05),
-        PoolTask::PickPlace => (r.distance(g), 0.07),
+        PoolTask::PickPlace | PoolTask::PickOutOfHole => (r.distance(g), 0.07),
         PoolTask::Basketball => (r.distance(g), 0.08),
         PoolTask::DrawerClose => (r.distance(g), 0.065),
         PoolTask::ButtonPress => ((g.y - r.y).abs(), 0.02),
@@ -506,6 +526,43 @@ fn build_free(p: PoolTask, scene: &mut Scene, delta: Vector, obj: &ObjectInit) -
             Vector::new(lo.x - 0.1, lo.y - 0.1, delta.z - 0.1),
             Vector::new(hi.x + 0.1, hi.y + 0.1, delta.z + 0.3),
         )],
+    }
+}
+
+/// Inner half-extents (x, y) and depth of PickOutOfHole's pit: wide enough in x for the open
+/// fingers (±0.068), in y for the palm (±0.02) and a turned cube.
+const PIT: Vector = Vector::new(0.08, 0.04, 0.05);
+
+/// PickOutOfHole's hole. Our table is one solid box, so the hole is a pit of four walls on
+/// it (0.05 deep, as Meta-World's hand may go 0.05 under the table top there) around the
+/// cube's start; the object position factor moves cube and pit together, so the cube always
+/// starts in the hole.
+fn build_pit(scene: &mut Scene, centre: Vector, top: f32) {
+    let t = 0.01;
+    let z = top + PIT.z * 0.5;
+    for (half, at) in [
+        (
+            Vector::new(PIT.x + 2.0 * t, t, PIT.z * 0.5),
+            Vector::new(0.0, -PIT.y - t, 0.0),
+        ),
+        (
+            Vector::new(PIT.x + 2.0 * t, t, PIT.z * 0.5),
+            Vector::new(0.0, PIT.y + t, 0.0),
+        ),
+        (
+            Vector::new(t, PIT.y, PIT.z * 0.5),
+            Vector::new(-PIT.x - t, 0.0, 0.0),
+        ),
+        (
+            Vector::new(t, PIT.y, PIT.z * 0.5),
+            Vector::new(PIT.x + t, 0.0, 0.0),
+        ),
+    ] {
+        scene.add_static(cuboid(
+            half,
+            Vector::new(centre.x, centre.y, z) + at,
+            colours::FIXTURE,
+        ));
     }
 }
 
@@ -777,6 +834,19 @@ pub(super) fn command(p: PoolTask, v: &View) -> Command {
         PoolTask::Push | PoolTask::SweepInto | PoolTask::PickPlace => {
             let (_, g) = p.object_and_goal();
             grasp_and_slide(v, g + d, f32::INFINITY)
+        }
+        PoolTask::PickOutOfHole => {
+            // Straight up out of the pit first, then to the goal.
+            let (_, g) = p.object_and_goal();
+            let g = g + d;
+            let o = v.obj;
+            let clear = d.z + PIT.z + 0.05;
+            let target = if o.z < clear - 0.01 && (o.x - g.x).hypot(o.y - g.y) > 0.02 {
+                Vector::new(o.x, o.y, clear + 0.02)
+            } else {
+                g
+            };
+            grasp_and_slide(v, target, f32::INFINITY)
         }
         PoolTask::Basketball => {
             // Lift the ball straight up to above the ring, carry it over, lower it in.
