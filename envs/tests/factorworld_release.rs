@@ -133,6 +133,7 @@ pool_expert_tests!(
     expert_basketball => Basketball,
     expert_door_close => DoorClose,
     expert_faucet_open => FaucetOpen,
+    expert_hammer => Hammer,
     expert_handle_press_side => HandlePressSide,
     expert_pick_out_of_hole => PickOutOfHole,
     expert_plate_slide => PlateSlide,
@@ -159,7 +160,7 @@ fn every_registered_pool_task_is_in_the_registry_and_has_a_test() {
         assert!(ids.contains(&p.id()), "{} is not registered", p.id());
     }
     // The expert tests above name every registered task.
-    assert_eq!(mpg_envs::factorworld::POOL_REGISTERED.len(), 16);
+    assert_eq!(mpg_envs::factorworld::POOL_REGISTERED.len(), 17);
 }
 
 /// Random actions rarely solve a task and never blow the physics up.

@@ -72,6 +72,8 @@ pub(super) struct View {
     pub(super) obj: Vector,
     /// Its orientation, `obs[7:11]`.
     pub(super) rot: Rotation,
+    /// The second object's position, `obs[11:14]` (zero where there is none).
+    pub(super) obj2: Vector,
     /// The table factor's offset: where the default fixture has moved.
     pub(super) delta: Vector,
 }
@@ -287,6 +289,7 @@ impl Policy for FactorWorldExpert {
             opening: obs[3],
             prev_opening: obs[21],
             obj: v3(obs, 4),
+            obj2: v3(obs, 11),
             rot: q,
             delta: v3(obs, 39) - TABLE_DEFAULT,
         };

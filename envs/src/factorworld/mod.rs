@@ -55,7 +55,7 @@
 //! | 3 | gripper opening: finger distance / 0.1, clipped to [0, 1] (0.2 closed, 1 open) |
 //! | 4–6 | the task's reference point: drawer handle, lock tip, puck centre, door handle, lever tip, button face |
 //! | 7–10 | that part's orientation quaternion (w, x, y, z) |
-//! | 11–17 | second object slot, zero (no target task has one) |
+//! | 11–17 | second object slot: Hammer's nail head (pool); zero elsewhere (no target task has one) |
 //! | 18–35 | the previous step's 0–17 (a copy of the current at reset) |
 //! | 36–38 | goal position when `observe_goal`, else zeros (the default, as in the paper) |
 //! | 39–41 | table position (top centre) |
@@ -298,6 +298,10 @@ impl Episode {
         let (p, q) = self.fixture.reference(s);
         cur[4..7].copy_from_slice(&p.to_array());
         cur[7..11].copy_from_slice(&q);
+        if let Some((p2, q2)) = self.fixture.second_reference(s) {
+            cur[11..14].copy_from_slice(&p2.to_array());
+            cur[14..18].copy_from_slice(&q2);
+        }
         obs[0..18].copy_from_slice(&cur);
         obs[18..36].copy_from_slice(&self.prev);
         if observe_goal {
@@ -475,6 +479,7 @@ pub const POOL_REGISTERED: &[PoolTask] = &[
     PoolTask::Basketball,
     PoolTask::DoorClose,
     PoolTask::FaucetOpen,
+    PoolTask::Hammer,
     PoolTask::HandlePressSide,
     PoolTask::PickOutOfHole,
     PoolTask::PlateSlide,
@@ -509,6 +514,7 @@ fn pool_entries() -> Vec<Entry> {
         Basketball,
         DoorClose,
         FaucetOpen,
+        Hammer,
         HandlePressSide,
         PickOutOfHole,
         PlateSlide,

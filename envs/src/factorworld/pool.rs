@@ -14,6 +14,7 @@
 //! | `MPG-SweepInto-v0` | a free cube (0.04) to the hole's place, a marked disc | ‖cube − goal‖ ≤ 0.05 |
 //! | `MPG-Basketball-v0` | a free ball (r 0.025), lifted over a square ring 0.25 m up and lowered in | ‖ball − ring centre‖ ≤ 0.08 |
 //! | `MPG-PickOutOfHole-v0` | a free cube lifted out of a 0.05 deep pit to a point 0.2 m up | ‖cube − goal‖ ≤ 0.07 |
+//! | `MPG-Hammer-v0` | a free hammer, grasped and swung into a nail on a slide (0.1, damping 2) in a box; `obs[11:18]` is the nail head | nail driven > 0.09 |
 //! | `MPG-DrawerClose-v0` | the target drawer, starting 0.15 m open | ‖handle − goal‖ ≤ 0.065 |
 //! | `MPG-ButtonPress-v0` | the target button box without its wall | \|goal_y − face_y\| ≤ 0.02 |
 //! | `MPG-DoorClose-v0` | the target door, starting open at −π/2 | ‖handle − goal‖ ≤ 0.08 |
@@ -25,10 +26,10 @@
 //! | `MPG-DialTurn-v0` | a dial on a vertical hinge, turned by a peg on its rim | ‖peg − goal‖ ≤ 0.07 |
 //! | `MPG-FaucetOpen-v0` | a faucet arm (0.175) on a vertical hinge (±π/2) | ‖arm end − goal‖ ≤ 0.07 |
 //!
-//! Not built yet (not registered): Hammer and PegInsertSide.
+//! Not built yet (not registered): PegInsertSide.
 //!
 //! ## Physics of the carried object
-//! PickPlace, PickOutOfHole and Basketball lift and carry their object at the shared setting (1 pipeline step × 4 solver
+//! PickPlace, PickOutOfHole, Basketball and Hammer lift and carry their object at the shared setting (1 pipeline step × 4 solver
 //! iterations, 20 N fingers): the grasp holds through the carry once the expert waits for
 //! the fingers to finish closing before it lifts (its lifts began mid-squeeze at first and
 //! slipped: 4/100), and Basketball's ball, held at two points, is carried at 0.4 of full
@@ -47,13 +48,14 @@
 //! As FactorWorld (`random_init` off), fixtures and goals sit at Meta-World's default place
 //! on the table and the variation comes from the factors: table position, arm position and
 //! distractors as for the targets, and for the tasks with a free object (Reach, Push,
-//! PickPlace, SweepInto, Basketball, PickOutOfHole) FactorWorld's **object position** factor, which is **on
+//! PickPlace, SweepInto, Basketball, PickOutOfHole, Hammer) FactorWorld's **object position** factor, which is **on
 //! by default** there (FactorWorld applies it to every task with a free `objjoint`): the
 //! object starts at its
 //! default place + Δ with Δ ∈ x ±0.3, y −0.1–0.2 (the ball is drawn again while under the
 //! ring, within 0.17 of it; PickOutOfHole's pit moves with its cube), and a random yaw (FactorWorld adds its
 //! angle to an Euler angle of the object's quaternion; on a puck or cube only a turn about
-//! the vertical keeps it resting on the table, so we turn about z). A start within 0.12 m of
+//! the vertical keeps it resting on the table, so we turn about z; the hammer is not
+//! turned, as its handle must lie across the fingers and its nail is fixed). A start within 0.12 m of
 //! the goal is drawn again (up to 50 times), so an episode never begins solved.
 //! **Object size** (scale 0.7–1.6 of the object's dimensions, FactorWorld's `object_size`)
 //! is off unless asked for, as `FactorOptions::object_size` documents. Both are
@@ -95,6 +97,8 @@ pub enum PoolTask {
     Basketball,
     /// Lift a free cube out of a pit to a point in the air.
     PickOutOfHole,
+    /// Drive a nail into its box with a free hammer.
+    Hammer,
     /// Push an open drawer closed.
     DrawerClose,
     /// Press a button (no wall).
@@ -124,6 +128,34 @@ pub const OBJECT_RANGE: (Vector, Vector) =
 pub const OBJECT_SCALE: (f32, f32) = (0.7, 1.6);
 /// A free object's start is drawn again while it is this close to the goal (xy).
 const MIN_START_TO_GOAL: f32 = 0.12;
+
+/// Hammer: half-extents of the handle (along y) and of the head at its +y end.
+const HAMMER_HANDLE_HALF: Vector = Vector::new(0.012, 0.08, HAMMER_HALF_Z);
+const HAMMER_HEAD_HALF: Vector = Vector::new(0.03, 0.015, HAMMER_HALF_Z);
+/// The hammer's half-height (it lies flat).
+const HAMMER_HALF_Z: f32 = 0.012;
+/// The hammer's reference point (`obs[4:7]`, where it is grasped): its centre of mass on the
+/// handle (handle and head weigh the same), so neither gravity nor the carry's accelerations
+/// turn it in the grasp (rotation about the line between two finger pads meets no friction
+/// torque; grasped at the handle's centre, the head sagged and the hammer slipped out).
+const HAMMER_GRIP: f32 = 0.5 * (0.08 + 0.015);
+/// From the hammer's reference point to the head's face.
+const HAMMER_FACE: f32 = 0.08 + 2.0 * 0.015 - HAMMER_GRIP;
+/// The nail's box (Meta-World's fixed box position) and the nail head's start relative to
+/// it: the nail sticks out of the box's −y face at 0.1 m height.
+pub const NAIL_BOX: Vector = Vector::new(0.24, 0.85, 0.0);
+const NAIL_BOX_HALF: Vector = Vector::new(0.06, 0.04, 0.1);
+const NAIL_SHAFT_HALF: f32 = 0.055;
+const NAIL_HEAD_HALF: Vector = Vector::new(0.02, 0.005, 0.02);
+const NAIL_Z: f32 = 0.1;
+/// The nail head's start relative to the box.
+const NAIL_HEAD: Vector = Vector::new(
+    0.0,
+    -NAIL_BOX_HALF.y - 2.0 * NAIL_SHAFT_HALF - NAIL_HEAD_HALF.y,
+    NAIL_Z,
+);
+/// The nail's slide travel (Meta-World's `NailSlideJoint` range).
+pub const NAIL_TRAVEL: f32 = 0.1;
 
 /// Ball radius (Basketball).
 pub const BALL_RADIUS: f32 = 0.025;
@@ -167,7 +199,7 @@ const FAUCET_ARM_HALF: f32 = 0.01;
 
 impl PoolTask {
     /// Every pool task built, in the paper's order.
-    pub const ALL: [PoolTask; 16] = [
+    pub const ALL: [PoolTask; 17] = [
         PoolTask::Reach,
         PoolTask::Push,
         PoolTask::PickPlace,
@@ -179,6 +211,7 @@ impl PoolTask {
         PoolTask::Basketball,
         PoolTask::DoorClose,
         PoolTask::FaucetOpen,
+        PoolTask::Hammer,
         PoolTask::HandlePressSide,
         PoolTask::PickOutOfHole,
         PoolTask::PlateSlide,
@@ -195,6 +228,7 @@ impl PoolTask {
             PoolTask::SweepInto => "SweepInto",
             PoolTask::Basketball => "Basketball",
             PoolTask::PickOutOfHole => "PickOutOfHole",
+            PoolTask::Hammer => "Hammer",
             PoolTask::DrawerClose => "DrawerClose",
             PoolTask::ButtonPress => "ButtonPress",
             PoolTask::DoorClose => "DoorClose",
@@ -217,6 +251,7 @@ impl PoolTask {
             PoolTask::SweepInto => "MPG-SweepInto-v0",
             PoolTask::Basketball => "MPG-Basketball-v0",
             PoolTask::PickOutOfHole => "MPG-PickOutOfHole-v0",
+            PoolTask::Hammer => "MPG-Hammer-v0",
             PoolTask::DrawerClose => "MPG-DrawerClose-v0",
             PoolTask::ButtonPress => "MPG-ButtonPress-v0",
             PoolTask::DoorClose => "MPG-DoorClose-v0",
@@ -239,6 +274,7 @@ impl PoolTask {
             PoolTask::SweepInto => "sweep-into-v3",
             PoolTask::Basketball => "basketball-v3",
             PoolTask::PickOutOfHole => "pick-out-of-hole-v3",
+            PoolTask::Hammer => "hammer-v3",
             PoolTask::DrawerClose => "drawer-close-v3",
             PoolTask::ButtonPress => "button-press-v3",
             PoolTask::DoorClose => "door-close-v3",
@@ -255,9 +291,10 @@ impl PoolTask {
     /// Meta-World's `hand_init_pos`.
     pub fn hand_init(self) -> Vector {
         match self {
-            PoolTask::ButtonPress | PoolTask::WindowOpen | PoolTask::FaucetOpen => {
-                Vector::new(0.0, 0.4, 0.2)
-            }
+            PoolTask::ButtonPress
+            | PoolTask::WindowOpen
+            | PoolTask::FaucetOpen
+            | PoolTask::Hammer => Vector::new(0.0, 0.4, 0.2),
             PoolTask::DoorClose => Vector::new(-0.5, 0.6, 0.2),
             _ => Vector::new(0.0, 0.6, 0.2),
         }
@@ -273,6 +310,7 @@ impl PoolTask {
                 | PoolTask::SweepInto
                 | PoolTask::Basketball
                 | PoolTask::PickOutOfHole
+                | PoolTask::Hammer
         )
     }
 
@@ -304,6 +342,10 @@ impl PoolTask {
             PoolTask::PickOutOfHole => (
                 Vector::new(0.0, 0.75, CUBE_HALF),
                 Vector::new(0.0, 0.6, 0.2),
+            ),
+            PoolTask::Hammer => (
+                Vector::new(0.0, 0.5, HAMMER_HALF_Z),
+                NAIL_BOX + NAIL_HEAD + Vector::new(0.0, NAIL_TRAVEL, 0.0),
             ),
             _ => (Vector::ZERO, Vector::ZERO),
         }
@@ -353,12 +395,17 @@ pub fn sample_object(kind: TaskKind, factors: &Factors, rng: &mut Rng) -> Object
             } else {
                 MIN_START_TO_GOAL
             };
-            if p.goal_in_air() || (s.x - goal.x).hypot(s.y - goal.y) >= min {
+            if p.goal_in_air() || p == PoolTask::Hammer || (s.x - goal.x).hypot(s.y - goal.y) >= min
+            {
                 init.offset = d;
                 break;
             }
         }
-        init.yaw = rng.random_range(0.0..TAU);
+        // The hammer keeps its heading: its handle must lie across the fingers' closing
+        // direction to be grasped, and the nail it drives is fixed.
+        if p != PoolTask::Hammer {
+            init.yaw = rng.random_range(0.0..TAU);
+        }
     }
     if factors.object_size {
         init.scale = rng.random_range(OBJECT_SCALE.0..OBJECT_SCALE.1);
@@ -393,6 +440,7 @@ pub(super) fn build(p: PoolTask, scene: &mut Scene, delta: Vector, obj: &ObjectI
             build_pit(scene, f.origin, delta.z);
             f
         }
+        PoolTask::Hammer => build_hammer(scene, delta, obj),
         PoolTask::DrawerClose => {
             let mut f = build_drawer(scene, delta, DRAWER_CLOSE_OPEN);
             f.goal = f.origin + DRAWER_HANDLE;
@@ -452,9 +500,26 @@ pub(super) fn reference(p: PoolTask, f: &Fixture, scene: &Scene) -> (Vector, [f3
         PoolTask::WindowOpen => WINDOW_HANDLE,
         PoolTask::DialTurn => Vector::new(0.0, -DIAL_PEG_RADIUS, DIAL_PEG_Z - DIAL_DISC_Z),
         PoolTask::FaucetOpen => Vector::new(0.0, -FAUCET_LENGTH, 0.0),
+        PoolTask::Hammer => Vector::new(0.0, HAMMER_GRIP, 0.0),
         _ => Vector::ZERO,
     };
     (pose.transform_point(local), [q.w, q.x, q.y, q.z])
+}
+
+/// The second object's reference point and orientation: Hammer's nail head.
+pub(super) fn second_reference(
+    p: PoolTask,
+    f: &Fixture,
+    scene: &Scene,
+) -> Option<(Vector, [f32; 4])> {
+    let b = f.second?;
+    let pose = scene.pose(b);
+    let q = pose.rotation;
+    let local = match p {
+        PoolTask::Hammer => Vector::new(0.0, -NAIL_SHAFT_HALF - NAIL_HEAD_HALF.y, 0.0),
+        _ => Vector::ZERO,
+    };
+    Some((pose.transform_point(local), [q.w, q.x, q.y, q.z]))
 }
 
 /// The distance the success test thresholds, and its threshold (`factorworld.md` §2).
@@ -466,6 +531,13 @@ pub(super) fn distance(p: PoolTask, f: &Fixture, scene: &Scene) -> (f32, f32) {
         PoolTask::Push | PoolTask::SweepInto => (r.distance(g), 0.05),
         PoolTask::PickPlace | PoolTask::PickOutOfHole => (r.distance(g), 0.07),
         PoolTask::Basketball => (r.distance(g), 0.08),
+        PoolTask::Hammer => {
+            // Meta-World: the nail's slide position > 0.09 of its 0.1 travel.
+            let head = f
+                .second_reference(scene)
+                .map_or(g - Vector::new(0.0, NAIL_TRAVEL, 0.0), |(p, _)| p);
+            ((g.y - head.y).max(0.0), NAIL_TRAVEL - 0.09)
+        }
         PoolTask::DrawerClose => (r.distance(g), 0.065),
         PoolTask::ButtonPress => ((g.y - r.y).abs(), 0.02),
         PoolTask::DoorClose => (r.distance(g), 0.08),
@@ -522,9 +594,78 @@ fn build_free(p: PoolTask, scene: &mut Scene, delta: Vector, obj: &ObjectInit) -
         body,
         origin: centre,
         goal,
+        second: None,
         keepout: vec![(
             Vector::new(lo.x - 0.1, lo.y - 0.1, delta.z - 0.1),
             Vector::new(hi.x + 0.1, hi.y + 0.1, delta.z + 0.3),
+        )],
+    }
+}
+
+/// Hammer: the free hammer, and the nail on a slide (damping 2) in a fixed box.
+fn build_hammer(scene: &mut Scene, delta: Vector, obj: &ObjectInit) -> Fixture {
+    let b = NAIL_BOX + delta;
+    scene.add_static(cuboid(
+        NAIL_BOX_HALF,
+        b + Vector::new(0.0, 0.0, NAIL_BOX_HALF.z),
+        colours::FIXTURE,
+    ));
+    let nail_at = b + Vector::new(0.0, -NAIL_BOX_HALF.y - NAIL_SHAFT_HALF, NAIL_Z);
+    let (nail, _) = scene.add_dynamic(
+        RigidBodyBuilder::dynamic().translation(nail_at),
+        vec![
+            cuboid(
+                Vector::new(0.006, NAIL_SHAFT_HALF, 0.006),
+                Vector::ZERO,
+                colours::FIXTURE,
+            )
+            .mass(0.02),
+            cuboid(
+                NAIL_HEAD_HALF,
+                Vector::new(0.0, -NAIL_SHAFT_HALF - NAIL_HEAD_HALF.y, 0.0),
+                colours::PANEL,
+            )
+            .mass(0.01),
+        ],
+    );
+    // The joint's contacts are off, so the nail slides into its box without touching it.
+    let joint = GenericJointBuilder::new(JointAxesMask::LOCKED_PRISMATIC_AXES)
+        .local_frame1(Pose::from_parts(
+            nail_at,
+            Rotation::from_rotation_arc(Vector::X, Vector::Y),
+        ))
+        .local_frame2(Pose::from_rotation(Rotation::from_rotation_arc(
+            Vector::X,
+            Vector::Y,
+        )))
+        .limits(JointAxis::LinX, [0.0, NAIL_TRAVEL])
+        .contacts_enabled(false);
+    scene.attach(nail, damped(JointAxis::LinX, joint, 2.0).build());
+    let s = obj.scale;
+    let (start, goal) = PoolTask::Hammer.object_and_goal();
+    let centre = Vector::new(start.x, start.y, HAMMER_HALF_Z * s) + obj.offset + delta;
+    let (body, _) = scene.add_dynamic(
+        RigidBodyBuilder::dynamic().translation(centre),
+        vec![
+            cuboid(HAMMER_HANDLE_HALF * s, Vector::ZERO, colours::TARGET).mass(0.05),
+            cuboid(
+                HAMMER_HEAD_HALF * s,
+                Vector::new(0.0, (HAMMER_HANDLE_HALF.y + HAMMER_HEAD_HALF.y) * s, 0.0),
+                colours::PANEL,
+            )
+            .mass(0.05),
+        ],
+    );
+    let goal = goal + delta;
+    Fixture {
+        kind: TaskKind::Pool(PoolTask::Hammer),
+        body,
+        origin: centre,
+        goal,
+        second: Some(nail),
+        keepout: vec![(
+            Vector::new(centre.x.min(b.x) - 0.15, centre.y - 0.15, delta.z - 0.1),
+            Vector::new(centre.x.max(b.x) + 0.15, b.y + 0.1, delta.z + 0.4),
         )],
     }
 }
@@ -661,6 +802,7 @@ fn build_handle(p: PoolTask, scene: &mut Scene, delta: Vector) -> Fixture {
         body,
         origin: b,
         goal,
+        second: None,
         keepout: vec![(
             tip.min(b) - Vector::new(0.15, 0.15, 0.1),
             tip.max(b) + Vector::new(0.15, 0.15, 0.4),
@@ -704,6 +846,7 @@ fn build_window(scene: &mut Scene, delta: Vector) -> Fixture {
         body,
         origin: pane,
         goal: handle + Vector::new(WINDOW_TRAVEL, 0.0, 0.0),
+        second: None,
         keepout: vec![(
             Vector::new(x0 - 0.15, handle.y - 0.3, delta.z - 0.1),
             Vector::new(x1 + 0.05, pane.y + 0.05, delta.z + 0.4),
@@ -754,6 +897,7 @@ fn build_dial(scene: &mut Scene, delta: Vector) -> Fixture {
         origin: c,
         // Half a turn from the start: the success radius (0.07) then needs ≥ 78°.
         goal: c + Vector::new(0.0, DIAL_PEG_RADIUS, DIAL_PEG_Z),
+        second: None,
         keepout: vec![(
             c + Vector::new(-0.15, -0.2, -0.1),
             c + Vector::new(0.15, 0.15, 0.4),
@@ -806,6 +950,7 @@ fn build_faucet(scene: &mut Scene, delta: Vector) -> Fixture {
         origin: c,
         // Opened a quarter turn: the arm points +x.
         goal: hub + Vector::new(FAUCET_LENGTH, 0.0, 0.0),
+        second: None,
         keepout: vec![(
             c + Vector::new(-0.25, -0.3, -0.1),
             c + Vector::new(0.25, 0.25, 0.4),
@@ -835,6 +980,7 @@ pub(super) fn command(p: PoolTask, v: &View) -> Command {
             let (_, g) = p.object_and_goal();
             grasp_and_slide(v, g + d, f32::INFINITY)
         }
+        PoolTask::Hammer => hammer_command(v),
         PoolTask::PickOutOfHole => {
             // Straight up out of the pit first, then to the goal.
             let (_, g) = p.object_and_goal();
@@ -1040,6 +1186,33 @@ fn grasp_and_slide(v: &View, goal: Vector, max_step: f32) -> Command {
         to: from_above(h, at, o.z + 0.15),
         grip: -1.0,
     }
+}
+
+/// Hammer: grasp the handle's centre, slide the hammer back along the table to in front of
+/// the nail if it lies beyond it, lift it to the nail's height, line the head up 3 cm short
+/// of the nail head, then drive the nail in.
+fn hammer_command(v: &View) -> Command {
+    let o = v.obj;
+    let head = v.obj2;
+    let start = NAIL_BOX + NAIL_HEAD + v.delta;
+    let done = head.y >= start.y + NAIL_TRAVEL - 0.004;
+    // Where the hammer's origin is when its face touches the nail head.
+    let touch_y = head.y - NAIL_HEAD_HALF.y - HAMMER_FACE;
+    let line = Vector::new(head.x, touch_y - 0.03, head.z);
+    let aligned = (o.x - head.x).abs() < 0.01 && (o.z - head.z).abs() < 0.01;
+    let target = if done {
+        o
+    } else if aligned && o.y > line.y - 0.01 && o.y < touch_y + 0.01 {
+        Vector::new(head.x, touch_y + 0.04, head.z)
+    } else if o.y > line.y + 0.01 && o.z < head.z - 0.02 {
+        // 2 cm past the threshold, so the next phase does not flip back to this one.
+        Vector::new(o.x, line.y - 0.02, o.z)
+    } else if o.z < head.z - 0.01 {
+        Vector::new(o.x, o.y, head.z)
+    } else {
+        line
+    };
+    grasp_and_slide(v, target, 0.012)
 }
 
 /// A puck on slides: put the closed fingers on its far side from the goal and push, steering

@@ -175,6 +175,9 @@ pub struct Fixture {
     pub origin: Vector,
     /// The goal (`obs[36:39]` when observed).
     pub goal: Vector,
+    /// A second moving body whose pose fills Meta-World's second object slot (`obs[11:18]`;
+    /// Hammer's nail), if the task has one.
+    pub second: Option<RigidBodyHandle>,
     /// Regions kept free of distractors: where the fixture moves and the hand works.
     pub keepout: Vec<Aabb3>,
 }
@@ -203,6 +206,14 @@ impl Fixture {
             TaskKind::LeverPull => Vector::new(0.0, -LEVER_RADIUS, 0.0),
         };
         (pose.transform_point(local), quat)
+    }
+
+    /// The second object's reference point and orientation (w, x, y, z), if any.
+    pub fn second_reference(&self, scene: &Scene) -> Option<(Vector, [f32; 4])> {
+        match self.kind {
+            TaskKind::Pool(p) => pool::second_reference(p, self, scene),
+            _ => None,
+        }
     }
 
     /// The success check, exactly as Meta-World's `evaluate_state` (several use one axis).
@@ -311,6 +322,7 @@ pub(super) fn build_drawer(scene: &mut Scene, delta: Vector, open: f32) -> Fixtu
         body,
         origin: b,
         goal: b + DRAWER_HANDLE + Vector::new(0.0, -DRAWER_TRAVEL, 0.0),
+        second: None,
         keepout: vec![(
             b + Vector::new(-0.2, -0.45, -0.1),
             b + Vector::new(0.2, 0.1, 0.4),
@@ -366,6 +378,7 @@ fn build_lock(scene: &mut Scene, delta: Vector, locked: bool) -> Fixture {
         body,
         origin: d,
         goal,
+        second: None,
         keepout: vec![(
             d + Vector::new(-0.25, -0.3, -0.2),
             d + Vector::new(0.25, 0.1, 0.3),
@@ -427,6 +440,7 @@ pub(super) fn build_slide_puck(
         body,
         origin: start,
         goal,
+        second: None,
         keepout: Vec::new(),
     }
 }
@@ -486,6 +500,7 @@ pub(super) fn build_door(scene: &mut Scene, delta: Vector, angle: f32) -> Fixtur
         body,
         origin: d,
         goal: d + Vector::new(-0.3, -0.45, 0.0),
+        second: None,
         keepout: vec![(
             hinge + Vector::new(-0.12, -0.45, -0.2),
             hinge + Vector::new(0.42, 0.06, 0.3),
@@ -538,6 +553,7 @@ fn build_lever(scene: &mut Scene, delta: Vector) -> Fixture {
         body,
         origin: b,
         goal: pivot + Vector::new(0.0, 0.0, LEVER_RADIUS),
+        second: None,
         keepout: vec![(
             b + Vector::new(-0.12, -0.4, -0.1),
             b + Vector::new(0.12, 0.1, 0.6),
@@ -589,6 +605,7 @@ pub(super) fn build_button(scene: &mut Scene, delta: Vector, wall: bool) -> Fixt
         body,
         origin: c,
         goal: face + Vector::new(0.0, BUTTON_TRAVEL, 0.0),
+        second: None,
         keepout: vec![(
             c + Vector::new(-0.2, -0.3, -0.2),
             c + Vector::new(0.2, 0.1, 0.3),
