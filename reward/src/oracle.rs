@@ -230,6 +230,52 @@ pub fn grid_proximity(expert_cells: &[(i32, i32)], zeta: f64) -> Result<Vec<Vec<
     Ok(p.chunks(s).map(|r| r.to_vec()).collect())
 }
 
+/// The learned reward over every grid-corners cell, `[y−1][x−1]` like
+/// [`grid_proximity`]: the data of the paper's ablation heatmaps.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GridMaps {
+    /// `d(s, a)` per cell, the mean over the four headings and the four actions.
+    pub discriminator: Vec<Vec<f32>>,
+    /// `p(s)` per cell, the mean over the four headings (zeros for methods without one).
+    pub proximity: Vec<Vec<f32>>,
+}
+
+/// Evaluate `model` (built for a grid-corners env) on every cell.
+pub fn grid_maps(model: &crate::RewardModel) -> Result<GridMaps> {
+    let spec = model.spec();
+    if spec.obs_dim() != 3 || !spec.action_space.is_discrete() {
+        return Err(RewardError::InvalidConfig(format!(
+            "{} is not a grid-corners env",
+            spec.id
+        )));
+    }
+    let (mut obs, mut act) = (Vec::new(), Vec::new());
+    for (x, y) in GridCorners::cells() {
+        for h in 0..4 {
+            for a in 0..4 {
+                obs.extend([x as f32, y as f32, h as f32]);
+                act.push(a as f32);
+            }
+        }
+    }
+    let n = act.len();
+    let mut s = crate::Scores::new();
+    model.score(&obs, &act, &obs, &vec![0.0; n], &mut s)?;
+    let side = SIZE as usize;
+    let cell_mean = |v: &[f32]| -> Vec<Vec<f32>> {
+        v.chunks_exact(16)
+            .map(|c| c.iter().sum::<f32>() / 16.0)
+            .collect::<Vec<f32>>()
+            .chunks(side)
+            .map(|r| r.to_vec())
+            .collect()
+    };
+    Ok(GridMaps {
+        discriminator: cell_mean(&s.discriminator),
+        proximity: cell_mean(&s.proximity),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
