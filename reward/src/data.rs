@@ -181,6 +181,49 @@ impl InputEncoder {
     }
 }
 
+/// The array sizes and episode ranges of a dataset built by hand (loaded ones are checked by
+/// `mpg_envs::dataset::load`); `Dataset::episode` would panic on a bad range.
+fn check_layout(d: &Dataset) -> std::result::Result<(), String> {
+    let t = d.num_steps();
+    let sizes = [
+        ("observations", d.observations.len(), t * d.obs_dim),
+        (
+            "next_observations",
+            d.next_observations.len(),
+            t * d.obs_dim,
+        ),
+        ("actions", d.actions.len(), t * d.act_dim),
+        ("successes", d.successes.len(), t),
+        ("task_ids", d.task_ids.len(), t),
+        ("episode_lengths", d.episode_lengths.len(), d.num_episodes()),
+        ("episode_seeds", d.episode_seeds.len(), d.num_episodes()),
+    ];
+    for (name, got, want) in sizes {
+        if got != want {
+            return Err(format!("`{name}` has {got} values, expected {want}"));
+        }
+    }
+    let mut next = 0i64;
+    for (i, (&s, &l)) in d.episode_starts.iter().zip(&d.episode_lengths).enumerate() {
+        if s != next || l <= 0 {
+            return Err(format!(
+                "episode {i} starts at {s} with length {l}, expected start {next}"
+            ));
+        }
+        next = s + l;
+    }
+    if next as usize != t {
+        return Err(format!("episodes cover {next} steps of {t}"));
+    }
+    if d.task_ids
+        .iter()
+        .any(|&id| id < 0 || id as usize >= d.tasks.len().max(1))
+    {
+        return Err("a task id is outside the task list".into());
+    }
+    Ok(())
+}
+
 /// Indices of `demo_len` evenly spaced steps of an episode of `len` steps, first and last
 /// included (the LSTM's subsampling).
 pub fn resample_indices(len: usize, demo_len: usize) -> impl Iterator<Item = usize> {
@@ -238,6 +281,7 @@ impl Demos {
             if d.num_steps() == 0 && what == "target" {
                 return Err(RewardError::Data("the target dataset has no steps".into()));
             }
+            check_layout(d).map_err(|m| RewardError::Data(format!("{what} dataset: {m}")))?;
             if d.num_steps() > 0 && (d.obs_dim, d.act_dim) != (enc.obs_dim, enc.act_dim) {
                 return Err(RewardError::Data(format!(
                     "{what} dataset has obs/action lengths ({}, {}), the env has ({}, {})",

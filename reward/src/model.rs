@@ -1321,6 +1321,24 @@ mod tests {
     }
 
     #[test]
+    fn malformed_datasets_are_errors() {
+        let mut target = demos("MPG-GridCorners-BottomLeft-v0", 2, 0);
+        let spec =
+            mpg_envs::registry::spec("MPG-GridCorners-BottomLeft-v0", &EnvOptions::default())
+                .unwrap();
+        target.episode_lengths[1] += 5;
+        let e = RewardModel::new(
+            RewardConfig::default(),
+            &spec,
+            &target,
+            &Dataset::default(),
+            0,
+        )
+        .unwrap_err();
+        assert!(matches!(e, RewardError::Data(_)), "{e}");
+    }
+
+    #[test]
     fn bad_inputs_are_clear_errors() {
         let mut model = grid_model(Method::Mpg);
         let mut s = Scores::new();
