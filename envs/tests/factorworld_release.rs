@@ -128,6 +128,7 @@ pool_expert_tests!(
     expert_dial_turn => DialTurn,
     expert_drawer_close => DrawerClose,
     expert_button_press => ButtonPress,
+    expert_peg_insert_side => PegInsertSide,
     expert_window_open => WindowOpen,
     expert_sweep_into => SweepInto,
     expert_basketball => Basketball,
@@ -160,7 +161,7 @@ fn every_registered_pool_task_is_in_the_registry_and_has_a_test() {
         assert!(ids.contains(&p.id()), "{} is not registered", p.id());
     }
     // The expert tests above name every registered task.
-    assert_eq!(mpg_envs::factorworld::POOL_REGISTERED.len(), 17);
+    assert_eq!(mpg_envs::factorworld::POOL_REGISTERED.len(), 18);
 }
 
 /// Random actions rarely solve a task and never blow the physics up.

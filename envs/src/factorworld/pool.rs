@@ -15,6 +15,7 @@
 //! | `MPG-Basketball-v0` | a free ball (r 0.025), lifted over a square ring 0.25 m up and lowered in | ‖ball − ring centre‖ ≤ 0.08 |
 //! | `MPG-PickOutOfHole-v0` | a free cube lifted out of a 0.05 deep pit to a point 0.2 m up | ‖cube − goal‖ ≤ 0.07 |
 //! | `MPG-Hammer-v0` | a free hammer, grasped and swung into a nail on a slide (0.1, damping 2) in a box; `obs[11:18]` is the nail head | nail driven > 0.09 |
+//! | `MPG-PegInsertSide-v0` | a free peg (0.12 long, a knob on its rear for the fingers) lifted and slid head first into a hole in a box | ‖peg head − goal‖ ≤ 0.07 (the goal 4 cm inside the hole) |
 //! | `MPG-DrawerClose-v0` | the target drawer, starting 0.15 m open | ‖handle − goal‖ ≤ 0.065 |
 //! | `MPG-ButtonPress-v0` | the target button box without its wall | \|goal_y − face_y\| ≤ 0.02 |
 //! | `MPG-DoorClose-v0` | the target door, starting open at −π/2 | ‖handle − goal‖ ≤ 0.08 |
@@ -26,15 +27,16 @@
 //! | `MPG-DialTurn-v0` | a dial on a vertical hinge, turned by a peg on its rim | ‖peg − goal‖ ≤ 0.07 |
 //! | `MPG-FaucetOpen-v0` | a faucet arm (0.175) on a vertical hinge (±π/2) | ‖arm end − goal‖ ≤ 0.07 |
 //!
-//! Not built yet (not registered): PegInsertSide.
-//!
-//! ## Physics of the carried object
-//! PickPlace, PickOutOfHole, Basketball and Hammer lift and carry their object at the shared setting (1 pipeline step × 4 solver
-//! iterations, 20 N fingers): the grasp holds through the carry once the expert waits for
-//! the fingers to finish closing before it lifts (its lifts began mid-squeeze at first and
-//! slipped: 4/100), and Basketball's ball, held at two points, is carried at 0.4 of full
-//! speed (at full speed it rolled out when the hand stopped over the ring). No task raises
-//! the iteration count.
+//! ## Physics of the carried objects
+//! PickPlace, PickOutOfHole, Basketball, Hammer and PegInsertSide lift and carry their
+//! object at the shared setting (1 pipeline step × 4 solver iterations, 20 N fingers); no
+//! task raises the iteration count, so these cost what the others do. What made the grasps
+//! hold was in the experts: they wait for the fingers to finish closing before lifting (lifts
+//! that began mid-squeeze slipped: PickPlace 4/100), carry the ball and the hammer at 0.4
+//! and 0.3 of full speed (a body held at two points turns freely about the line between the
+//! pads, and at full speed the ball rolled out when the hand stopped), grip the hammer at its
+//! centre of mass, and centre on the peg's knob to 2 mm before closing (a finger that met the
+//! knob first tipped the light peg over).
 //!
 //! Where Meta-World's geometry is a mesh we use boxes and cylinders, sized so the same motion
 //! solves the task; where a Meta-World number did not fit, the constant here says so.
@@ -48,14 +50,15 @@
 //! As FactorWorld (`random_init` off), fixtures and goals sit at Meta-World's default place
 //! on the table and the variation comes from the factors: table position, arm position and
 //! distractors as for the targets, and for the tasks with a free object (Reach, Push,
-//! PickPlace, SweepInto, Basketball, PickOutOfHole, Hammer) FactorWorld's **object position** factor, which is **on
+//! PickPlace, SweepInto, Basketball, PickOutOfHole, Hammer, PegInsertSide) FactorWorld's **object position** factor, which is **on
 //! by default** there (FactorWorld applies it to every task with a free `objjoint`): the
 //! object starts at its
 //! default place + Δ with Δ ∈ x ±0.3, y −0.1–0.2 (the ball is drawn again while under the
 //! ring, within 0.17 of it; PickOutOfHole's pit moves with its cube), and a random yaw (FactorWorld adds its
 //! angle to an Euler angle of the object's quaternion; on a puck or cube only a turn about
 //! the vertical keeps it resting on the table, so we turn about z; the hammer is not
-//! turned, as its handle must lie across the fingers and its nail is fixed). A start within 0.12 m of
+//! turned, as its handle must lie across the fingers and its nail is fixed, nor is the peg,
+//! which must point into its fixed hole; the peg starts at least 0.3 from the hole). A start within 0.12 m of
 //! the goal is drawn again (up to 50 times), so an episode never begins solved.
 //! **Object size** (scale 0.7–1.6 of the object's dimensions, FactorWorld's `object_size`)
 //! is off unless asked for, as `FactorOptions::object_size` documents. Both are
@@ -99,6 +102,8 @@ pub enum PoolTask {
     PickOutOfHole,
     /// Drive a nail into its box with a free hammer.
     Hammer,
+    /// Insert a free peg sideways into a hole in a box.
+    PegInsertSide,
     /// Push an open drawer closed.
     DrawerClose,
     /// Press a button (no wall).
@@ -157,6 +162,24 @@ const NAIL_HEAD: Vector = Vector::new(
 /// The nail's slide travel (Meta-World's `NailSlideJoint` range).
 pub const NAIL_TRAVEL: f32 = 0.1;
 
+/// PegInsertSide: the peg lies along x; its head (`obs[4:7]`) is its −x end. Our fingers
+/// close along x, so they cannot grip a peg lying along x from above: the peg carries a
+/// knob at its rear end that they grip instead.
+const PEG_HALF: Vector = Vector::new(0.06, 0.012, 0.012);
+/// The knob is short enough that the palm (between the fingers) clears its top while the
+/// finger tips clear the peg beneath: 31 mm of the pads' 40 mm.
+const PEG_KNOB_HALF: Vector = Vector::new(0.01, 0.015, 0.0155);
+/// The knob's centre relative to the peg's centre.
+const PEG_KNOB: Vector = Vector::new(0.045, 0.0, PEG_HALF.z + PEG_KNOB_HALF.z);
+/// The hole's box (Meta-World's default box position), its half-extents, and the hole: a
+/// square tunnel along x (half-width 0.03) at 0.13 height.
+pub const PEG_BOX: Vector = Vector::new(-0.3, 0.6, 0.0);
+const PEG_BOX_HALF: Vector = Vector::new(0.07, 0.1, 0.13);
+const PEG_HOLE_HALF: f32 = 0.03;
+const PEG_HOLE_Z: f32 = 0.13;
+/// The goal relative to the box (Meta-World's box + (0.03, 0, 0.13)): 4 cm into the hole.
+const PEG_GOAL: Vector = Vector::new(0.03, 0.0, PEG_HOLE_Z);
+
 /// Ball radius (Basketball).
 pub const BALL_RADIUS: f32 = 0.025;
 /// The hoop's base (Meta-World's default basket position) and the ring centre above it
@@ -199,13 +222,14 @@ const FAUCET_ARM_HALF: f32 = 0.01;
 
 impl PoolTask {
     /// Every pool task built, in the paper's order.
-    pub const ALL: [PoolTask; 17] = [
+    pub const ALL: [PoolTask; 18] = [
         PoolTask::Reach,
         PoolTask::Push,
         PoolTask::PickPlace,
         PoolTask::DialTurn,
         PoolTask::DrawerClose,
         PoolTask::ButtonPress,
+        PoolTask::PegInsertSide,
         PoolTask::WindowOpen,
         PoolTask::SweepInto,
         PoolTask::Basketball,
@@ -229,6 +253,7 @@ impl PoolTask {
             PoolTask::Basketball => "Basketball",
             PoolTask::PickOutOfHole => "PickOutOfHole",
             PoolTask::Hammer => "Hammer",
+            PoolTask::PegInsertSide => "PegInsertSide",
             PoolTask::DrawerClose => "DrawerClose",
             PoolTask::ButtonPress => "ButtonPress",
             PoolTask::DoorClose => "DoorClose",
@@ -252,6 +277,7 @@ impl PoolTask {
             PoolTask::Basketball => "MPG-Basketball-v0",
             PoolTask::PickOutOfHole => "MPG-PickOutOfHole-v0",
             PoolTask::Hammer => "MPG-Hammer-v0",
+            PoolTask::PegInsertSide => "MPG-PegInsertSide-v0",
             PoolTask::DrawerClose => "MPG-DrawerClose-v0",
             PoolTask::ButtonPress => "MPG-ButtonPress-v0",
             PoolTask::DoorClose => "MPG-DoorClose-v0",
@@ -275,6 +301,7 @@ impl PoolTask {
             PoolTask::Basketball => "basketball-v3",
             PoolTask::PickOutOfHole => "pick-out-of-hole-v3",
             PoolTask::Hammer => "hammer-v3",
+            PoolTask::PegInsertSide => "peg-insert-side-v3",
             PoolTask::DrawerClose => "drawer-close-v3",
             PoolTask::ButtonPress => "button-press-v3",
             PoolTask::DoorClose => "door-close-v3",
@@ -311,6 +338,7 @@ impl PoolTask {
                 | PoolTask::Basketball
                 | PoolTask::PickOutOfHole
                 | PoolTask::Hammer
+                | PoolTask::PegInsertSide
         )
     }
 
@@ -343,6 +371,7 @@ impl PoolTask {
                 Vector::new(0.0, 0.75, CUBE_HALF),
                 Vector::new(0.0, 0.6, 0.2),
             ),
+            PoolTask::PegInsertSide => (Vector::new(0.0, 0.6, PEG_HALF.z), PEG_BOX + PEG_GOAL),
             PoolTask::Hammer => (
                 Vector::new(0.0, 0.5, HAMMER_HALF_Z),
                 NAIL_BOX + NAIL_HEAD + Vector::new(0.0, NAIL_TRAVEL, 0.0),
@@ -392,6 +421,9 @@ pub fn sample_object(kind: TaskKind, factors: &Factors, rng: &mut Rng) -> Object
             // The ball must not start under the ring, where it could not be lifted out.
             let min = if p == PoolTask::Basketball {
                 0.17
+            } else if p == PoolTask::PegInsertSide {
+                // Its goal is inside the box: keep the peg's start clear of the box.
+                0.3
             } else {
                 MIN_START_TO_GOAL
             };
@@ -403,7 +435,7 @@ pub fn sample_object(kind: TaskKind, factors: &Factors, rng: &mut Rng) -> Object
         }
         // The hammer keeps its heading: its handle must lie across the fingers' closing
         // direction to be grasped, and the nail it drives is fixed.
-        if p != PoolTask::Hammer {
+        if p != PoolTask::Hammer && p != PoolTask::PegInsertSide {
             init.yaw = rng.random_range(0.0..TAU);
         }
     }
@@ -441,6 +473,7 @@ pub(super) fn build(p: PoolTask, scene: &mut Scene, delta: Vector, obj: &ObjectI
             f
         }
         PoolTask::Hammer => build_hammer(scene, delta, obj),
+        PoolTask::PegInsertSide => build_peg(scene, delta, obj),
         PoolTask::DrawerClose => {
             let mut f = build_drawer(scene, delta, DRAWER_CLOSE_OPEN);
             f.goal = f.origin + DRAWER_HANDLE;
@@ -501,6 +534,7 @@ pub(super) fn reference(p: PoolTask, f: &Fixture, scene: &Scene) -> (Vector, [f3
         PoolTask::DialTurn => Vector::new(0.0, -DIAL_PEG_RADIUS, DIAL_PEG_Z - DIAL_DISC_Z),
         PoolTask::FaucetOpen => Vector::new(0.0, -FAUCET_LENGTH, 0.0),
         PoolTask::Hammer => Vector::new(0.0, HAMMER_GRIP, 0.0),
+        PoolTask::PegInsertSide => Vector::new(-PEG_HALF.x, 0.0, 0.0),
         _ => Vector::ZERO,
     };
     (pose.transform_point(local), [q.w, q.x, q.y, q.z])
@@ -531,6 +565,7 @@ pub(super) fn distance(p: PoolTask, f: &Fixture, scene: &Scene) -> (f32, f32) {
         PoolTask::Push | PoolTask::SweepInto => (r.distance(g), 0.05),
         PoolTask::PickPlace | PoolTask::PickOutOfHole => (r.distance(g), 0.07),
         PoolTask::Basketball => (r.distance(g), 0.08),
+        PoolTask::PegInsertSide => (r.distance(g), 0.07),
         PoolTask::Hammer => {
             // Meta-World: the nail's slide position > 0.09 of its 0.1 travel.
             let head = f
@@ -666,6 +701,57 @@ fn build_hammer(scene: &mut Scene, delta: Vector, obj: &ObjectInit) -> Fixture {
         keepout: vec![(
             Vector::new(centre.x.min(b.x) - 0.15, centre.y - 0.15, delta.z - 0.1),
             Vector::new(centre.x.max(b.x) + 0.15, b.y + 0.1, delta.z + 0.4),
+        )],
+    }
+}
+
+/// PegInsertSide: the box with its tunnel (four slabs) and the free peg.
+fn build_peg(scene: &mut Scene, delta: Vector, obj: &ObjectInit) -> Fixture {
+    let b = PEG_BOX + delta;
+    let (hx, hy, h) = (PEG_BOX_HALF.x, PEG_BOX_HALF.y, PEG_HOLE_HALF);
+    let z0 = b.z + PEG_HOLE_Z - h;
+    let z1 = b.z + PEG_HOLE_Z + h;
+    let top = b.z + 2.0 * PEG_BOX_HALF.z;
+    let side = (hy - h) * 0.5;
+    for (half, at) in [
+        (
+            Vector::new(hx, hy, (z0 - b.z) * 0.5),
+            Vector::new(b.x, b.y, (z0 + b.z) * 0.5),
+        ),
+        (
+            Vector::new(hx, hy, (top - z1) * 0.5),
+            Vector::new(b.x, b.y, (top + z1) * 0.5),
+        ),
+        (
+            Vector::new(hx, side, h),
+            Vector::new(b.x, b.y - h - side, b.z + PEG_HOLE_Z),
+        ),
+        (
+            Vector::new(hx, side, h),
+            Vector::new(b.x, b.y + h + side, b.z + PEG_HOLE_Z),
+        ),
+    ] {
+        scene.add_static(cuboid(half, at, colours::FIXTURE));
+    }
+    let s = obj.scale;
+    let (start, goal) = PoolTask::PegInsertSide.object_and_goal();
+    let centre = Vector::new(start.x, start.y, PEG_HALF.z * s) + obj.offset + delta;
+    let (body, _) = scene.add_dynamic(
+        RigidBodyBuilder::dynamic().translation(centre),
+        vec![
+            cuboid(PEG_HALF * s, Vector::ZERO, colours::TARGET).mass(0.05),
+            cuboid(PEG_KNOB_HALF * s, PEG_KNOB * s, colours::PANEL).mass(0.01),
+        ],
+    );
+    Fixture {
+        kind: TaskKind::Pool(PoolTask::PegInsertSide),
+        body,
+        origin: centre,
+        goal: goal + delta,
+        second: None,
+        keepout: vec![(
+            Vector::new(b.x - 0.1, centre.y.min(b.y) - 0.15, delta.z - 0.1),
+            Vector::new(centre.x + 0.15, centre.y.max(b.y) + 0.15, delta.z + 0.4),
         )],
     }
 }
@@ -981,6 +1067,31 @@ pub(super) fn command(p: PoolTask, v: &View) -> Command {
             grasp_and_slide(v, g + d, f32::INFINITY)
         }
         PoolTask::Hammer => hammer_command(v),
+        PoolTask::PegInsertSide => {
+            // Grip the knob, lift the peg to the hole's height, line its head up 6 cm out
+            // from the goal (2 cm outside the box), then slide it in along −x.
+            let head = v.obj;
+            let g = PEG_BOX + PEG_GOAL + d;
+            // Grip 11.5 mm over the knob's centre: the hand then sits where the palm clears
+            // the knob and the finger tips the peg.
+            let knob = v.rot * (PEG_KNOB + Vector::new(PEG_HALF.x, 0.0, 0.0115));
+            let pre = g + Vector::new(0.06, 0.0, 0.0);
+            let aligned = (head.y - g.y).abs() < 0.008 && (head.z - g.z).abs() < 0.008;
+            let target = if head.distance(g) < 0.01 {
+                head
+            } else if aligned && head.x < pre.x + 0.01 {
+                g - Vector::new(0.01, 0.0, 0.0)
+            } else if head.z < g.z - 0.01 && head.x > pre.x + 0.05 {
+                Vector::new(head.x, head.y, g.z)
+            } else {
+                pre
+            };
+            // A finger that meets the tall knob well before the other tips the light peg
+            // over, so the hand centres on the knob to 2 mm before closing.
+            // Travel over the box (0.26 high) to reach the peg.
+            let safe = d.z + 2.0 * PEG_BOX_HALF.z + 0.08;
+            grasp_and_carry(v, knob, target, 0.012, 0.002, safe)
+        }
         PoolTask::PickOutOfHole => {
             // Straight up out of the pit first, then to the goal.
             let (_, g) = p.object_and_goal();
@@ -1140,12 +1251,28 @@ pub(super) fn command(p: PoolTask, v: &View) -> Command {
 /// Free objects: open fingers down around the object at table height, close, then carry it
 /// to `goal` in the grasp (along the table when the goal is on it, else lifting it).
 fn grasp_and_slide(v: &View, goal: Vector, max_step: f32) -> Command {
+    grasp_and_carry(v, Vector::ZERO, goal, max_step, 0.012, f32::NEG_INFINITY)
+}
+
+/// As [`grasp_and_slide`], gripping the object at `grip` from its reference point (a
+/// world-frame offset) and steering the reference point to `goal`; the fingers close once
+/// the hand is within `centre` (xy) of the grip point, and it travels to the object at
+/// least at height `safe` (over fixtures taller than the default 0.15 over the object).
+fn grasp_and_carry(
+    v: &View,
+    grip: Vector,
+    goal: Vector,
+    max_step: f32,
+    centre: f32,
+    safe: f32,
+) -> Command {
     let h = v.hand;
     let o = v.obj;
-    // Pads a little under the object's centre, but never under the hand's lower bound.
-    let z = (o.z + FINGER_DROP - 0.004).max(v.delta.z + 0.052);
-    let at = Vector::new(o.x, o.y, z);
-    let dxy = (h.x - o.x).hypot(h.y - o.y);
+    let gp = o + grip;
+    // Pads a little under the grip point, but never under the hand's lower bound.
+    let z = (gp.z + FINGER_DROP - 0.004).max(v.delta.z + 0.052);
+    let at = Vector::new(gp.x, gp.y, z);
+    let dxy = (h.x - gp.x).hypot(h.y - gp.y);
     let level = (h.z - z).abs() < 0.012;
     // The two finger servos let a grasped object sit off the palm's centre (rapier-notes.md,
     // "lateral sway"), so a held object is recognised by the fingers' opening instead.
@@ -1178,12 +1305,12 @@ fn grasp_and_slide(v: &View, goal: Vector, max_step: f32) -> Command {
         };
         return Command { to, grip: 1.0 };
     }
-    if dxy < 0.012 && level {
+    if dxy < centre && level {
         // In place: close (the fingers take a few steps to reach it).
         return Command { to: at, grip: 1.0 };
     }
     Command {
-        to: from_above(h, at, o.z + 0.15),
+        to: from_above(h, at, (o.z + 0.15).max(safe)),
         grip: -1.0,
     }
 }
