@@ -28,10 +28,13 @@ pub mod config;
 pub mod error;
 pub mod eval;
 pub mod gae;
+pub mod learned;
 pub mod nn;
 pub mod normalize;
+pub mod plot;
 pub mod policy;
 pub mod reward;
+pub mod run;
 pub mod trainer;
 
 pub use bc::{BcStats, Demos};
@@ -40,6 +43,7 @@ pub use config::{
 };
 pub use error::{Result, TrainError};
 pub use eval::{EvalStats, Evaluator};
+pub use learned::{LearnedReward, LoopConfig, NoRl, TrainMethod};
 pub use normalize::ObsNormalizer;
 pub use policy::{ActionKind, ActorCritic, PolicySnapshot};
 pub use reward::{EnvReward, RewardSource, RewardStats, Transitions};

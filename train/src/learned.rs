@@ -1,0 +1,447 @@
+//! The learned rewards of `mpg-reward` behind [`RewardSource`]: the MPG reward and every
+//! baseline reward ([`Method`]), plus [`TrainMethod`], the `--method` names of the trainer
+//! (the reward methods and `bc`, BC alone without RL).
+//!
+//! Per iteration the trainer calls `observe` (policy transitions into the replay and
+//! proximity buffers), `update` (d, then relabelling, then p) and `relabel` (rewards from
+//! `R̃`); the adapter adds the paper's warm-up (appendix C: 2000 policy steps are collected
+//! before the first reward update).
+
+use std::fmt;
+use std::path::Path;
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, TrainError};
+use crate::reward::{RewardSource, RewardStats, Transitions};
+use mpg_envs::EnvSpec;
+use mpg_envs::dataset::Dataset;
+pub use mpg_reward::{Method, RewardConfig, RewardModel, Scores, Stats};
+
+impl From<mpg_reward::RewardError> for TrainError {
+    fn from(e: mpg_reward::RewardError) -> Self {
+        TrainError::Reward(Box::new(e))
+    }
+}
+
+/// What the trainer learns with: a reward method of `mpg-reward` under PPO, or BC alone.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum TrainMethod {
+    /// PPO (with BC initialisation and the auxiliary BC loss) on a learned reward.
+    Reward(Method),
+    /// Behaviour cloning on the target demos, no RL.
+    Bc,
+    /// DemoConditioned-BC: a demo-conditioned policy pretrained on the pool, then fine-tuned.
+    DemoCondBc,
+}
+
+impl TrainMethod {
+    /// Every method, in the paper's order (the reward methods, then the BC baselines).
+    pub fn all() -> Vec<TrainMethod> {
+        let mut v: Vec<TrainMethod> = Method::ALL.into_iter().map(TrainMethod::Reward).collect();
+        v.push(TrainMethod::Bc);
+        v.push(TrainMethod::DemoCondBc);
+        v
+    }
+
+    /// The canonical name (`mpg`, `gail`, ..., `bc`, `democond-bc`).
+    pub fn name(self) -> &'static str {
+        match self {
+            TrainMethod::Reward(m) => m.name(),
+            TrainMethod::Bc => "bc",
+            TrainMethod::DemoCondBc => "democond-bc",
+        }
+    }
+
+    /// The reward method, for methods that learn a reward.
+    pub fn reward_method(self) -> Option<Method> {
+        match self {
+            TrainMethod::Reward(m) => Some(m),
+            _ => None,
+        }
+    }
+}
+
+impl fmt::Display for TrainMethod {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for TrainMethod {
+    type Err = TrainError;
+
+    /// Case-insensitive; `_` and `-` are interchangeable. The error lists every name.
+    ///
+    /// ```
+    /// use mpg_train::learned::TrainMethod;
+    /// assert_eq!("MT_AIRL".parse::<TrainMethod>().unwrap().name(), "mt-airl");
+    /// let e = "mgp".parse::<TrainMethod>().unwrap_err().to_string();
+    /// assert!(e.contains("unknown method `mgp`") && e.contains("no-multitask"));
+    /// ```
+    fn from_str(s: &str) -> Result<Self> {
+        let norm = s.trim().to_ascii_lowercase().replace('_', "-");
+        TrainMethod::all()
+            .into_iter()
+            .find(|m| m.name() == norm)
+            .ok_or_else(|| {
+                let names: Vec<&str> = TrainMethod::all().iter().map(|m| m.name()).collect();
+                TrainError::Config(format!(
+                    "unknown method `{s}`; expected one of {}",
+                    names.join(", ")
+                ))
+            })
+    }
+}
+
+/// How the adapter drives the reward model inside the loop.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LoopConfig {
+    /// Reward-network steps of pretraining on the demos alone, before any policy data (DVD
+    /// trains only here; the paper gives it 200).
+    pub pretrain_steps: usize,
+    /// Policy transitions collected before the first online reward update (appendix C:
+    /// 2000). Until then the pretrained reward labels the rollouts.
+    pub warmup_steps: usize,
+    /// Discriminator and proximity steps of each online update (one update per iteration).
+    pub updates_per_iteration: usize,
+}
+
+impl Default for LoopConfig {
+    fn default() -> Self {
+        LoopConfig {
+            pretrain_steps: 200,
+            warmup_steps: 2000,
+            updates_per_iteration: 10,
+        }
+    }
+}
+
+/// A [`RewardModel`] as the trainer's reward: `observe` → `update` → `relabel` with `R̃`.
+pub struct LearnedReward {
+    model: RewardModel,
+    config: LoopConfig,
+    name: String,
+    observed: u64,
+    updates: u64,
+    scores: Scores,
+    dones: Vec<f32>,
+    pretrain: Option<Stats>,
+}
+
+impl fmt::Debug for LearnedReward {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("LearnedReward")
+            .field("method", &self.name)
+            .field("observed", &self.observed)
+            .field("updates", &self.updates)
+            .finish()
+    }
+}
+
+impl LearnedReward {
+    /// A fresh model for `spec` with the target demos and the multi-task pool (which must not
+    /// contain the target task; empty for none). Not yet pretrained.
+    pub fn new(
+        reward: RewardConfig,
+        config: LoopConfig,
+        spec: &EnvSpec,
+        target: &Dataset,
+        pool: &Dataset,
+        seed: u64,
+    ) -> Result<Self> {
+        let model = RewardModel::new(reward, spec, target, pool, seed)?;
+        Ok(Self::from_model(model, config))
+    }
+
+    /// Wrap an existing model (e.g. one loaded from a checkpoint).
+    pub fn from_model(model: RewardModel, config: LoopConfig) -> Self {
+        LearnedReward {
+            name: model.method().name().to_string(),
+            model,
+            config,
+            observed: 0,
+            updates: 0,
+            scores: Scores::new(),
+            dones: Vec::new(),
+            pretrain: None,
+        }
+    }
+
+    /// Pretrain on the demos alone (`config.pretrain_steps` steps); `progress(step, steps)`
+    /// after every step.
+    pub fn pretrain(&mut self, progress: &mut dyn FnMut(usize, usize)) -> Result<Stats> {
+        let st = self.model.pretrain(self.config.pretrain_steps, progress)?;
+        self.pretrain = Some(st.clone());
+        Ok(st)
+    }
+
+    /// The pretraining stats, once it ran.
+    pub fn pretrain_stats(&self) -> Option<&Stats> {
+        self.pretrain.as_ref()
+    }
+
+    /// The reward model.
+    pub fn model(&self) -> &RewardModel {
+        &self.model
+    }
+
+    /// Policy transitions observed so far.
+    pub fn observed(&self) -> u64 {
+        self.observed
+    }
+
+    fn fill_dones(&mut self, batch: &Transitions<'_>) {
+        self.dones.clear();
+        self.dones
+            .extend(batch.dones.iter().map(|&d| if d { 1.0 } else { 0.0 }));
+    }
+}
+
+fn stats_json(st: &Stats) -> RewardStats {
+    match serde_json::to_value(st) {
+        Ok(serde_json::Value::Object(m)) => m,
+        _ => RewardStats::new(),
+    }
+}
+
+/// Written beside the model's checkpoint: the adapter's own counters.
+#[derive(Debug, Serialize, Deserialize)]
+struct AdapterState {
+    method: String,
+    observed: u64,
+    updates: u64,
+    config: LoopConfig,
+}
+
+impl RewardSource for LearnedReward {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn observe(&mut self, batch: &Transitions<'_>) -> Result<()> {
+        batch.validate()?;
+        self.fill_dones(batch);
+        self.model
+            .observe(batch.obs, batch.actions, batch.next_obs, &self.dones)?;
+        self.observed += batch.len as u64;
+        Ok(())
+    }
+
+    fn update(&mut self) -> Result<RewardStats> {
+        if self.observed < self.config.warmup_steps as u64 {
+            let mut m = RewardStats::new();
+            m.insert("warmup".into(), true.into());
+            m.insert("policy_transitions".into(), self.observed.into());
+            return Ok(m);
+        }
+        let st = self.model.update(self.config.updates_per_iteration)?;
+        self.updates += 1;
+        let mut m = stats_json(&st);
+        m.insert("warmup".into(), false.into());
+        Ok(m)
+    }
+
+    fn relabel(&mut self, batch: &Transitions<'_>, out: &mut [f32]) -> Result<()> {
+        batch.validate()?;
+        if out.len() != batch.len {
+            return Err(TrainError::InvalidInput(format!(
+                "relabel: {} outputs for {} transitions",
+                out.len(),
+                batch.len
+            )));
+        }
+        self.fill_dones(batch);
+        self.model.score(
+            batch.obs,
+            batch.actions,
+            batch.next_obs,
+            &self.dones,
+            &mut self.scores,
+        )?;
+        out.copy_from_slice(&self.scores.reward);
+        Ok(())
+    }
+
+    fn save(&self, dir: &Path) -> Result<()> {
+        self.model.save(&dir.join("model"))?;
+        let st = AdapterState {
+            method: self.name.clone(),
+            observed: self.observed,
+            updates: self.updates,
+            config: self.config.clone(),
+        };
+        let path = dir.join("adapter.json");
+        let json =
+            serde_json::to_vec_pretty(&st).map_err(|e| TrainError::InvalidInput(e.to_string()))?;
+        mpg_envs::dataset::write_atomic(&path, &json)?;
+        Ok(())
+    }
+
+    fn load(&mut self, dir: &Path) -> Result<()> {
+        let path = dir.join("adapter.json");
+        let bytes = std::fs::read(&path).map_err(|e| TrainError::io(&path, e))?;
+        let st: AdapterState =
+            serde_json::from_slice(&bytes).map_err(|e| TrainError::format(&path, e.to_string()))?;
+        if st.method != self.name {
+            return Err(TrainError::format(
+                &path,
+                format!(
+                    "the checkpoint is of reward `{}`, not `{}`",
+                    st.method, self.name
+                ),
+            ));
+        }
+        self.model = RewardModel::load(&dir.join("model"))?;
+        self.observed = st.observed;
+        self.updates = st.updates;
+        Ok(())
+    }
+}
+
+/// The reward of the `bc` method, which runs no RL: the trainer runs it with a budget of
+/// zero env steps, so it is never asked for a reward, and says so if it is.
+#[derive(Debug, Clone, Default)]
+pub struct NoRl;
+
+impl NoRl {
+    fn refuse() -> TrainError {
+        TrainError::Config("method `bc` trains no RL policy; its budget must be 0 env steps".into())
+    }
+}
+
+impl RewardSource for NoRl {
+    fn name(&self) -> &str {
+        "bc"
+    }
+    fn observe(&mut self, _batch: &Transitions<'_>) -> Result<()> {
+        Err(Self::refuse())
+    }
+    fn update(&mut self) -> Result<RewardStats> {
+        Err(Self::refuse())
+    }
+    fn relabel(&mut self, _batch: &Transitions<'_>, _out: &mut [f32]) -> Result<()> {
+        Err(Self::refuse())
+    }
+    fn save(&self, _dir: &Path) -> Result<()> {
+        Ok(())
+    }
+    fn load(&mut self, _dir: &Path) -> Result<()> {
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mpg_envs::{EnvOptions, dataset, registry};
+
+    fn demos(id: &str, n: usize, seed: u64) -> Dataset {
+        let cfg = dataset::GenerateConfig {
+            episodes: n,
+            seed,
+            ..Default::default()
+        };
+        dataset::generate(id, &EnvOptions::default(), &cfg, &|_| {}).unwrap()
+    }
+
+    #[test]
+    fn method_names_parse_and_errors_list_every_name() {
+        for m in TrainMethod::all() {
+            assert_eq!(m.name().parse::<TrainMethod>().unwrap(), m);
+        }
+        assert_eq!(
+            "Disc_Only".parse::<TrainMethod>().unwrap(),
+            TrainMethod::Reward(Method::DiscOnly)
+        );
+        let e = "ppo".parse::<TrainMethod>().unwrap_err();
+        assert!(matches!(e, TrainError::Config(_)));
+        let msg = e.to_string();
+        for m in TrainMethod::all() {
+            assert!(msg.contains(m.name()), "{msg}");
+        }
+    }
+
+    /// The rewards the trainer gets are the model's `R̃`, not the env's.
+    #[test]
+    fn relabel_calls_the_model_not_the_env_reward() {
+        let id = "MPG-GridCorners-BottomLeft-v0";
+        let o = EnvOptions::default();
+        let spec = registry::spec(id, &o).unwrap();
+        let target = demos(id, 2, 0);
+        let pool = demos("MPG-GridCorners-TopRight-v0", 4, 100);
+        let rc = RewardConfig {
+            hidden: 32,
+            lstm_hidden: 16,
+            demo_len: 8,
+            batch_size: 32,
+            ..Default::default()
+        };
+        let lc = LoopConfig {
+            pretrain_steps: 3,
+            warmup_steps: 4,
+            updates_per_iteration: 2,
+        };
+        let mut r = LearnedReward::new(rc, lc, &spec, &target, &pool, 0).unwrap();
+        r.pretrain(&mut |_, _| {}).unwrap();
+        // Two transitions; the env reward is a marker value the model cannot produce.
+        let obs = [3.0, 3.0, 0.0, 2.0, 1.0, 2.0];
+        let act = [1.0, 2.0];
+        let next = [3.0, 2.0, 1.0, 1.0, 1.0, 2.0];
+        let env_rewards = [1234.5, -999.0];
+        let tr = Transitions {
+            len: 2,
+            obs_dim: 3,
+            act_dim: 1,
+            num_envs: 2,
+            obs: &obs,
+            actions: &act,
+            next_obs: &next,
+            dones: &[false, true],
+            terminated: &[false, true],
+            env_rewards: &env_rewards,
+            successes: &[false, false],
+        };
+        r.observe(&tr).unwrap();
+        let st = r.update().unwrap();
+        assert_eq!(st["warmup"], true, "2 < 4 warm-up steps: no update yet");
+        r.observe(&tr).unwrap();
+        let st = r.update().unwrap();
+        assert_eq!(st["warmup"], false);
+        assert_eq!(st["disc_steps"], 2);
+        let mut out = [0.0f32; 2];
+        r.relabel(&tr, &mut out).unwrap();
+        let mut want = Scores::new();
+        r.model()
+            .score(&obs, &act, &next, &[0.0, 1.0], &mut want)
+            .unwrap();
+        assert_eq!(out.to_vec(), want.reward);
+        assert!(out.iter().zip(&env_rewards).all(|(a, b)| a != b));
+
+        // A checkpoint restores the same reward.
+        let dir = tempfile::tempdir().unwrap();
+        r.save(dir.path()).unwrap();
+        let mut r2 = LearnedReward::new(
+            RewardConfig {
+                hidden: 32,
+                lstm_hidden: 16,
+                demo_len: 8,
+                batch_size: 32,
+                ..Default::default()
+            },
+            LoopConfig::default(),
+            &spec,
+            &target,
+            &pool,
+            7,
+        )
+        .unwrap();
+        r2.load(dir.path()).unwrap();
+        let mut out2 = [0.0f32; 2];
+        r2.relabel(&tr, &mut out2).unwrap();
+        assert_eq!(out, out2);
+        assert_eq!(r2.observed(), 4);
+    }
+}

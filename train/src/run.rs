@@ -1,0 +1,382 @@
+//! One complete run of a method on a target env, as `mpg train` does it: embedded defaults
+//! per family ([`RunConfig::defaults_for`]), the paper's data generated with the scripted
+//! experts when missing ([`prepare_data`]), reward pretraining, training, evaluation and
+//! result files ([`run`]).
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::TrainConfig;
+use crate::error::{Result, TrainError};
+use crate::learned::{LearnedReward, LoopConfig, NoRl, RewardConfig, Stats, TrainMethod};
+use crate::reward::RewardSource;
+use crate::trainer::{CurveRow, TrainResult, Trainer};
+use mpg_envs::dataset::{self, Dataset, GenerateConfig};
+use mpg_envs::{EnvOptions, Family};
+
+/// Seed offset between the datasets of a preset (the same as `mpg demos --preset`'s, so
+/// the files of one are the files of the other).
+pub const PRESET_SEED_STRIDE: u64 = 1_000_000;
+
+/// Everything a run is configured by: the trainer, the reward and the loop between them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunConfig {
+    /// PPO, BC, evaluation, budget.
+    pub train: TrainConfig,
+    /// The reward networks and method (`reward.method` is set from `--method`).
+    pub reward: RewardConfig,
+    /// Reward pretraining, warm-up and updates per iteration.
+    #[serde(rename = "loop")]
+    pub loop_: LoopConfig,
+    /// Env options of the target env (training and evaluation).
+    pub options: EnvOptions,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        RunConfig::defaults_for(Family::FactorWorld)
+    }
+}
+
+impl RunConfig {
+    /// The embedded defaults of a family. The paper's hyperparameters throughout (reward
+    /// networks 2×256 with a 2×128 LSTM, lr 1e-3, λ 100, ζ 0.001; PPO clip 0.2, minibatch
+    /// 128, lr 3e-4); budgets, rollout sizes and evaluation cadence are this machine's
+    /// (2 cores): each default run fits in 20 minutes, as `docs/BENCHMARKS.md` measures.
+    pub fn defaults_for(family: Family) -> RunConfig {
+        let mut train = TrainConfig::default();
+        let mut reward = RewardConfig::default();
+        let loop_ = LoopConfig::default();
+        match family {
+            Family::GridCorners => {
+                // Horizon 50: short rollouts, small budget, frequent cheap evaluations.
+                train.total_env_steps = 50_000;
+                train.num_envs = 8;
+                train.rollout_steps = 128;
+                train.eval.episodes = 20;
+                train.eval.every_iterations = 5;
+            }
+            Family::Maze2D => {
+                train.total_env_steps = 300_000;
+                train.num_envs = 8;
+                train.rollout_steps = 256;
+                train.eval.episodes = 10;
+                train.eval.every_iterations = 10;
+            }
+            Family::FactorWorld | Family::BlockStacking => {
+                // Appendix D: c_thresh 0.8 on FactorWorld.
+                reward.c_thresh = 0.8;
+                train.total_env_steps = 300_000;
+                train.num_envs = 8;
+                train.rollout_steps = 256;
+                train.eval.episodes = 10;
+                train.eval.every_iterations = 10;
+                train.checkpoint_every = 10;
+            }
+        }
+        RunConfig {
+            train,
+            reward,
+            loop_,
+            options: EnvOptions::default(),
+        }
+    }
+
+    /// The defaults of `family` overlaid with a JSON document (any subset of the fields;
+    /// unknown fields are an error), validated.
+    pub fn from_json_over(family: Family, json: &str) -> Result<RunConfig> {
+        let mut base = serde_json::to_value(RunConfig::defaults_for(family))
+            .map_err(|e| TrainError::Config(e.to_string()))?;
+        if !json.trim().is_empty() {
+            let over: serde_json::Value =
+                serde_json::from_str(json).map_err(|e| TrainError::Config(e.to_string()))?;
+            merge(&mut base, over);
+        }
+        let c: RunConfig =
+            serde_json::from_value(base).map_err(|e| TrainError::Config(e.to_string()))?;
+        c.train.validate()?;
+        c.reward
+            .validate()
+            .map_err(|e| TrainError::Config(e.to_string()))?;
+        Ok(c)
+    }
+}
+
+/// Deep merge of JSON objects (`over` wins; non-objects replace).
+fn merge(base: &mut serde_json::Value, over: serde_json::Value) {
+    match (base, over) {
+        (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
+            for (k, v) in o {
+                match b.get_mut(&k) {
+                    Some(slot) => merge(slot, v),
+                    None => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (b, o) => *b = o,
+    }
+}
+
+/// The data of one target env: its demos and the multi-task pool, with where they live.
+#[derive(Debug, Clone)]
+pub struct RunData {
+    /// Target-task demos.
+    pub target: Dataset,
+    /// Multi-task pool (every pool task of the family preset but the target).
+    pub pool: Dataset,
+    /// Stem of the target file.
+    pub target_stem: PathBuf,
+    /// Stems of the pool files.
+    pub pool_stems: Vec<PathBuf>,
+    /// Datasets generated by this call (the rest were loaded).
+    pub generated: Vec<String>,
+}
+
+/// Progress of data preparation: `(dataset id, episodes kept, episodes wanted)`.
+pub type DataProgress<'a> = &'a (dyn Fn(&str, usize, usize) + Sync);
+
+/// Load the target demos and the pool for `env_id` from `dir`, generating any missing file
+/// with the scripted experts first. Counts and seeds are the family preset's (`suite.md`),
+/// the same files `mpg demos --preset <family> --out DIR` writes.
+pub fn prepare_data(dir: &Path, env_id: &str, progress: DataProgress<'_>) -> Result<RunData> {
+    let entry = mpg_envs::registry::lookup(env_id)?;
+    let id = entry.id;
+    let preset = dataset::preset(entry.family.preset_name())?;
+    std::fs::create_dir_all(dir).map_err(|e| TrainError::io(dir, e))?;
+    // Seeds follow the preset's order, so files agree with `mpg demos --preset`.
+    let mut jobs: Vec<(String, usize, u64, &str)> = Vec::new();
+    let mut k = 0u64;
+    let target_pos = preset.targets.iter().position(|(t, _)| t == id);
+    for (i, (t, n)) in preset.targets.iter().enumerate() {
+        if Some(i) == target_pos {
+            jobs.push((t.clone(), *n, k * PRESET_SEED_STRIDE, "target"));
+        }
+        k += 1;
+    }
+    if target_pos.is_none() {
+        // Not one of the preset's targets (an alias such as MPG-Maze2D-v0, or a pool task
+        // used as a target): the family's first target count, seeds after the preset's.
+        let n = preset.targets.first().map(|t| t.1).unwrap_or(10);
+        let seed = (preset.targets.len() + preset.pool.len()) as u64 * PRESET_SEED_STRIDE;
+        jobs.push((id.to_string(), n, seed, "target"));
+    }
+    for (p, n) in &preset.pool {
+        if p != id {
+            jobs.push((p.clone(), *n, k * PRESET_SEED_STRIDE, "pool"));
+        }
+        k += 1;
+    }
+    // Demos are always of the default task (factors on), whatever options training uses.
+    let gen_options = EnvOptions::default();
+    let mut generated = Vec::new();
+    let mut target = None;
+    let mut target_stem = PathBuf::new();
+    let mut pool: Option<Dataset> = None;
+    let mut pool_stems = Vec::new();
+    for (jid, n, seed, role) in jobs {
+        let stem = dataset::preset_stem(dir, &jid, role);
+        let d = if dataset::paths(&stem).1.exists() {
+            dataset::load(&stem)?.0
+        } else {
+            let cfg = GenerateConfig {
+                episodes: n,
+                seed,
+                ..Default::default()
+            };
+            let d = dataset::generate(&jid, &gen_options, &cfg, &|e| progress(&jid, e, n))?;
+            let mut used = gen_options.clone();
+            used.terminate_on_success = true;
+            let spec = mpg_envs::registry::spec(&jid, &used)?;
+            dataset::save(
+                &d,
+                &stem,
+                &used,
+                &format!("expert:{}", spec.expert),
+                seed,
+                true,
+            )?;
+            generated.push(jid.clone());
+            d
+        };
+        if role == "target" {
+            target = Some(d);
+            target_stem = stem;
+        } else {
+            match &mut pool {
+                Some(p) => p.extend(&d)?,
+                None => pool = Some(d),
+            }
+            pool_stems.push(stem);
+        }
+    }
+    let target = target.ok_or_else(|| TrainError::InvalidInput("no target demos".into()))?;
+    let pool = match pool {
+        Some(p) => p,
+        None => empty_like(&target),
+    };
+    Ok(RunData {
+        target,
+        pool,
+        target_stem,
+        pool_stems,
+        generated,
+    })
+}
+
+/// An empty dataset of the same widths (a family whose pool is only the target task).
+fn empty_like(d: &Dataset) -> Dataset {
+    Dataset {
+        tasks: Vec::new(),
+        obs_dim: d.obs_dim,
+        act_dim: d.act_dim,
+        observations: Vec::new(),
+        next_observations: Vec::new(),
+        actions: Vec::new(),
+        rewards: Vec::new(),
+        terminals: Vec::new(),
+        timeouts: Vec::new(),
+        successes: Vec::new(),
+        task_ids: Vec::new(),
+        episode_starts: Vec::new(),
+        episode_lengths: Vec::new(),
+        episode_seeds: Vec::new(),
+    }
+}
+
+/// What [`run`] reports as it goes.
+pub enum Event<'a> {
+    /// Reward pretraining step `(step, steps)`.
+    RewardPretrain(usize, usize),
+    /// Reward pretraining finished.
+    RewardPretrained(&'a Stats),
+    /// One PPO iteration finished.
+    Iteration(&'a CurveRow),
+}
+
+/// The outcome of [`run`]: the trainer's result plus the reward side and the files.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RunResult {
+    /// The trainer's result (method, env, seed, success rate, env steps, wall clock, config).
+    #[serde(flatten)]
+    pub train: TrainResult,
+    /// The whole configuration.
+    pub run_config: RunConfig,
+    /// Reward pretraining stats (learned-reward methods).
+    pub reward_pretrain: Option<Stats>,
+    /// Seconds of reward pretraining.
+    pub reward_pretrain_s: f64,
+    /// Seconds from the start of [`run`] to the end (pretraining included).
+    pub total_s: f64,
+    /// Whether the run continued from a checkpoint.
+    pub resumed: bool,
+    /// Target demos: episodes and steps.
+    pub target_demos: (usize, usize),
+    /// Pool: tasks and episodes.
+    pub pool: (usize, usize),
+}
+
+/// Train `method` on `env_id` with `data` into `out` (checkpoints, curve, result.json),
+/// resuming from `out`'s checkpoint when `resume` is set and there is one.
+pub fn run(
+    method: TrainMethod,
+    env_id: &str,
+    config: &RunConfig,
+    data: &RunData,
+    out: &Path,
+    resume: bool,
+    on: &mut dyn FnMut(Event<'_>),
+) -> Result<RunResult> {
+    let t0 = Instant::now();
+    let id = mpg_envs::registry::lookup(env_id)?.id;
+    let spec = mpg_envs::registry::spec(id, &config.options)?;
+    let mut config = config.clone();
+    std::fs::create_dir_all(out).map_err(|e| TrainError::io(out, e))?;
+    let has_checkpoint = out.join("checkpoint").join("state.json").exists();
+    let (reward, pretrain, pretrain_s): (Box<dyn RewardSource>, Option<Stats>, f64) = match method {
+        TrainMethod::Reward(m) => {
+            config.reward.method = m;
+            let mut r = LearnedReward::new(
+                config.reward.clone(),
+                config.loop_.clone(),
+                &spec,
+                &data.target,
+                &data.pool,
+                config.train.seed,
+            )?;
+            let tp = Instant::now();
+            let st = if resume && has_checkpoint {
+                // The checkpoint holds the trained reward; pretraining again would be lost.
+                None
+            } else {
+                let st = r.pretrain(&mut |i, n| on(Event::RewardPretrain(i, n)))?;
+                on(Event::RewardPretrained(&st));
+                Some(st)
+            };
+            (Box::new(r), st, tp.elapsed().as_secs_f64())
+        }
+        TrainMethod::Bc => {
+            config.train.total_env_steps = 0;
+            (Box::new(NoRl), None, 0.0)
+        }
+        TrainMethod::DemoCondBc => {
+            return Err(TrainError::NotImplemented(
+                "method `democond-bc` (a demo-conditioned policy pretrained on the pool) is \
+                 not built yet; use `bc` for the BC baseline"
+                    .into(),
+            ));
+        }
+    };
+    let mut trainer = Trainer::new(
+        config.train.clone(),
+        id,
+        &config.options,
+        Some(&data.target),
+        reward,
+    )?
+    .with_output_dir(out);
+    let resumed = resume && trainer.resume()?;
+    let train = trainer.run(&mut |row| on(Event::Iteration(row)))?;
+    let result = RunResult {
+        train,
+        run_config: config,
+        reward_pretrain: pretrain,
+        reward_pretrain_s: pretrain_s,
+        total_s: t0.elapsed().as_secs_f64(),
+        resumed,
+        target_demos: (data.target.num_episodes(), data.target.num_steps()),
+        pool: (data.pool_stems.len(), data.pool.num_episodes()),
+    };
+    let json =
+        serde_json::to_vec_pretty(&result).map_err(|e| TrainError::InvalidInput(e.to_string()))?;
+    dataset::write_atomic(&out.join("result.json"), &json)?;
+    Ok(result)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn json_overlays_the_family_defaults() {
+        let c = RunConfig::from_json_over(
+            Family::GridCorners,
+            r#"{"train": {"ppo": {"epochs": 3}}, "reward": {"lambda": 10}, "loop": {"warmup_steps": 0}}"#,
+        )
+        .unwrap();
+        assert_eq!(c.train.ppo.epochs, 3);
+        assert_eq!(c.train.total_env_steps, 50_000);
+        assert_eq!(c.reward.lambda, 10.0);
+        assert_eq!(c.loop_.warmup_steps, 0);
+        assert!(
+            RunConfig::from_json_over(Family::GridCorners, r#"{"train": {"epoch": 3}}"#).is_err()
+        );
+        assert!(RunConfig::from_json_over(Family::GridCorners, r#"{"rewrd": {}}"#).is_err());
+        let fw = RunConfig::defaults_for(Family::FactorWorld);
+        assert_eq!(fw.reward.c_thresh, 0.8);
+    }
+}
