@@ -257,7 +257,7 @@ fn same_seed_same_actions_same_bits() {
     ignore = "physics-heavy: run with cargo test --release"
 )]
 fn throughput_report() {
-    for kind in TaskKind::ALL {
+    for kind in every_kind() {
         let mut env = make(kind.id(), &EnvOptions::default()).unwrap();
         let mut obs = vec![0.0; env.spec().obs_dim()];
         let mut action = vec![0.0; 4];

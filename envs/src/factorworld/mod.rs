@@ -17,6 +17,10 @@
 //! | `MPG-LeverPull-v0` | lever (radius 0.2) on a hinge (0–π/2) | \|θ − π/2\| ≤ π/24 |
 //! | `MPG-ButtonPressWall-v0` | button on a prismatic joint (0.06 travel) behind a 0.2 m wall | \|goal_y − face_y\| ≤ 0.03 |
 //!
+//! The 18 tasks of the paper's multi-task pool (`MPG-Reach-v0` … `MPG-HandlePull-v0`) are
+//! built on the same scene in [`pool`], with their free objects (puck, cube, ball, peg,
+//! hammer and nail) and fixtures; the module's docs list them with their success tests.
+//!
 //! The coordinates are Meta-World's (z up, table top centre at (0, 0.6, 0), the robot at
 //! −y). Fixture geometry is ours (Meta-World's meshes are not), chosen so the same kind of
 //! motion solves each task: handles are bars with a 6 cm slot behind them that the closed
@@ -88,8 +92,10 @@
 //!   0.3–0.8, random yaw, placed on the table without overlapping fixtures, the region where
 //!   the task's part moves, the gripper or each other; resampled every reset. They are
 //!   dynamic bodies that collide with everything.
-//! - `object_pos` / `object_size` act on free objects only; the target tasks have none, so
-//!   setting either to `true` is an `InvalidOptions` error.
+//! - `object_pos` / `object_size` act on free objects only; the target tasks (and the pool's
+//!   articulated tasks) have none, so setting either to `true` there is an `InvalidOptions`
+//!   error. On the pool tasks with a free object `object_pos` is on by default and
+//!   `object_size` off ([`pool`] has the ranges and why).
 //!
 //! The fingers start open.
 //!

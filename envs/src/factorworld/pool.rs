@@ -1419,6 +1419,66 @@ mod tests {
     use super::*;
 
     #[test]
+    fn object_factors_default_on_free_objects_and_are_errors_elsewhere() {
+        use crate::options::FactorOptions;
+        let f = Factors::resolve(TaskKind::Pool(PoolTask::Push), None).unwrap();
+        assert!(f.object_pos && !f.object_size);
+        let f = Factors::resolve(TaskKind::Pool(PoolTask::DrawerClose), None).unwrap();
+        assert!(!f.object_pos && !f.object_size);
+        let on = FactorOptions {
+            object_size: Some(true),
+            ..FactorOptions::default()
+        };
+        assert!(Factors::resolve(TaskKind::Pool(PoolTask::DialTurn), Some(&on)).is_err());
+        let f = Factors::resolve(TaskKind::Pool(PoolTask::PickPlace), Some(&on)).unwrap();
+        assert!(f.object_pos && f.object_size);
+        // The draw moves and scales the object within FactorWorld's ranges, and never starts
+        // Push within reach of its goal.
+        let mut rng = <Rng as rand::SeedableRng>::seed_from_u64(4);
+        let (obj, goal) = PoolTask::Push.object_and_goal();
+        let mut moved = 0;
+        for _ in 0..200 {
+            let i = sample_object(TaskKind::Pool(PoolTask::Push), &f, &mut rng);
+            let (lo, hi) = OBJECT_RANGE;
+            assert!(i.offset.cmpge(lo).all() && i.offset.cmple(hi).all());
+            assert!((OBJECT_SCALE.0..OBJECT_SCALE.1).contains(&i.scale));
+            let s = obj + i.offset;
+            assert!((s.x - goal.x).hypot(s.y - goal.y) >= MIN_START_TO_GOAL);
+            moved += usize::from(i.offset.length() > 0.01);
+        }
+        assert!(moved > 190);
+        // Tasks without a free object draw nothing, so their episodes do not change.
+        let before = rng.clone();
+        let _ = sample_object(TaskKind::DoorLock, &f, &mut rng);
+        assert_eq!(before, rng);
+    }
+
+    #[test]
+    fn hammer_fills_the_second_object_slot() {
+        use crate::Env;
+        let mut env = crate::factorworld::make_task_env(
+            TaskKind::Pool(PoolTask::Hammer),
+            &crate::EnvOptions::default(),
+        )
+        .unwrap();
+        let mut obs = vec![0.0; crate::factorworld::OBS_DIM];
+        env.reset(Some(1), &mut obs).unwrap();
+        let d = Vector::new(obs[39], obs[40], obs[41]) - TABLE_DEFAULT;
+        let nail = Vector::new(obs[11], obs[12], obs[13]);
+        assert!(
+            (nail - (NAIL_BOX + NAIL_HEAD + d)).length() < 2e-3,
+            "{nail:?}"
+        );
+        let mut env = crate::factorworld::make_task_env(
+            TaskKind::Pool(PoolTask::Push),
+            &crate::EnvOptions::default(),
+        )
+        .unwrap();
+        env.reset(Some(1), &mut obs).unwrap();
+        assert!(obs[11..18].iter().all(|x| *x == 0.0));
+    }
+
+    #[test]
     fn pool_fixtures_start_unsolved_and_stay_put() {
         for p in PoolTask::ALL {
             let kind = TaskKind::Pool(p);
