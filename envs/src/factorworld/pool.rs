@@ -1231,7 +1231,9 @@ pub(super) fn command(p: PoolTask, v: &View) -> Command {
             let to = if v.obj.distance(goal) < 0.025 {
                 h
             } else {
-                turn(v, c, DIAL_PEG_RADIUS, v.obj.z, DIAL_PEG_HALF, true)
+                // Push with the fingers, the palm clear over the peg's top: a palm level with
+                // the top landed on it and pinned the dial (4/100).
+                turn(v, c, DIAL_PEG_RADIUS, v.obj.z + 0.014, DIAL_PEG_HALF)
             };
             Command { to, grip: closed }
         }
@@ -1241,7 +1243,7 @@ pub(super) fn command(p: PoolTask, v: &View) -> Command {
             let to = if v.obj.distance(goal) < 0.03 {
                 h
             } else {
-                turn(v, hub, 0.14, hub.z, FAUCET_ARM_HALF, false)
+                turn(v, hub, 0.14, hub.z, FAUCET_ARM_HALF)
             };
             Command { to, grip: closed }
         }
@@ -1367,18 +1369,14 @@ fn push_puck(v: &View, goal: Vector) -> Vector {
 }
 
 /// Turn a part about a vertical axis at `centre` counter-clockwise: put the closed fingers
-/// (and the palm when `palm`, for parts that reach its height) against the part's side at
-/// `radius` and push along the tangent.
-fn turn(v: &View, centre: Vector, radius: f32, z: f32, part_half: f32, palm: bool) -> Vector {
+/// against the part's side at `radius`, their pads' centre at height `z`, and push along the
+/// tangent.
+fn turn(v: &View, centre: Vector, radius: f32, z: f32, part_half: f32) -> Vector {
     let h = v.hand;
     let r = Vector::new(v.obj.x - centre.x, v.obj.y - centre.y, 0.0);
     let u = r.normalize_or_zero();
     let t = Vector::new(-u.y, u.x, 0.0);
-    let support = if palm {
-        0.03 * t.x.abs() + 0.02 * t.y.abs()
-    } else {
-        BLOCK_HALF_X * t.x.abs() + BLOCK_HALF_Y * t.y.abs()
-    };
+    let support = BLOCK_HALF_X * t.x.abs() + BLOCK_HALF_Y * t.y.abs();
     let q = Vector::new(centre.x, centre.y, z + FINGER_DROP) + u * radius;
     let pre = q - t * (support + part_half + 0.006);
     if h.distance(pre) < 0.015 {
