@@ -13,6 +13,7 @@ mod inspect;
 mod progress;
 mod rollout;
 mod serve;
+mod train;
 
 use clap::{Parser, Subcommand};
 
@@ -61,6 +62,8 @@ enum Command {
     /// Measure speed.
     #[command(subcommand)]
     Bench(bench::Command),
+    /// Train a policy with a learned reward (the main job: demos, pretraining, PPO, results).
+    Train(train::Args),
 }
 
 fn main() {
@@ -73,6 +76,7 @@ fn main() {
         Command::Rollout(a) => rollout::run(a),
         Command::Serve(a) => serve::run(a),
         Command::Bench(c) => bench::run(c),
+        Command::Train(a) => train::run(a),
     };
     if let Err(e) = result {
         eprintln!("mpg: error: {e}");

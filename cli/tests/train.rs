@@ -1,0 +1,133 @@
+//! `mpg train`, `mpg experiment` and `mpg report` end to end on the grid world.
+#![allow(clippy::unwrap_used)]
+
+use std::path::Path;
+use std::process::Command;
+
+fn mpg(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_mpg"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// Small networks and budget: this checks the plumbing, not learning.
+const SMALL: &str = r#"{"train": {"num_envs": 4, "rollout_steps": 64, "policy_hidden": [32, 32],
+  "critic_hidden": [32, 32], "bc": {"pretrain_steps": 20}, "eval": {"episodes": 4,
+  "every_iterations": 2}}, "reward": {"hidden": 32, "lstm_hidden": 16, "demo_len": 8,
+  "batch_size": 32}, "loop": {"pretrain_steps": 5, "warmup_steps": 256,
+  "updates_per_iteration": 2}}"#;
+
+fn train(data: &Path, out: &Path, method: &str, extra: &[&str]) -> (i32, String, String) {
+    let (d, o) = (data.to_str().unwrap(), out.to_str().unwrap());
+    let mut args = vec![
+        "train",
+        "MPG-GridCorners-BottomLeft-v0",
+        "--method",
+        method,
+        "--steps",
+        "1024",
+        "--data",
+        d,
+        "--out",
+        o,
+        "--config",
+        SMALL,
+        "--json",
+    ];
+    args.extend_from_slice(extra);
+    mpg(&args)
+}
+
+#[test]
+fn train_runs_end_to_end_and_writes_a_valid_result() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, out) = (dir.path().join("data"), dir.path().join("run"));
+    let (code, stdout, stderr) = train(&data, &out, "mpg", &[]);
+    assert_eq!(code, 0, "{stderr}");
+    // --json: one JSON line, no progress output.
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(v["method"], "mpg");
+    assert_eq!(v["env_steps"], 1024);
+    assert!(v["loop_env_steps_per_s"].as_f64().unwrap() > 0.0);
+    let r: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("result.json")).unwrap()).unwrap();
+    assert_eq!(r["method"], "mpg");
+    assert_eq!(r["env"], "MPG-GridCorners-BottomLeft-v0");
+    let s = r["success_rate"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&s));
+    assert_eq!(r["run_config"]["reward"]["method"], "mpg");
+    assert_eq!(
+        r["target_demos"][0], 1,
+        "suite.md: 1 target demo on the grid"
+    );
+    assert_eq!(r["pool"][0], 3, "the three other corners");
+    assert!(r["reward_pretrain"]["disc_steps"].as_u64().unwrap() > 0);
+    let csv = std::fs::read_to_string(out.join("curve.csv")).unwrap();
+    assert!(csv.starts_with("iteration,env_steps,"));
+    assert_eq!(
+        csv.lines().count(),
+        1 + 1 + 4,
+        "header, pre-training eval, 4 iterations"
+    );
+    assert!(
+        std::fs::read(out.join("curve.png"))
+            .unwrap()
+            .starts_with(b"\x89PNG")
+    );
+    // The demos were generated into --data, and a second run loads them.
+    assert!(
+        data.join("MPG-GridCorners-BottomLeft-v0.target.json")
+            .exists()
+    );
+    assert!(data.join("MPG-GridCorners-TopRight-v0.pool.json").exists());
+
+    // --resume with a larger budget continues from the checkpoint.
+    let (code, stdout, stderr) = mpg(&[
+        "train",
+        "MPG-GridCorners-BottomLeft-v0",
+        "--steps",
+        "1536",
+        "--data",
+        data.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--config",
+        SMALL,
+        "--resume",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(v["resumed"], true);
+    assert_eq!(v["env_steps"], 1536);
+}
+
+#[test]
+fn bad_methods_and_unbuilt_methods_fail_clearly() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, out) = (dir.path().join("data"), dir.path().join("run"));
+    let (code, _, stderr) = train(&data, &out, "mgp", &[]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("unknown method `mgp`"), "{stderr}");
+    assert!(stderr.contains("no-multitask"), "{stderr}");
+    let (code, _, stderr) = train(&data, &out, "democond-bc", &[]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("not implemented"), "{stderr}");
+}
+
+#[test]
+fn bc_trains_no_rl() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, out) = (dir.path().join("data"), dir.path().join("run"));
+    let (code, stdout, stderr) = train(&data, &out, "bc", &[]);
+    assert_eq!(code, 0, "{stderr}");
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(v["method"], "bc");
+    assert_eq!(v["env_steps"], 0);
+}
