@@ -9,8 +9,10 @@ mod bench;
 mod demos;
 mod envs;
 mod eval;
+mod experiment;
 mod inspect;
 mod progress;
+mod report;
 mod rollout;
 mod serve;
 mod train;
@@ -64,6 +66,10 @@ enum Command {
     Bench(bench::Command),
     /// Train a policy with a learned reward (the main job: demos, pretraining, PPO, results).
     Train(train::Args),
+    /// Run a grid of training runs (methods × seeds) on one env, then report.
+    Experiment(experiment::Args),
+    /// Tabulate runs: mean success ± 95% CI over seeds, curves as PNG.
+    Report(report::Args),
 }
 
 fn main() {
@@ -77,6 +83,8 @@ fn main() {
         Command::Serve(a) => serve::run(a),
         Command::Bench(c) => bench::run(c),
         Command::Train(a) => train::run(a),
+        Command::Experiment(a) => experiment::run(a),
+        Command::Report(a) => report::run(a),
     };
     if let Err(e) = result {
         eprintln!("mpg: error: {e}");

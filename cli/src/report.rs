@@ -1,0 +1,234 @@
+//! `mpg report DIR`: the paper-style table (mean success ± 95% confidence interval over
+//! seeds, Student's t) of every run under DIR, as report.md / report.json, and the mean
+//! learning curves as PNG.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use mpg_train::CurveRow;
+use mpg_train::plot::{PALETTE, Series, line_chart};
+use serde_json::{Value, json};
+
+use crate::train::{eval_points, train_err};
+use crate::{CliError, CliResult};
+
+/// Arguments of `mpg report`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Directory searched (recursively) for runs' `result.json`.
+    dir: PathBuf,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Two-sided 97.5% quantiles of Student's t for 1..=30 degrees of freedom.
+const T975: [f64; 30] = [
+    12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160,
+    2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056,
+    2.052, 2.048, 2.045, 2.042,
+];
+
+/// Mean and half-width of the 95% confidence interval (t-distribution; 0 for one sample).
+pub fn mean_ci(xs: &[f64]) -> (f64, f64) {
+    let n = xs.len();
+    if n == 0 {
+        return (f64::NAN, f64::NAN);
+    }
+    let mean = xs.iter().sum::<f64>() / n as f64;
+    if n == 1 {
+        return (mean, 0.0);
+    }
+    let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+    let t = T975.get(n - 2).copied().unwrap_or(1.96);
+    (mean, t * (var / n as f64).sqrt())
+}
+
+fn find_results(dir: &Path, out: &mut Vec<PathBuf>) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    let mut entries: Vec<_> = entries.flatten().map(|e| e.path()).collect();
+    entries.sort();
+    for p in entries {
+        if p.is_dir() {
+            if p.file_name().is_some_and(|n| n == "checkpoint") {
+                continue;
+            }
+            find_results(&p, out);
+        } else if p.file_name().is_some_and(|n| n == "result.json") {
+            out.push(p);
+        }
+    }
+}
+
+fn curve_of(run_dir: &Path) -> Vec<(f64, f64)> {
+    let Ok(text) = std::fs::read_to_string(run_dir.join("curve.jsonl")) else {
+        return Vec::new();
+    };
+    let rows: Vec<CurveRow> = text
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect();
+    eval_points(&rows)
+}
+
+/// Collect every run under `dir`, write report.json, report.md and curves PNGs there, and
+/// return the report.
+pub fn build(dir: &Path) -> CliResult<Value> {
+    let mut files = Vec::new();
+    find_results(dir, &mut files);
+    if files.is_empty() {
+        return Err(CliError::Usage(format!(
+            "no result.json under {}",
+            dir.display()
+        )));
+    }
+    // (env, method) → runs (seed, success, steps, wall, curve)
+    type Run = (u64, f64, u64, f64, Vec<(f64, f64)>);
+    let mut groups: BTreeMap<(String, String), Vec<Run>> = BTreeMap::new();
+    for f in &files {
+        let v: Value = std::fs::read(f)
+            .ok()
+            .and_then(|b| serde_json::from_slice(&b).ok())
+            .ok_or_else(|| CliError::Usage(format!("{}: not a result file", f.display())))?;
+        let (Some(env), Some(method), Some(s)) = (
+            v["env"].as_str(),
+            v["method"].as_str(),
+            v["success_rate"].as_f64(),
+        ) else {
+            return Err(CliError::Usage(format!(
+                "{}: missing env, method or success_rate",
+                f.display()
+            )));
+        };
+        let wall = v["total_s"]
+            .as_f64()
+            .or(v["wall_clock_s"].as_f64())
+            .unwrap_or(0.0);
+        let run_dir = f.parent().unwrap_or(dir);
+        groups
+            .entry((env.to_string(), method.to_string()))
+            .or_default()
+            .push((
+                v["seed"].as_u64().unwrap_or(0),
+                s,
+                v["env_steps"].as_u64().unwrap_or(0),
+                wall,
+                curve_of(run_dir),
+            ));
+    }
+    let mut rows = Vec::new();
+    let mut by_env: BTreeMap<String, Vec<Series>> = BTreeMap::new();
+    for ((env, method), runs) in &groups {
+        let succ: Vec<f64> = runs.iter().map(|r| r.1).collect();
+        let (mean, ci) = mean_ci(&succ);
+        let (wall, _) = mean_ci(&runs.iter().map(|r| r.3).collect::<Vec<_>>());
+        // Mean curve over the seeds at the evaluation points they share.
+        let mut at: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
+        for r in runs {
+            for &(x, y) in &r.4 {
+                at.entry(x as u64).or_default().push(y);
+            }
+        }
+        let mut points = Vec::new();
+        let mut band = Vec::new();
+        for (x, ys) in &at {
+            let (m, c) = mean_ci(ys);
+            points.push((*x as f64, m));
+            band.push((*x as f64, (m - c).max(0.0), (m + c).min(1.0)));
+        }
+        let colour = PALETTE[by_env.get(env).map_or(0, |v| v.len()) % PALETTE.len()].0;
+        by_env.entry(env.clone()).or_default().push(Series {
+            label: method.clone(),
+            points,
+            band,
+        });
+        rows.push(json!({
+            "env": env,
+            "method": method,
+            "seeds": runs.iter().map(|r| r.0).collect::<Vec<_>>(),
+            "success": succ,
+            "mean": mean,
+            "ci95": ci,
+            "env_steps": runs.iter().map(|r| r.2).max().unwrap_or(0),
+            "wall_clock_s_mean": wall,
+            "colour": colour,
+        }));
+    }
+    let mut plots = Vec::new();
+    for (env, series) in &by_env {
+        let p = dir.join(format!("curves-{env}.png"));
+        line_chart(&p, series, 0.0, 1.0).map_err(train_err)?;
+        plots.push(json!({"env": env, "png": p}));
+    }
+    let report = json!({"dir": dir, "rows": rows, "plots": plots});
+    let mut bytes =
+        serde_json::to_vec_pretty(&report).map_err(|e| CliError::Usage(e.to_string()))?;
+    bytes.push(b'\n');
+    mpg_envs::dataset::write_atomic(&dir.join("report.json"), &bytes)?;
+    mpg_envs::dataset::write_atomic(&dir.join("report.md"), markdown(&report).as_bytes())?;
+    Ok(report)
+}
+
+/// The report as a markdown table (success in %, mean ± 95% CI half-width).
+pub fn markdown(report: &Value) -> String {
+    let mut s = String::from(
+        "| env | method | success (%) | seeds | env steps | wall clock / run (s) | curve colour |\n\
+         |---|---|---|---|---|---|---|\n",
+    );
+    for r in report["rows"].as_array().into_iter().flatten() {
+        s.push_str(&format!(
+            "| {} | {} | {:.1} ± {:.1} | {} | {} | {:.0} | {} |\n",
+            r["env"].as_str().unwrap_or(""),
+            r["method"].as_str().unwrap_or(""),
+            100.0 * r["mean"].as_f64().unwrap_or(f64::NAN),
+            100.0 * r["ci95"].as_f64().unwrap_or(f64::NAN),
+            r["seeds"].as_array().map_or(0, |v| v.len()),
+            r["env_steps"],
+            r["wall_clock_s_mean"].as_f64().unwrap_or(0.0),
+            r["colour"].as_str().unwrap_or(""),
+        ));
+    }
+    s.push_str(
+        "\nSuccess: final evaluation on held-out seeds; ± is the 95% confidence interval over \
+         seeds (Student's t). Curves: mean success vs env steps, shaded 95% CI.\n",
+    );
+    for p in report["plots"].as_array().into_iter().flatten() {
+        s.push_str(&format!(
+            "\n![{}]({})\n",
+            p["env"].as_str().unwrap_or(""),
+            Path::new(p["png"].as_str().unwrap_or(""))
+                .file_name()
+                .map(|f| f.to_string_lossy().into_owned())
+                .unwrap_or_default()
+        ));
+    }
+    s
+}
+
+/// Run `mpg report`.
+pub fn run(a: Args) -> CliResult {
+    let r = build(&a.dir)?;
+    if a.json {
+        crate::print_json(&r);
+    } else {
+        print!("{}", markdown(&r));
+        println!("written: {}", a.dir.join("report.md").display());
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn t_interval_matches_the_table() {
+        let (m, c) = mean_ci(&[0.2, 0.4, 0.6]);
+        assert!((m - 0.4).abs() < 1e-12);
+        // sd 0.2, n 3: 4.303 · 0.2 / √3.
+        assert!((c - 4.303 * 0.2 / 3f64.sqrt()).abs() < 1e-9);
+        assert_eq!(mean_ci(&[0.5]), (0.5, 0.0));
+    }
+}
