@@ -55,9 +55,8 @@ impl Canvas {
     fn blend(&mut self, x: i64, y: i64, c: [u8; 3], a: f32) {
         if x >= 0 && y >= 0 && (x as usize) < W && (y as usize) < H {
             let i = (y as usize * W + x as usize) * 3;
-            for k in 0..3 {
-                let v = self.px[i + k] as f32 * (1.0 - a) + c[k] as f32 * a;
-                self.px[i + k] = v.round() as u8;
+            for (p, &ck) in self.px[i..i + 3].iter_mut().zip(&c) {
+                *p = (*p as f32 * (1.0 - a) + ck as f32 * a).round() as u8;
             }
         }
     }
@@ -125,8 +124,10 @@ impl Canvas {
 fn nice_steps(v: f64) -> String {
     if v >= 1e6 {
         format!("{:.1}M", v / 1e6)
-    } else if v >= 1e3 {
+    } else if v >= 1e4 {
         format!("{:.0}k", v / 1e3)
+    } else if v >= 1e3 {
+        format!("{:.1}k", v / 1e3)
     } else {
         format!("{v:.0}")
     }
