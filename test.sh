@@ -22,6 +22,10 @@ step "C ABI: header up to date, C/C++ tests under valgrind, C/CLI parity"
 cargo build --release --locked -q -p mpg-ffi -p mpg-cli
 tests/c/run.sh
 
+# The wheel reuses the release build above (same target dir and profile).
+step "Python package: maturin wheel in .venv, pytest (check_env on every id, parity, errors)"
+CARGO_TARGET_DIR="$PWD/target" bindings/python/run_tests.sh -q
+
 step "docs build without warnings"
 RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --locked --quiet
 

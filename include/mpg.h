@@ -143,6 +143,12 @@ typedef struct MpgEnv MpgEnv;
 typedef struct MpgPolicy MpgPolicy;
 
 /**
+ * A reward model. `mpg_reward_score` may be called from several threads at once;
+ * `pretrain`, `observe`, `update` and `load` need exclusive use of the handle.
+ */
+typedef struct MpgReward MpgReward;
+
+/**
  * N envs stepped together. Not safe for concurrent use: one thread at a time per handle (the
  * handle uses its own worker threads inside each call).
  */
@@ -217,6 +223,49 @@ typedef struct MpgStepInfo {
    */
   bool success;
 } MpgStepInfo;
+
+/**
+ * What a pretraining or update call did. Losses and accuracies are NaN when the call took no
+ * step of that network.
+ */
+typedef struct MpgRewardStats {
+  /**
+   * Discriminator gradient steps taken.
+   */
+  size_t disc_steps;
+  /**
+   * Proximity gradient steps taken.
+   */
+  size_t prox_steps;
+  /**
+   * Mean discriminator loss.
+   */
+  float disc_loss;
+  /**
+   * Mean discriminator accuracy.
+   */
+  float disc_accuracy;
+  /**
+   * Mean proximity loss.
+   */
+  float prox_loss;
+  /**
+   * Policy states relabelled as expert.
+   */
+  size_t relabelled;
+  /**
+   * Expert states available to the proximity.
+   */
+  size_t expert_states;
+  /**
+   * Policy transitions held.
+   */
+  size_t policy_transitions;
+  /**
+   * Wall-clock seconds of the call.
+   */
+  double seconds;
+} MpgRewardStats;
 
 /**
  * Creation parameters. Set `struct_size = sizeof(MpgVecEnvConfig)`: fields may be appended in
@@ -434,6 +483,79 @@ MpgStatus mpg_policy_act(struct MpgPolicy *policy,
 void mpg_policy_free(struct MpgPolicy *policy);
 
 /**
+ * Make a reward model of `method` (`"mpg"`, `"gail"`, ...; NULL to take the method from
+ * `config_json`) for env `env_id`, with hyperparameters as JSON (NULL or "" for the paper's
+ * defaults), the target-task demos `target` and the multi-task pool `pool` (NULL for none).
+ * The datasets are copied; free them when you like.
+ */
+MpgStatus mpg_reward_new(const char *method,
+                         const char *env_id,
+                         const char *config_json,
+                         const struct MpgDataset *target,
+                         const struct MpgDataset *pool,
+                         uint64_t seed,
+                         struct MpgReward **out);
+
+/**
+ * Free a reward model. NULL is a no-op. A VecEnv given this reward keeps its own reference.
+ */
+void mpg_reward_free(struct MpgReward *r);
+
+/**
+ * Pretrain on the demos for `steps` steps; `*stats` (may be NULL) receives what was done.
+ */
+MpgStatus mpg_reward_pretrain(struct MpgReward *r, size_t steps, struct MpgRewardStats *stats);
+
+/**
+ * Feed `n` policy transitions: `obs` and `next_obs` (`n * obs_dim`), `actions`
+ * (`n * act_dim`), `dones` (`n`, 1.0 where the episode terminated).
+ */
+MpgStatus mpg_reward_observe(struct MpgReward *r,
+                             const float *obs,
+                             size_t obs_len,
+                             const float *actions,
+                             size_t actions_len,
+                             const float *next_obs,
+                             size_t next_obs_len,
+                             const float *dones,
+                             size_t n);
+
+/**
+ * Run `steps` update steps on the observed transitions; `*stats` (may be NULL) receives the
+ * losses and accuracies.
+ */
+MpgStatus mpg_reward_update(struct MpgReward *r, size_t steps, struct MpgRewardStats *stats);
+
+/**
+ * Score `n` transitions (inputs as [`mpg_reward_observe`]). Writes `n` values into `rewards`,
+ * and into `discriminator`, `proximity` and `proximity_next` when they are not NULL.
+ */
+MpgStatus mpg_reward_score(const struct MpgReward *r,
+                           const float *obs,
+                           size_t obs_len,
+                           const float *actions,
+                           size_t actions_len,
+                           const float *next_obs,
+                           size_t next_obs_len,
+                           const float *dones,
+                           size_t n,
+                           float *rewards,
+                           float *discriminator,
+                           float *proximity,
+                           float *proximity_next);
+
+/**
+ * Save a checkpoint into directory `dir` (atomically; an earlier checkpoint there survives a
+ * crash mid-save).
+ */
+MpgStatus mpg_reward_save(const struct MpgReward *r, const char *dir);
+
+/**
+ * Load a checkpoint saved by [`mpg_reward_save`].
+ */
+MpgStatus mpg_reward_load(const char *dir, struct MpgReward **out);
+
+/**
  * The default config (NEXT_STEP, one thread per core) with `struct_size` filled in.
  */
 struct MpgVecEnvConfig mpg_vec_env_config_default(void);
@@ -505,6 +627,20 @@ MpgStatus mpg_vec_env_final_obs(const struct MpgVecEnv *v,
                                 bool *has_final,
                                 bool *was_reset,
                                 size_t n);
+
+/**
+ * Attach a reward model (NULL detaches): from then on every [`mpg_vec_env_step`] also scores
+ * its transitions, read with [`mpg_vec_env_learned_rewards`]. The VecEnv keeps its own
+ * reference, so the reward handle may be freed first; updates made through the handle are
+ * seen by the next step.
+ */
+MpgStatus mpg_vec_env_set_reward(struct MpgVecEnv *v, const struct MpgReward *reward);
+
+/**
+ * The learned rewards of the last step (`n == num_envs`); `MPG_STATUS_INVALID_STATE` when no
+ * reward is attached.
+ */
+MpgStatus mpg_vec_env_learned_rewards(const struct MpgVecEnv *v, float *out, size_t n);
 
 #ifdef __cplusplus
 }  // extern "C"

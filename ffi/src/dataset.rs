@@ -9,13 +9,13 @@ use crate::{FfiError, FfiResult, MpgStatus, opt_str_arg, out_arg, slice_out, str
 
 /// A dataset in memory. Immutable after creation: safe to read from several threads at once.
 pub struct MpgDataset {
-    data: Dataset,
+    pub(crate) data: Dataset,
     options: mpg_envs::EnvOptions,
     policy: String,
     seed: u64,
 }
 
-fn ds_ref<'a>(p: *const MpgDataset) -> FfiResult<&'a MpgDataset> {
+pub(crate) fn ds_ref<'a>(p: *const MpgDataset) -> FfiResult<&'a MpgDataset> {
     // SAFETY: a non-NULL handle from mpg_dataset_generate/load, not freed (caller's promise).
     unsafe { p.as_ref() }.ok_or_else(|| FfiError::new(MpgStatus::NullParameter, "dataset is NULL"))
 }

@@ -36,6 +36,7 @@ use std::ffi::{CStr, c_char};
 mod boundary;
 pub mod dataset;
 pub mod env;
+pub mod reward;
 pub mod vec_env;
 
 /// Major version of the ABI: bumped on any incompatible change.

@@ -10,6 +10,17 @@ use crate::{FfiError, FfiResult, MpgStatus, opt_str_arg, out_arg, slice_arg, sli
 /// handle uses its own worker threads inside each call).
 pub struct MpgVecEnv {
     inner: VecEnv,
+    learned: Option<Learned>,
+}
+
+/// A reward model attached to a VecEnv, and the buffers its scoring reuses every step.
+struct Learned {
+    model: std::sync::Arc<std::sync::RwLock<mpg_reward::RewardModel>>,
+    prev_obs: Vec<f32>,
+    next_obs: Vec<f32>,
+    dones: Vec<f32>,
+    scores: mpg_reward::Scores,
+    rewards: Vec<f32>,
 }
 
 /// What happens to an env whose episode ended.
@@ -107,7 +118,7 @@ pub unsafe extern "C" fn mpg_vec_env_new(
             num_threads: cfg.num_threads as usize,
             serial: None,
         })?;
-        *out = Box::into_raw(Box::new(MpgVecEnv { inner }));
+        *out = Box::into_raw(Box::new(MpgVecEnv { inner, learned: None }));
         Ok(())
     }}
 }
@@ -214,7 +225,14 @@ pub unsafe extern "C" fn mpg_vec_env_step(
         let terminated = unsafe { slice_out(terminated, n, "terminated")? };
         let truncated = unsafe { slice_out(truncated, n, "truncated")? };
         let success = unsafe { slice_out(success, n, "success")? };
-        let b = v.inner.step(actions)?;
+        if let Some(l) = v.learned.as_mut() {
+            l.prev_obs.copy_from_slice(&v.inner.buffers().obs);
+        }
+        v.inner.step(actions)?;
+        if let Some(l) = v.learned.as_mut() {
+            score_learned(&v.inner, l, actions)?;
+        }
+        let b = v.inner.buffers();
         obs.copy_from_slice(&b.obs);
         rewards.copy_from_slice(&b.rewards);
         terminated.copy_from_slice(&b.terminated);
@@ -247,6 +265,92 @@ pub unsafe extern "C" fn mpg_vec_env_final_obs(
         if !was_reset.is_null() {
             unsafe { slice_out(was_reset, n, "was_reset")? }.copy_from_slice(&b.was_reset);
         }
+        Ok(())
+    }}
+}
+
+fn score_learned(inner: &VecEnv, l: &mut Learned, actions: &[f32]) -> FfiResult {
+    let b = inner.buffers();
+    let od = inner.spec().obs_dim();
+    l.next_obs.copy_from_slice(&b.obs);
+    for i in 0..inner.num_envs() {
+        // SAME_STEP: the transition ended in the episode's last observation, not the reset one.
+        if b.has_final[i] {
+            l.next_obs[i * od..(i + 1) * od].copy_from_slice(&b.final_obs[i * od..(i + 1) * od]);
+        }
+        l.dones[i] = if b.terminated[i] { 1.0 } else { 0.0 };
+    }
+    let model = l.model.read().map_err(|_| {
+        FfiError::new(
+            MpgStatus::Panic,
+            "the reward model was poisoned by an earlier panic",
+        )
+    })?;
+    model.score(&l.prev_obs, actions, &l.next_obs, &l.dones, &mut l.scores)?;
+    for i in 0..inner.num_envs() {
+        // NEXT_STEP: a reset step is no transition, so it earns no learned reward.
+        l.rewards[i] = if b.was_reset[i] {
+            0.0
+        } else {
+            l.scores.reward[i]
+        };
+    }
+    Ok(())
+}
+
+/// Attach a reward model (NULL detaches): from then on every [`mpg_vec_env_step`] also scores
+/// its transitions, read with [`mpg_vec_env_learned_rewards`]. The VecEnv keeps its own
+/// reference, so the reward handle may be freed first; updates made through the handle are
+/// seen by the next step.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn mpg_vec_env_set_reward(
+    v: *mut MpgVecEnv,
+    reward: *const crate::reward::MpgReward,
+) -> MpgStatus {
+    ffi_boundary! {{
+        let v = vec_mut(v)?;
+        if reward.is_null() {
+            v.learned = None;
+            return Ok(());
+        }
+        let r = crate::reward::reward_ref(reward)?;
+        {
+            let m = r.model.read().map_err(|_| FfiError::new(MpgStatus::Panic, "the reward model was poisoned"))?;
+            let (s, ms) = (v.inner.spec(), m.spec());
+            if (s.obs_dim(), s.act_dim()) != (ms.obs_dim(), ms.act_dim()) {
+                return Err(FfiError::new(MpgStatus::Shape, format!(
+                    "reward model for {} ({}-d obs, {}-d actions) does not fit {} ({}, {})",
+                    ms.id, ms.obs_dim(), ms.act_dim(), s.id, s.obs_dim(), s.act_dim())));
+            }
+        }
+        let n = v.inner.num_envs();
+        let od = v.inner.spec().obs_dim();
+        v.learned = Some(Learned {
+            model: r.model.clone(),
+            prev_obs: vec![0.0; n * od],
+            next_obs: vec![0.0; n * od],
+            dones: vec![0.0; n],
+            scores: mpg_reward::Scores::new(),
+            rewards: vec![0.0; n],
+        });
+        Ok(())
+    }}
+}
+
+/// The learned rewards of the last step (`n == num_envs`); `MPG_STATUS_INVALID_STATE` when no
+/// reward is attached.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn mpg_vec_env_learned_rewards(
+    v: *const MpgVecEnv,
+    out: *mut f32,
+    n: usize,
+) -> MpgStatus {
+    ffi_boundary! {{
+        let v = vec_ref(v)?;
+        let l = v.learned.as_ref().ok_or_else(|| FfiError::new(MpgStatus::InvalidState, "no reward model is attached (mpg_vec_env_set_reward)"))?;
+        check("n (num_envs)", v.inner.num_envs(), n)?;
+        // SAFETY: forwarded caller promises.
+        unsafe { slice_out(out, n, "out")? }.copy_from_slice(&l.rewards);
         Ok(())
     }}
 }

@@ -1,8 +1,8 @@
 //! # mpg-server: MPG over HTTP
 //!
 //! An axum application: environment sessions any HTTP client can drive (make, reset, step,
-//! render, close), health, and Prometheus metrics; reward scoring joins as the reward core
-//! lands. [`app`] builds the router apart from [`serve`], so tests drive it without a socket.
+//! render, close), reward models scored through the Open Inference Protocol (KServe v2) and
+//! trained online through MPG's own routes, health, and Prometheus metrics. [`app`] builds the router apart from [`serve`], so tests drive it without a socket.
 //!
 //! Every bad input is a 4xx with a JSON body `{"error": {"code", "message"}}` ([`ApiError`]).
 //! Limits: body size, sessions, request time, concurrent requests. A bearer token is required
@@ -19,6 +19,7 @@
 
 mod error;
 mod metrics;
+mod models;
 mod sessions;
 
 use std::net::SocketAddr;
@@ -74,17 +75,23 @@ impl Default for ServerConfig {
 pub struct AppState {
     config: ServerConfig,
     sessions: sessions::Sessions,
+    models: models::Models,
     metrics: Metrics,
 }
 
 impl AppState {
-    /// Fresh state for `config`.
-    pub fn new(config: ServerConfig) -> Arc<Self> {
-        Arc::new(AppState {
+    /// State for `config`, with every model found in its data directory loaded (and its
+    /// observed transitions replayed).
+    pub fn new(config: ServerConfig) -> Result<Arc<Self>, ApiError> {
+        let models = models::Models::load_all(&config.data_dir)?;
+        let metrics = Metrics::new();
+        metrics.models.set(models.len() as i64);
+        Ok(Arc::new(AppState {
             sessions: sessions::Sessions::new(config.max_sessions, config.session_ttl),
-            metrics: Metrics::new(),
+            models,
+            metrics,
             config,
-        })
+        }))
     }
 
     /// Close sessions idle past their time; returns how many were closed.
@@ -105,6 +112,15 @@ pub fn app(state: Arc<AppState>) -> Router {
         .route("/v1/envs/{session}/reset", post(sessions::reset))
         .route("/v1/envs/{session}/step", post(sessions::step))
         .route("/v1/envs/{session}/render", get(sessions::render))
+        .route("/v1/models", get(models::list).post(models::create))
+        .route("/v1/models/{name}", get(models::get).delete(models::delete))
+        .route("/v1/models/{name}/pretrain", post(models::pretrain))
+        .route("/v1/models/{name}/observe", post(models::observe))
+        .route("/v1/models/{name}/update", post(models::update))
+        .route("/v1/models/{name}/checkpoint", post(models::checkpoint))
+        .route("/v2/models/{name}", get(models::metadata))
+        .route("/v2/models/{name}/ready", get(models::model_ready))
+        .route("/v2/models/{name}/infer", post(models::infer))
         .route_layer(middleware::from_fn_with_state(state.clone(), auth));
     Router::new()
         .route("/v2/health/live", get(live))
@@ -164,7 +180,7 @@ async fn server_metadata() -> Json<serde_json::Value> {
     Json(json!({
         "name": "mpg",
         "version": env!("CARGO_PKG_VERSION"),
-        "extensions": ["env_sessions"],
+        "extensions": ["env_sessions", "model_lifecycle"],
     }))
 }
 
@@ -211,7 +227,7 @@ pub async fn serve(addr: SocketAddr, config: ServerConfig) -> Result<(), ApiErro
             config.data_dir.display()
         ))
     })?;
-    let state = AppState::new(config);
+    let state = AppState::new(config)?;
     let sweeper = state.clone();
     tokio::spawn(async move {
         let mut tick = tokio::time::interval(Duration::from_secs(10));

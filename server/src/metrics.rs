@@ -37,6 +37,10 @@ pub struct Metrics {
     pub env_steps: Counter,
     /// Open env sessions.
     pub sessions: Gauge,
+    /// Transitions scored by reward models.
+    pub scored: Counter,
+    /// Loaded reward models.
+    pub models: Gauge,
 }
 
 impl Default for Metrics {
@@ -56,6 +60,8 @@ impl Metrics {
         });
         let env_steps = Counter::default();
         let sessions = Gauge::default();
+        let scored = Counter::default();
+        let models = Gauge::default();
         registry.register(
             "http_requests",
             "HTTP requests by route, method and status",
@@ -68,12 +74,20 @@ impl Metrics {
         );
         registry.register("env_steps", "Env steps served over HTTP", env_steps.clone());
         registry.register("env_sessions", "Open env sessions", sessions.clone());
+        registry.register(
+            "scored_transitions",
+            "Transitions scored by reward models",
+            scored.clone(),
+        );
+        registry.register("reward_models", "Loaded reward models", models.clone());
         Metrics {
             registry,
             requests,
             latency,
             env_steps,
             sessions,
+            scored,
+            models,
         }
     }
 }

@@ -11,12 +11,15 @@ use serde_json::{Value, json};
 use tower::ServiceExt;
 
 fn state(token: Option<&str>) -> Arc<AppState> {
+    let dir = tempfile::tempdir().unwrap().keep();
     AppState::new(ServerConfig {
         token: token.map(str::to_string),
+        data_dir: dir,
         max_body_bytes: 64 << 10,
         max_sessions: 4,
         ..Default::default()
     })
+    .unwrap()
 }
 
 async fn call(

@@ -4,13 +4,15 @@
 # mpg-ffi -p mpg-cli` to have run (./test.sh does).
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/../.." && pwd)
-LIB=$ROOT/target/release
+PROFILE=${MPG_PROFILE:-release}
+LIB=$ROOT/target/$PROFILE
 OUT=$(mktemp -d)
 trap 'rm -rf "$OUT"' EXIT
 CFLAGS=(-Wall -Wextra -Werror -pedantic -O1 -g -I"$ROOT/include" -I"$ROOT/tests/c")
 
 echo "-- build (C99, C++17, -Wall -Wextra -Werror)"
 gcc -std=c99 "${CFLAGS[@]}" "$ROOT/tests/c/test_mpg.c" -L"$LIB" -lmpg -lm -o "$OUT/test_mpg"
+gcc -std=c99 "${CFLAGS[@]}" "$ROOT/tests/c/test_reward.c" -L"$LIB" -lmpg -lm -o "$OUT/test_reward"
 g++ -std=c++17 "${CFLAGS[@]}" "$ROOT/tests/c/test_cpp.cpp" -L"$LIB" -lmpg -o "$OUT/test_cpp"
 # The header must also compile as C++ on its own (cpp_compat guards).
 printf '#include "mpg.h"\n#include "mpg.h"\nint main(void){return (int)mpg_registry_len() < 0;}\n' > "$OUT/twice.c"
@@ -33,6 +35,8 @@ VG=(valgrind --quiet --error-exitcode=99 --leak-check=full --show-leak-kinds=def
 
 echo "-- C tests under valgrind"
 "${VG[@]}" "$OUT/test_mpg" "$OUT" "$OUT/parity_c.txt"
+echo "-- C reward tests under valgrind"
+"${VG[@]}" "$OUT/test_reward" "$OUT"
 echo "-- C++ tests under valgrind"
 "${VG[@]}" "$OUT/test_cpp"
 for ex in "$ROOT"/examples/c/*.c "$ROOT"/examples/cpp/*.cpp; do
@@ -43,7 +47,7 @@ for ex in "$ROOT"/examples/c/*.c "$ROOT"/examples/cpp/*.cpp; do
 done
 
 echo "-- parity: C rollout == mpg rollout (MPG-Maze2D-v0, seed 3, expert, 200 steps)"
-"$ROOT/target/release/mpg" rollout MPG-Maze2D-v0 --seed 3 --steps 200 --policy expert > "$OUT/parity_cli.txt"
+"$ROOT/target/$PROFILE/mpg" rollout MPG-Maze2D-v0 --seed 3 --steps 200 --policy expert > "$OUT/parity_cli.txt"
 if ! cmp -s "$OUT/parity_c.txt" "$OUT/parity_cli.txt"; then
     echo "C and CLI rollouts differ" >&2
     diff "$OUT/parity_c.txt" "$OUT/parity_cli.txt" | head -5 >&2

@@ -1,0 +1,274 @@
+//! `MpgReward`: the learned reward as a plugin for a C training loop.
+
+use std::ffi::c_char;
+use std::path::Path;
+use std::sync::{Arc, RwLock};
+
+use mpg_reward::{RewardConfig, RewardModel, Scores, Stats};
+
+use crate::dataset::MpgDataset;
+use crate::{FfiError, FfiResult, MpgStatus, opt_str_arg, out_arg, slice_arg, slice_out, str_arg};
+
+/// A reward model. `mpg_reward_score` may be called from several threads at once;
+/// `pretrain`, `observe`, `update` and `load` need exclusive use of the handle.
+pub struct MpgReward {
+    pub(crate) model: Arc<RwLock<RewardModel>>,
+    scores: std::sync::Mutex<Scores>,
+}
+
+/// What a pretraining or update call did. Losses and accuracies are NaN when the call took no
+/// step of that network.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default)]
+pub struct MpgRewardStats {
+    /// Discriminator gradient steps taken.
+    pub disc_steps: usize,
+    /// Proximity gradient steps taken.
+    pub prox_steps: usize,
+    /// Mean discriminator loss.
+    pub disc_loss: f32,
+    /// Mean discriminator accuracy.
+    pub disc_accuracy: f32,
+    /// Mean proximity loss.
+    pub prox_loss: f32,
+    /// Policy states relabelled as expert.
+    pub relabelled: usize,
+    /// Expert states available to the proximity.
+    pub expert_states: usize,
+    /// Policy transitions held.
+    pub policy_transitions: usize,
+    /// Wall-clock seconds of the call.
+    pub seconds: f64,
+}
+
+impl From<&Stats> for MpgRewardStats {
+    fn from(s: &Stats) -> Self {
+        MpgRewardStats {
+            disc_steps: s.disc_steps,
+            prox_steps: s.prox_steps,
+            disc_loss: s.disc_loss.unwrap_or(f32::NAN),
+            disc_accuracy: s.disc_accuracy.unwrap_or(f32::NAN),
+            prox_loss: s.prox_loss.unwrap_or(f32::NAN),
+            relabelled: s.relabelled,
+            expert_states: s.expert_states,
+            policy_transitions: s.policy_transitions,
+            seconds: s.seconds,
+        }
+    }
+}
+
+impl From<mpg_reward::RewardError> for FfiError {
+    fn from(e: mpg_reward::RewardError) -> Self {
+        use mpg_reward::RewardError as E;
+        let status = match &e {
+            E::Shape { .. } => MpgStatus::Shape,
+            E::InvalidValue(_) | E::UnknownMethod(_) => MpgStatus::InvalidArgument,
+            E::InvalidConfig(_) => MpgStatus::InvalidOptions,
+            E::Data(_) => MpgStatus::InvalidArgument,
+            E::NotImplemented(_) => MpgStatus::NotImplemented,
+            E::Checkpoint { .. } => MpgStatus::Format,
+            E::Io { .. } => MpgStatus::Io,
+            _ => MpgStatus::InvalidArgument,
+        };
+        FfiError::new(status, e.to_string())
+    }
+}
+
+pub(crate) fn reward_ref<'a>(p: *const MpgReward) -> FfiResult<&'a MpgReward> {
+    // SAFETY: a non-NULL handle from mpg_reward_new/load, not freed (caller's promise).
+    unsafe { p.as_ref() }.ok_or_else(|| FfiError::new(MpgStatus::NullParameter, "reward is NULL"))
+}
+
+fn poisoned() -> FfiError {
+    FfiError::new(
+        MpgStatus::Panic,
+        "the reward model was poisoned by an earlier panic",
+    )
+}
+
+/// Make a reward model of `method` (`"mpg"`, `"gail"`, ...; NULL to take the method from
+/// `config_json`) for env `env_id`, with hyperparameters as JSON (NULL or "" for the paper's
+/// defaults), the target-task demos `target` and the multi-task pool `pool` (NULL for none).
+/// The datasets are copied; free them when you like.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn mpg_reward_new(
+    method: *const c_char,
+    env_id: *const c_char,
+    config_json: *const c_char,
+    target: *const MpgDataset,
+    pool: *const MpgDataset,
+    seed: u64,
+    out: *mut *mut MpgReward,
+) -> MpgStatus {
+    ffi_boundary! {{
+        let out = out_arg(out, "out")?;
+        // SAFETY: forwarded caller promises.
+        let env_id = unsafe { str_arg(env_id, "env_id")? };
+        let cfg_text = unsafe { opt_str_arg(config_json, "config_json")? };
+        let mut config: RewardConfig = if cfg_text.trim().is_empty() {
+            RewardConfig::default()
+        } else {
+            serde_json::from_str(cfg_text).map_err(|e| FfiError::new(MpgStatus::InvalidOptions, format!("invalid reward config: {e}")))?
+        };
+        if !method.is_null() {
+            let m = unsafe { str_arg(method, "method")? };
+            config.method = m.parse()?;
+        }
+        let target = &crate::dataset::ds_ref(target)?.data;
+        let empty = mpg_envs::dataset::Dataset::default();
+        // SAFETY: an optional handle from the caller.
+        let pool = match unsafe { pool.as_ref() } { Some(p) => &p.data, None => &empty };
+        let spec = mpg_envs::registry::spec(env_id, &Default::default())?;
+        let model = RewardModel::new(config, &spec, target, pool, seed)?;
+        *out = Box::into_raw(Box::new(MpgReward { model: Arc::new(RwLock::new(model)), scores: Default::default() }));
+        Ok(())
+    }}
+}
+
+/// Free a reward model. NULL is a no-op. A VecEnv given this reward keeps its own reference.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn mpg_reward_free(r: *mut MpgReward) {
+    if !r.is_null() {
+        // SAFETY: from Box::into_raw, freed once.
+        let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            drop(unsafe { Box::from_raw(r) })
+        }));
+    }
+}
+
+/// Pretrain on the demos for `steps` steps; `*stats` (may be NULL) receives what was done.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn mpg_reward_pretrain(
+    r: *mut MpgReward,
+    steps: usize,
+    stats: *mut MpgRewardStats,
+) -> MpgStatus {
+    ffi_boundary! {{
+        let r = reward_ref(r)?;
+        let s = r.model.write().map_err(|_| poisoned())?.pretrain(steps, &mut |_, _| {})?;
+        // SAFETY: optional out-pointer.
+        if let Some(o) = unsafe { stats.as_mut() } { *o = (&s).into(); }
+        Ok(())
+    }}
+}
+
+/// Feed `n` policy transitions: `obs` and `next_obs` (`n * obs_dim`), `actions`
+/// (`n * act_dim`), `dones` (`n`, 1.0 where the episode terminated).
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn mpg_reward_observe(
+    r: *mut MpgReward,
+    obs: *const f32,
+    obs_len: usize,
+    actions: *const f32,
+    actions_len: usize,
+    next_obs: *const f32,
+    next_obs_len: usize,
+    dones: *const f32,
+    n: usize,
+) -> MpgStatus {
+    ffi_boundary! {{
+        let r = reward_ref(r)?;
+        // SAFETY: forwarded caller promises.
+        let (o, a, no, d) = unsafe { (
+            slice_arg(obs, obs_len, "obs")?,
+            slice_arg(actions, actions_len, "actions")?,
+            slice_arg(next_obs, next_obs_len, "next_obs")?,
+            slice_arg(dones, n, "dones")?,
+        ) };
+        r.model.write().map_err(|_| poisoned())?.observe(o, a, no, d)?;
+        Ok(())
+    }}
+}
+
+/// Run `steps` update steps on the observed transitions; `*stats` (may be NULL) receives the
+/// losses and accuracies.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn mpg_reward_update(
+    r: *mut MpgReward,
+    steps: usize,
+    stats: *mut MpgRewardStats,
+) -> MpgStatus {
+    ffi_boundary! {{
+        let r = reward_ref(r)?;
+        let s = r.model.write().map_err(|_| poisoned())?.update(steps)?;
+        // SAFETY: optional out-pointer.
+        if let Some(o) = unsafe { stats.as_mut() } { *o = (&s).into(); }
+        Ok(())
+    }}
+}
+
+/// Score `n` transitions (inputs as [`mpg_reward_observe`]). Writes `n` values into `rewards`,
+/// and into `discriminator`, `proximity` and `proximity_next` when they are not NULL.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn mpg_reward_score(
+    r: *const MpgReward,
+    obs: *const f32,
+    obs_len: usize,
+    actions: *const f32,
+    actions_len: usize,
+    next_obs: *const f32,
+    next_obs_len: usize,
+    dones: *const f32,
+    n: usize,
+    rewards: *mut f32,
+    discriminator: *mut f32,
+    proximity: *mut f32,
+    proximity_next: *mut f32,
+) -> MpgStatus {
+    ffi_boundary! {{
+        let r = reward_ref(r)?;
+        // SAFETY: forwarded caller promises.
+        let (o, a, no, d) = unsafe { (
+            slice_arg(obs, obs_len, "obs")?,
+            slice_arg(actions, actions_len, "actions")?,
+            slice_arg(next_obs, next_obs_len, "next_obs")?,
+            slice_arg(dones, n, "dones")?,
+        ) };
+        let rewards = unsafe { slice_out(rewards, n, "rewards")? };
+        let model = r.model.read().map_err(|_| poisoned())?;
+        // One scratch per handle; a concurrent caller gets its own instead of waiting.
+        let mut local;
+        let mut guard = r.scores.try_lock().ok();
+        let scores: &mut Scores = match guard.as_deref_mut() {
+            Some(s) => s,
+            None => { local = Scores::new(); &mut local }
+        };
+        model.score(o, a, no, d, scores)?;
+        rewards.copy_from_slice(&scores.reward);
+        for (ptr, src) in [(discriminator, &scores.discriminator), (proximity, &scores.proximity), (proximity_next, &scores.proximity_next)] {
+            if !ptr.is_null() {
+                unsafe { slice_out(ptr, n, "component")? }.copy_from_slice(src);
+            }
+        }
+        Ok(())
+    }}
+}
+
+/// Save a checkpoint into directory `dir` (atomically; an earlier checkpoint there survives a
+/// crash mid-save).
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn mpg_reward_save(r: *const MpgReward, dir: *const c_char) -> MpgStatus {
+    ffi_boundary! {{
+        let r = reward_ref(r)?;
+        // SAFETY: forwarded caller promises.
+        let dir = unsafe { str_arg(dir, "dir")? };
+        r.model.read().map_err(|_| poisoned())?.save(Path::new(dir))?;
+        Ok(())
+    }}
+}
+
+/// Load a checkpoint saved by [`mpg_reward_save`].
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn mpg_reward_load(
+    dir: *const c_char,
+    out: *mut *mut MpgReward,
+) -> MpgStatus {
+    ffi_boundary! {{
+        let out = out_arg(out, "out")?;
+        // SAFETY: forwarded caller promises.
+        let dir = unsafe { str_arg(dir, "dir")? };
+        let model = RewardModel::load(Path::new(dir))?;
+        *out = Box::into_raw(Box::new(MpgReward { model: Arc::new(RwLock::new(model)), scores: Default::default() }));
+        Ok(())
+    }}
+}
