@@ -61,7 +61,10 @@
 //! which must point into its fixed hole; the peg starts at least 0.3 from the hole). A start within 0.12 m of
 //! the goal is drawn again (up to 50 times), so an episode never begins solved.
 //! **Object size** (scale 0.7–1.6 of the object's dimensions, FactorWorld's `object_size`)
-//! is off unless asked for, as `FactorOptions::object_size` documents. Both are
+//! is off unless asked for, as `FactorOptions::object_size` documents. The experts are
+//! written for the default sizes: with it on they succeed less often (50 episodes each:
+//! Reach 100 %, Hammer 90 %, PickPlace 84 %, PickOutOfHole 82 %, SweepInto 68 %, Basketball
+//! 68 %, Push 62 %, PegInsertSide 16 %), so datasets with it on keep fewer episodes. Both are
 //! `InvalidOptions` errors when set `true` on a task whose object is on a joint (as
 //! FactorWorld's `object_pos` wrapper does nothing there).
 //!
