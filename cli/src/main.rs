@@ -12,6 +12,7 @@ mod eval;
 mod experiment;
 mod inspect;
 mod progress;
+mod render;
 mod report;
 mod rollout;
 mod serve;
@@ -57,6 +58,8 @@ enum Command {
     Eval(eval::Args),
     /// Load a dataset (validating it) and summarise it.
     Inspect(inspect::Args),
+    /// Draw an episode: a PNG frame or an animated GIF.
+    Render(render::Args),
     /// Print one episode's observations (for parity checks across front doors).
     Rollout(rollout::Args),
     /// Serve environments (and rewards) over HTTP.
@@ -80,6 +83,7 @@ fn main() {
         Command::Eval(a) => eval::run(a),
         Command::Inspect(a) => inspect::run(a),
         Command::Rollout(a) => rollout::run(a),
+        Command::Render(a) => render::run(a),
         Command::Serve(a) => serve::run(a),
         Command::Bench(c) => bench::run(c),
         Command::Train(a) => train::run(a),

@@ -32,16 +32,32 @@ static void test_versions(void) {
 
 static void test_registry(void) {
     size_t n = mpg_registry_len();
-    CHECK(n >= 9);
-    int found = 0;
+    /* 5 maze + 4 grid + 7 FactorWorld targets + 18 FactorWorld pool tasks */
+    CHECK(n >= 34);
+    const char *want[] = {"MPG-Maze2D-v0", "MPG-GridCorners-BottomLeft-v0", "MPG-DoorLock-v0", "MPG-Hammer-v0", "MPG-PickPlace-v0"};
+    int found[5] = {0};
     for (size_t i = 0; i < n; i++) {
         char id[128];
         size_t len = 0;
         CHECK_OK(mpg_registry_id(i, id, sizeof id, &len));
         CHECK(len == strlen(id));
-        if (strcmp(id, "MPG-Maze2D-v0") == 0) found = 1;
+        for (int k = 0; k < 5; k++)
+            if (strcmp(id, want[k]) == 0) found[k] = 1;
+        /* every registered id can be made and stepped from C */
+        MpgEnv *e = NULL;
+        CHECK_OK(mpg_env_new(id, NULL, &e));
+        MpgEnvDims dims;
+        CHECK_OK(mpg_env_dims(e, &dims));
+        float o[64], a[8] = {0};
+        MpgStepInfo si;
+        CHECK(dims.obs_dim <= 64 && dims.act_dim <= 8);
+        if (dims.obs_dim <= 64 && dims.act_dim <= 8) {
+            CHECK_OK(mpg_env_reset(e, 1, o, dims.obs_dim));
+            CHECK_OK(mpg_env_step(e, a, dims.act_dim, o, dims.obs_dim, &si));
+        }
+        mpg_env_free(e);
     }
-    CHECK(found);
+    for (int k = 0; k < 5; k++) CHECK(found[k]);
     char tiny[4];
     size_t need = 0;
     CHECK_STATUS(mpg_registry_id(0, tiny, sizeof tiny, &need), MPG_STATUS_BUFFER_TOO_SMALL);
