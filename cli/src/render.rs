@@ -1,6 +1,6 @@
 //! `mpg render`: look at an episode — a PNG of one frame or an animated GIF of the episode.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use crate::{CliError, CliResult};
 
@@ -38,7 +38,7 @@ pub struct Args {
     options: Option<String>,
 }
 
-fn write_png(path: &PathBuf, w: u32, h: u32, rgb: &[u8]) -> CliResult {
+fn write_png(path: &Path, w: u32, h: u32, rgb: &[u8]) -> CliResult {
     let mut bytes = Vec::new();
     let mut enc = png::Encoder::new(&mut bytes, w, h);
     enc.set_color(png::ColorType::Rgb);
