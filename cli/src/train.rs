@@ -27,7 +27,7 @@ pub struct Args {
     /// Env-step budget (overrides the config's `train.total_env_steps`).
     #[arg(long)]
     pub steps: Option<u64>,
-    /// Output directory [default: runs/<ID>/<METHOD>-s<SEED>].
+    /// Output directory [default: runs/ID/METHOD-sSEED].
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Directory of the demos (generated there with the scripted experts if missing).

@@ -10,7 +10,7 @@
 //!   [`mpg_last_error_message`] gives a thread-local message. Outputs go through out-pointers and
 //!   are written only on success; every buffer comes with its length, and a short buffer is
 //!   an error (`MPG_STATUS_BUFFER_TOO_SMALL` or `MPG_STATUS_SHAPE`), never an overflow.
-//! - No panic crosses the boundary: every body runs inside [`ffi_boundary!`].
+//! - No panic crosses the boundary: every body runs inside the `ffi_boundary!` macro.
 //! - Threading: a handle must not be used from two threads at once; distinct handles are
 //!   independent and may be used from different threads.
 //!
