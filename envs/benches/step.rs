@@ -19,7 +19,18 @@ fn actions(id: &str, rows: usize) -> Vec<f32> {
 
 fn single(c: &mut Criterion) {
     let mut g = c.benchmark_group("single_env_step");
-    for id in ["MPG-Maze2D-v0", "MPG-GridCorners-BottomLeft-v0"] {
+    // The cheap families and every FactorWorld target task (rapier3d physics).
+    for id in [
+        "MPG-Maze2D-v0",
+        "MPG-GridCorners-BottomLeft-v0",
+        "MPG-DrawerOpen-v0",
+        "MPG-DoorLock-v0",
+        "MPG-DoorUnlock-v0",
+        "MPG-PlateSlideBack-v0",
+        "MPG-DoorOpen-v0",
+        "MPG-LeverPull-v0",
+        "MPG-ButtonPressWall-v0",
+    ] {
         let bank = actions(id, 65_536);
         let mut env = make(id, &EnvOptions::default()).unwrap_or_else(|e| panic!("{e}"));
         let ad = env.spec().act_dim();
