@@ -24,7 +24,7 @@ tests/c/run.sh
 
 # The wheel reuses the release build above (same target dir and profile).
 step "Python package: maturin wheel in .venv, pytest (check_env on every id, parity, errors)"
-CARGO_TARGET_DIR="$PWD/target" bindings/python/run_tests.sh -q
+CARGO_TARGET_DIR="$PWD/target" bindings/python/run_tests.sh
 
 step "docs build without warnings"
 RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --locked --quiet
