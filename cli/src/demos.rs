@@ -85,35 +85,20 @@ pub fn run(a: Args) -> CliResult {
         (None, Some(name)) => {
             let p = dataset::preset(name)?;
             let mut files = Vec::new();
+            // Targets first, then the pool: dataset k is seeded `seed + k * stride`.
+            let mut listed = [Vec::new(), Vec::new()];
+            let roles = [("target", &p.targets), ("pool", &p.pool)];
             let mut k = 0u64;
-            let mut targets = Vec::new();
-            for (id, n) in &p.targets {
-                let stem = dataset::preset_stem(&a.out, id, "target");
-                files.push(one(
-                    id,
-                    &o,
-                    *n,
-                    a.seed + k * PRESET_SEED_STRIDE,
-                    &stem,
-                    a.json,
-                )?);
-                targets.push(json!({"id": id, "episodes": n, "stem": stem}));
-                k += 1;
+            for (slot, (role, list)) in roles.iter().enumerate() {
+                for (id, n) in list.iter() {
+                    let stem = dataset::preset_stem(&a.out, id, role);
+                    let seed = a.seed + k * PRESET_SEED_STRIDE;
+                    files.push(one(id, &o, *n, seed, &stem, a.json)?);
+                    listed[slot].push(json!({"id": id, "episodes": n, "stem": stem}));
+                    k += 1;
+                }
             }
-            let mut pool = Vec::new();
-            for (id, n) in &p.pool {
-                let stem = dataset::preset_stem(&a.out, id, "pool");
-                files.push(one(
-                    id,
-                    &o,
-                    *n,
-                    a.seed + k * PRESET_SEED_STRIDE,
-                    &stem,
-                    a.json,
-                )?);
-                pool.push(json!({"id": id, "episodes": n, "stem": stem}));
-                k += 1;
-            }
+            let [targets, pool] = listed;
             let index = json!({
                 "preset": name,
                 "family": p.family,

@@ -74,6 +74,31 @@ impl From<mpg_reward::RewardError> for FfiError {
     }
 }
 
+type Batch<'a> = (&'a [f32], &'a [f32], &'a [f32], &'a [f32]);
+
+/// Borrow the four input buffers of a batch of transitions.
+#[allow(clippy::too_many_arguments)]
+unsafe fn transitions<'a>(
+    obs: *const f32,
+    obs_len: usize,
+    actions: *const f32,
+    actions_len: usize,
+    next_obs: *const f32,
+    next_obs_len: usize,
+    dones: *const f32,
+    n: usize,
+) -> FfiResult<Batch<'a>> {
+    // SAFETY: the caller promises each pointer has its stated length.
+    unsafe {
+        Ok((
+            slice_arg(obs, obs_len, "obs")?,
+            slice_arg(actions, actions_len, "actions")?,
+            slice_arg(next_obs, next_obs_len, "next_obs")?,
+            slice_arg(dones, n, "dones")?,
+        ))
+    }
+}
+
 pub(crate) fn reward_ref<'a>(p: *const MpgReward) -> FfiResult<&'a MpgReward> {
     // SAFETY: a non-NULL handle from mpg_reward_new/load, not freed (caller's promise).
     unsafe { p.as_ref() }.ok_or_else(|| FfiError::new(MpgStatus::NullParameter, "reward is NULL"))
@@ -169,12 +194,9 @@ pub unsafe extern "C" fn mpg_reward_observe(
     ffi_boundary! {{
         let r = reward_ref(r)?;
         // SAFETY: forwarded caller promises.
-        let (o, a, no, d) = unsafe { (
-            slice_arg(obs, obs_len, "obs")?,
-            slice_arg(actions, actions_len, "actions")?,
-            slice_arg(next_obs, next_obs_len, "next_obs")?,
-            slice_arg(dones, n, "dones")?,
-        ) };
+        let (o, a, no, d) = unsafe {
+            transitions(obs, obs_len, actions, actions_len, next_obs, next_obs_len, dones, n)?
+        };
         r.model.write().map_err(|_| poisoned())?.observe(o, a, no, d)?;
         Ok(())
     }}
@@ -218,12 +240,9 @@ pub unsafe extern "C" fn mpg_reward_score(
     ffi_boundary! {{
         let r = reward_ref(r)?;
         // SAFETY: forwarded caller promises.
-        let (o, a, no, d) = unsafe { (
-            slice_arg(obs, obs_len, "obs")?,
-            slice_arg(actions, actions_len, "actions")?,
-            slice_arg(next_obs, next_obs_len, "next_obs")?,
-            slice_arg(dones, n, "dones")?,
-        ) };
+        let (o, a, no, d) = unsafe {
+            transitions(obs, obs_len, actions, actions_len, next_obs, next_obs_len, dones, n)?
+        };
         let rewards = unsafe { slice_out(rewards, n, "rewards")? };
         let model = r.model.read().map_err(|_| poisoned())?;
         // One scratch per handle; a concurrent caller gets its own instead of waiting.
