@@ -12,6 +12,7 @@ def test_exception_tree():
     for cls in (
         mpg.UnknownEnvError,
         mpg.InvalidOptionsError,
+        mpg.UnknownOptionError,
         mpg.ShapeError,
         mpg.InvalidValueError,
         mpg.StateError,
@@ -25,6 +26,8 @@ def test_exception_tree():
     assert issubclass(mpg.ShapeError, ValueError)
     assert issubclass(mpg.MpgIOError, OSError)
     assert issubclass(mpg.UnimplementedError, NotImplementedError)
+    assert issubclass(mpg.UnknownOptionError, mpg.InvalidOptionsError)
+    assert issubclass(mpg.UnknownOptionError, TypeError)
 
 
 def test_unknown_id():
@@ -52,6 +55,20 @@ def test_unknown_and_bad_options():
         gym.make_vec("MPG-Maze2D-v0", num_envs=2, autoreset_mode="sometimes")
     with pytest.raises(mpg.InvalidOptionsError, match="num_envs"):
         mpg.MPGVectorEnv("MPG-Maze2D-v0", num_envs=0)
+
+
+def test_unknown_keyword_reads_like_python():
+    # torchrl's GymEnv passes frameskip and drops it when the constructor raises Python's own
+    # "unexpected keyword argument" TypeError: an MPG env must answer in those words.
+    for make in (lambda: gym.make("MPG-DoorLock-v0", frameskip=1), lambda: mpg.MPGVectorEnv("MPG-DoorLock-v0", 2, frameskip=1)):
+        with pytest.raises(TypeError, match="unexpected keyword argument 'frameskip'") as e:
+            make()
+        assert isinstance(e.value, mpg.UnknownOptionError)
+        assert "horizon" in str(e.value)  # names the options there are
+    # Nested fields are the core's to check, and still fail.
+    with pytest.raises(mpg.InvalidOptionsError, match="bogus") as e:
+        gym.make("MPG-DoorLock-v0", factors={"bogus": True})
+    assert not isinstance(e.value, TypeError)
 
 
 def test_bad_actions_box():

@@ -18,6 +18,7 @@ from .errors import ShapeError as ShapeError
 from .errors import StateError as StateError
 from .errors import UnimplementedError as UnimplementedError
 from .errors import UnknownEnvError as UnknownEnvError
+from .errors import UnknownOptionError as UnknownOptionError
 from .reward import RewardModel as RewardModel
 
 __version__: str

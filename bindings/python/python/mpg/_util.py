@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import functools
 import json
-from typing import Any, Dict, Mapping
+from typing import Any, Dict, Mapping, Tuple
 
 import numpy as np
 from gymnasium import spaces
 
-from .errors import InvalidOptionsError, InvalidValueError
+from . import _mpg
+
+from .errors import InvalidOptionsError, InvalidValueError, UnknownOptionError
 
 SEED_LIMIT = 2**64
 
@@ -28,6 +31,24 @@ def options_json(options: Mapping[str, Any]) -> str:
         return json.dumps(dict(options), default=_jsonable, allow_nan=False)
     except (TypeError, ValueError) as e:
         raise InvalidOptionsError(f"invalid options: {e}") from None
+
+
+@functools.lru_cache(maxsize=None)
+def option_names(env_id: str) -> Tuple[str, ...]:
+    """The top-level option names of ``env_id`` (the core's ``EnvOptions`` fields)."""
+    return tuple(json.loads(_mpg.spec_json(env_id, "{}"))["options"])
+
+
+def check_option_names(owner: str, env_id: str, options: Mapping[str, Any]) -> None:
+    """Raise :class:`UnknownOptionError` (a ``TypeError`` too, worded as Python's own) for a
+    keyword that is no option of ``env_id``; the core checks values and nested fields."""
+    known = option_names(env_id)
+    for name in options:
+        if name not in known:
+            raise UnknownOptionError(
+                f"{owner}.__init__() got an unexpected keyword argument {name!r}: "
+                f"{env_id} takes {', '.join(known)}"
+            )
 
 
 def space_from_spec(s: Mapping[str, Any]) -> spaces.Space[Any]:

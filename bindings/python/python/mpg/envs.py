@@ -19,7 +19,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from . import _mpg
-from ._util import base_info, check_seed, derived_seed, options_json, space_from_spec
+from ._util import base_info, check_option_names, check_seed, derived_seed, options_json, space_from_spec
 from .errors import InvalidOptionsError, InvalidValueError, ShapeError
 
 __all__ = ["MPGEnv", "MPGVectorEnv", "ExpertPolicy"]
@@ -82,6 +82,7 @@ class MPGEnv(gym.Env[np.ndarray, Union[np.ndarray, int]]):
         **options: Any,
     ) -> None:
         self.env_id: str = _mpg.canonical_id(env_id)
+        check_option_names("MPGEnv", self.env_id, options)
         self._raw = _mpg.Env(self.env_id, options_json(options))
         self.mpg_spec: Dict[str, Any] = json.loads(self._raw.spec_json)
         self.observation_space = space_from_spec(self.mpg_spec["observation_space"])
@@ -204,6 +205,7 @@ class MPGVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             )
         mode = _autoreset_mode(autoreset_mode)
         self.env_id: str = _mpg.canonical_id(env_id)
+        check_option_names("MPGVectorEnv", self.env_id, options)
         config = json.dumps({"autoreset": _CORE_MODE[mode], "num_threads": int(num_threads)})
         self._raw = _mpg.VecEnv(self.env_id, options_json(options), int(num_envs), config)
         self.mpg_spec: Dict[str, Any] = json.loads(self._raw.spec_json)

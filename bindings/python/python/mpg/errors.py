@@ -13,6 +13,7 @@ __all__ = [
     "MpgError",
     "UnknownEnvError",
     "InvalidOptionsError",
+    "UnknownOptionError",
     "ShapeError",
     "InvalidValueError",
     "StateError",
@@ -40,6 +41,12 @@ class UnknownEnvError(MpgError, KeyError):
 
 class InvalidOptionsError(MpgError, ValueError):
     """Options (keyword arguments) are unknown, malformed, or do not apply to this env."""
+
+
+class UnknownOptionError(InvalidOptionsError, TypeError):
+    """An env constructor got a keyword argument that is no MPG option. Also a ``TypeError``
+    whose message reads like Python's own ("got an unexpected keyword argument 'x'"), which
+    libraries that probe constructors with optional kwargs (torchrl's ``frameskip``) rely on."""
 
 
 class ShapeError(MpgError, ValueError):
