@@ -99,5 +99,5 @@ def test_minari_export_without_minari_is_clear():
     d = datasets.generate(GRID, episodes=1, seed=0)
     if importlib.util.find_spec("minari") is not None:
         pytest.skip("minari is installed")
-    with pytest.raises(mpg.UnimplementedError, match="pip install minari"):
+    with pytest.raises(mpg.UnimplementedError, match=r"pip install .minari\[hdf5\]."):
         datasets.to_minari(d, "mpg/grid-v0")

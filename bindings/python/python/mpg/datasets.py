@@ -175,12 +175,16 @@ def concat(parts: List[Dict[str, Any]]) -> Dict[str, Any]:
 
 
 def to_minari(data: Dict[str, Any], dataset_id: str, **kwargs: Any) -> Any:
-    """Export to a Minari dataset (needs ``pip install minari``). ``kwargs`` go to
-    ``minari.create_dataset_from_buffers`` (``author``, ``algorithm_name``, ...)."""
+    """Export to a Minari dataset (needs ``pip install "minari[hdf5]"``), written under
+    ``$MINARI_DATASETS_PATH`` (default ``~/.minari/datasets``) and returned as a
+    ``minari.MinariDataset``. One episode per MPG episode: ``T + 1`` observations, ``T``
+    actions, rewards, terminations and truncations, and ``infos["success"]``; the env is the
+    dataset's id with its options (``recover_environment()`` rebuilds it). ``kwargs`` go to
+    ``minari.create_dataset_from_buffers`` (``author``, ``description``, ...)."""
     if importlib.util.find_spec("minari") is None:
         raise UnimplementedError(
             "Minari export needs the `minari` package, which is not installed "
-            "(pip install minari); mpg.datasets.save writes .npz files without it"
+            "(pip install 'minari[hdf5]'); mpg.datasets.save writes .npz files without it"
         )
     import gymnasium as gym
     import minari  # type: ignore[import-not-found]
@@ -188,24 +192,41 @@ def to_minari(data: Dict[str, Any], dataset_id: str, **kwargs: Any) -> Any:
     tasks = list(data["tasks"])
     if len(set(tasks)) != 1:
         raise InvalidValueError("Minari datasets hold one env; export each task separately")
+    from minari.data_collector import EpisodeBuffer  # type: ignore[import-not-found]
+
+    env_id = tasks[0]
+    discrete = json.loads(_mpg.spec_json(env_id, "{}"))["action_space"]["type"] == "discrete"
     buffers = []
-    for ep in episodes(data):
+    for e, ep in enumerate(episodes(data)):
         obs = np.concatenate([ep["observations"], ep["next_observations"][-1:]], axis=0)
+        # Discrete actions are stored as a float column; Minari checks them against the space.
+        actions = ep["actions"][:, 0].astype(np.int64) if discrete else ep["actions"]
         buffers.append(
-            {
-                "observations": obs,
-                "actions": ep["actions"],
-                "rewards": ep["rewards"].astype(np.float64),
-                "terminations": ep["terminals"],
-                "truncations": ep["timeouts"],
+            EpisodeBuffer(
+                id=e,
+                seed=ep["seed"],
+                observations=obs,
+                actions=actions,
+                rewards=ep["rewards"].astype(np.float64),
+                terminations=ep["terminals"],
+                truncations=ep["timeouts"],
                 # Infos are per observation (T + 1), the first one the reset's.
-                "infos": {"success": np.concatenate([[False], ep["successes"]])},
-            }
+                infos={"success": np.concatenate([[False], ep["successes"]])},
+            )
         )
-    env = gym.make(tasks[0])
+    meta = data.get("metadata") or {}
+    options = {k: v for k, v in (meta.get("options") or {}).items() if v is not None}
+    kwargs.setdefault(
+        "description",
+        f"{env_id} episodes from mpg {_mpg.__version__} (policy {meta.get('policy', 'unknown')}, "
+        f"episode seeds {[int(s) for s in data['episode_seeds']]}, options {options})",
+    )
+    kwargs.setdefault("algorithm_name", str(meta.get("policy", "unknown")))
+    # The env the episodes came from, with the same options, so that
+    # `dataset.recover_environment()` rebuilds it.
+    env = gym.make(env_id, **options)
+    kwargs.setdefault("eval_env", env.spec)
     try:
-        return minari.create_dataset_from_buffers(
-            dataset_id=dataset_id, buffer=buffers, env=env, **kwargs
-        )
+        return minari.create_dataset_from_buffers(dataset_id=dataset_id, buffer=buffers, env=env, **kwargs)
     finally:
         env.close()
