@@ -26,6 +26,12 @@ tests/c/run.sh
 step "Python package: maturin wheel in .venv, pytest (check_env on every id, parity, errors)"
 CARGO_TARGET_DIR="$PWD/target" bindings/python/run_tests.sh
 
+# Opt-in (PyTorch is ~2.8 GB from PyPI): SB3 check_env, torchrl, examples, Minari, imitation.
+if [ "${MPG_TEST_TORCH:-}" = 1 ]; then
+    step "Python torch stage: .venv-torch with torch, SB3, torchrl, minari, imitation"
+    CARGO_TARGET_DIR="$PWD/target" bindings/python/run_tests.sh --torch
+fi
+
 step "docs build without warnings"
 RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --locked --quiet
 

@@ -1,4 +1,9 @@
-"""The gymnasium door: single env with the scripted expert, and the Rust-batched vector env."""
+"""The gymnasium door: single env with the scripted expert, and the Rust-batched vector env.
+
+Needs only the `mpg` wheel (and gymnasium, which it pulls):
+    python examples/python/gymnasium_quickstart.py
+Runtime: about 2 s. Prints the expert's success and the batched observation shape.
+"""
 import gymnasium as gym
 import numpy as np
 

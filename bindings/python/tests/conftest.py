@@ -1,3 +1,6 @@
+import importlib
+import importlib.util
+import os
 import warnings
 
 import gymnasium as gym
@@ -29,3 +32,17 @@ def box_action(env, rng):
     if isinstance(space, gym.spaces.Discrete):
         return int(rng.integers(space.n))
     return rng.uniform(space.low, space.high).astype(np.float32)
+
+
+# The optional torch stage (run_tests.sh --torch) sets MPG_TEST_TORCH=1: there a test whose
+# package is missing fails instead of skipping, so the stage cannot pass by testing nothing.
+TORCH_STAGE = os.environ.get("MPG_TEST_TORCH") == "1"
+
+
+def need(module):
+    """Import `module` for a test of the optional stage: skip without it, fail in that stage."""
+    if importlib.util.find_spec(module.split(".")[0]) is None:
+        if TORCH_STAGE:
+            pytest.fail(f"{module} is missing in the torch stage (bindings/python/requirements-torch.txt)")
+        pytest.skip(f"{module} not installed (bindings/python/run_tests.sh --torch installs it)")
+    return importlib.import_module(module)

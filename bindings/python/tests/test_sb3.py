@@ -1,8 +1,8 @@
 """Stable-Baselines3 conventions: the rules of SB3's env checker asserted directly (SB3 needs
 PyTorch, which the core test stage does not install), the SB3 VecEnv adapter, and SB3's own
-checker when SB3 is importable."""
+checker where SB3 is installed (the torch stage: run_tests.sh --torch)."""
 
-import importlib.util
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -10,9 +10,7 @@ import pytest
 
 import mpg
 from mpg.wrappers import SB3VecEnv
-from conftest import ALL_IDS, box_action
-
-HAVE_SB3 = importlib.util.find_spec("stable_baselines3") is not None
+from conftest import ALL_IDS, box_action, need
 
 
 @pytest.mark.parametrize("env_id", ALL_IDS)
@@ -63,12 +61,9 @@ def test_sb3_vec_env_adapter():
     venv.close()
 
 
-@pytest.mark.skipif(not HAVE_SB3, reason="stable-baselines3 (and PyTorch) not installed")
 @pytest.mark.parametrize("env_id", ALL_IDS)
 def test_sb3_check_env(env_id):
-    from stable_baselines3.common.env_checker import check_env
-
-    import warnings
+    check_env = need("stable_baselines3.common.env_checker").check_env
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -76,8 +71,6 @@ def test_sb3_check_env(env_id):
     assert not [str(w.message) for w in caught]
 
 
-@pytest.mark.skipif(not HAVE_SB3, reason="stable-baselines3 (and PyTorch) not installed")
 def test_sb3_sees_a_vec_env():
-    from stable_baselines3.common.vec_env import VecEnv
-
+    VecEnv = need("stable_baselines3.common.vec_env").VecEnv
     assert isinstance(SB3VecEnv("MPG-Maze2D-v0", num_envs=2), VecEnv)
