@@ -3,7 +3,8 @@
 use axum::Json;
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
-use serde_json::json;
+use serde::Serialize;
+use utoipa::ToSchema;
 
 /// Every way a request can fail. Client mistakes are 4xx with a message; only a real fault of
 /// the server is a 5xx.
@@ -50,7 +51,8 @@ impl ApiError {
         }
     }
 
-    fn code(&self) -> &'static str {
+    /// The stable machine-readable code in the error body.
+    pub fn code(&self) -> &'static str {
         match self {
             ApiError::BadRequest(_) => "bad_request",
             ApiError::Unauthorized => "unauthorized",
@@ -84,7 +86,29 @@ impl IntoResponse for ApiError {
         if matches!(self, ApiError::Internal(_)) {
             tracing::error!(error = %self, "request failed");
         }
-        let body = Json(json!({"error": {"code": self.code(), "message": self.to_string()}}));
-        (self.status(), body).into_response()
+        let body = ErrorBody {
+            error: ErrorDetail {
+                code: self.code().to_string(),
+                message: self.to_string(),
+            },
+        };
+        (self.status(), Json(body)).into_response()
     }
+}
+
+/// The body of every error response.
+#[derive(Debug, Serialize, ToSchema)]
+pub(crate) struct ErrorBody {
+    pub(crate) error: ErrorDetail,
+}
+
+/// What went wrong.
+#[derive(Debug, Serialize, ToSchema)]
+pub(crate) struct ErrorDetail {
+    /// Stable code: `bad_request`, `unauthorized`, `not_found`, `conflict`,
+    /// `payload_too_large`, `too_many`, `not_implemented` or `internal`.
+    #[schema(example = "bad_request")]
+    pub(crate) code: String,
+    /// A message for a person.
+    pub(crate) message: String,
 }

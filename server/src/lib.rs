@@ -17,9 +17,11 @@
 
 #![warn(missing_docs)]
 
+mod datasets;
 mod error;
 mod metrics;
 mod models;
+mod openapi;
 mod sessions;
 
 use std::net::SocketAddr;
@@ -31,12 +33,16 @@ use axum::extract::{Request, State};
 use axum::http::{StatusCode, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{get, post};
 use axum::{Json, Router};
-use serde_json::json;
+use serde::Serialize;
+use utoipa::{OpenApi, ToSchema};
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 
 pub use error::ApiError;
 pub use metrics::Metrics;
+pub use models::MAX_BATCH;
+pub use openapi::openapi_json;
 
 /// Server settings; every limit has a default a single user never hits.
 #[derive(Debug, Clone)]
@@ -76,6 +82,7 @@ pub struct AppState {
     config: ServerConfig,
     sessions: sessions::Sessions,
     models: models::Models,
+    datasets: datasets::Datasets,
     metrics: Metrics,
 }
 
@@ -89,6 +96,7 @@ impl AppState {
         Ok(Arc::new(AppState {
             sessions: sessions::Sessions::new(config.max_sessions, config.session_ttl),
             models,
+            datasets: datasets::Datasets::open(&config.data_dir),
             metrics,
             config,
         }))
@@ -100,33 +108,52 @@ impl AppState {
     }
 }
 
+/// The routes, as two groups: open to anyone, and behind the bearer token when one is set.
+///
+/// Every route is registered through `routes!` from its `#[utoipa::path]`, so the router and
+/// the OpenAPI document come from one list and cannot disagree.
+fn routes() -> (OpenApiRouter<Arc<AppState>>, OpenApiRouter<Arc<AppState>>) {
+    let public = OpenApiRouter::with_openapi(openapi::ApiDoc::openapi())
+        .routes(routes!(live))
+        .routes(routes!(ready))
+        .routes(routes!(metrics::render))
+        .routes(routes!(openapi::serve_doc));
+    let protected = OpenApiRouter::new()
+        .routes(routes!(server_metadata))
+        .routes(routes!(sessions::list_ids, sessions::create))
+        .routes(routes!(sessions::describe, sessions::close))
+        .routes(routes!(sessions::reset))
+        .routes(routes!(sessions::step))
+        .routes(routes!(sessions::render))
+        .routes(routes!(datasets::list, datasets::upload))
+        .routes(routes!(datasets::get, datasets::delete))
+        .routes(routes!(models::list, models::create))
+        .routes(routes!(models::get, models::delete))
+        .routes(routes!(models::pretrain))
+        .routes(routes!(models::observe))
+        .routes(routes!(models::update))
+        .routes(routes!(models::checkpoint))
+        .routes(routes!(models::metadata))
+        .routes(routes!(models::model_ready))
+        .routes(routes!(models::infer));
+    (public, protected)
+}
+
+/// The OpenAPI 3 document of every route (also served at `GET /openapi.json` and committed as
+/// `server/openapi.json`).
+pub fn openapi() -> utoipa::openapi::OpenApi {
+    let (public, protected) = routes();
+    let mut doc = public.merge(protected).into_openapi();
+    utoipa::Modify::modify(&openapi::CommonResponses, &mut doc);
+    doc
+}
+
 /// The router with every route and layer.
 pub fn app(state: Arc<AppState>) -> Router {
-    let api = Router::new()
-        .route("/v2", get(server_metadata))
-        .route("/v1/envs", get(sessions::list_ids).post(sessions::create))
-        .route(
-            "/v1/envs/{session}",
-            get(sessions::describe).delete(sessions::close),
-        )
-        .route("/v1/envs/{session}/reset", post(sessions::reset))
-        .route("/v1/envs/{session}/step", post(sessions::step))
-        .route("/v1/envs/{session}/render", get(sessions::render))
-        .route("/v1/models", get(models::list).post(models::create))
-        .route("/v1/models/{name}", get(models::get).delete(models::delete))
-        .route("/v1/models/{name}/pretrain", post(models::pretrain))
-        .route("/v1/models/{name}/observe", post(models::observe))
-        .route("/v1/models/{name}/update", post(models::update))
-        .route("/v1/models/{name}/checkpoint", post(models::checkpoint))
-        .route("/v2/models/{name}", get(models::metadata))
-        .route("/v2/models/{name}/ready", get(models::model_ready))
-        .route("/v2/models/{name}/infer", post(models::infer))
-        .route_layer(middleware::from_fn_with_state(state.clone(), auth));
-    Router::new()
-        .route("/v2/health/live", get(live))
-        .route("/v2/health/ready", get(ready))
-        .route("/metrics", get(metrics::render))
-        .merge(api)
+    let (public, protected) = routes();
+    let protected = protected.route_layer(middleware::from_fn_with_state(state.clone(), auth));
+    let (router, _) = public.merge(protected).split_for_parts();
+    router
         .fallback(not_found)
         .layer(middleware::from_fn_with_state(
             state.clone(),
@@ -168,20 +195,51 @@ fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
     a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
 }
 
-async fn live() -> Json<serde_json::Value> {
-    Json(json!({"live": true}))
+/// `{"live": true}` while the process serves.
+#[derive(Serialize, ToSchema)]
+struct Live {
+    live: bool,
 }
 
-async fn ready() -> Json<serde_json::Value> {
-    Json(json!({"ready": true}))
+/// `{"ready": true}` once models are loaded (they are before the socket opens).
+#[derive(Serialize, ToSchema)]
+struct Ready {
+    ready: bool,
 }
 
-async fn server_metadata() -> Json<serde_json::Value> {
-    Json(json!({
-        "name": "mpg",
-        "version": env!("CARGO_PKG_VERSION"),
-        "extensions": ["env_sessions", "model_lifecycle"],
-    }))
+/// Open Inference Protocol server metadata.
+#[derive(Serialize, ToSchema)]
+struct ServerMetadata {
+    #[schema(example = "mpg")]
+    name: &'static str,
+    version: &'static str,
+    /// MPG's additions to the protocol.
+    extensions: Vec<&'static str>,
+}
+
+/// Liveness (Open Inference Protocol).
+#[utoipa::path(get, path = "/v2/health/live", tag = "health",
+    responses((status = 200, description = "The server is up", body = Live)))]
+async fn live() -> Json<Live> {
+    Json(Live { live: true })
+}
+
+/// Readiness (Open Inference Protocol).
+#[utoipa::path(get, path = "/v2/health/ready", tag = "health",
+    responses((status = 200, description = "The server takes requests", body = Ready)))]
+async fn ready() -> Json<Ready> {
+    Json(Ready { ready: true })
+}
+
+/// Server metadata (Open Inference Protocol).
+#[utoipa::path(get, path = "/v2", tag = "inference",
+    responses((status = 200, description = "Name, version and extensions", body = ServerMetadata)))]
+async fn server_metadata() -> Json<ServerMetadata> {
+    Json(ServerMetadata {
+        name: "mpg",
+        version: env!("CARGO_PKG_VERSION"),
+        extensions: vec!["env_sessions", "model_lifecycle", "datasets"],
+    })
 }
 
 async fn not_found(req: Request) -> ApiError {
@@ -190,6 +248,22 @@ async fn not_found(req: Request) -> ApiError {
         req.method(),
         req.uri().path()
     ))
+}
+
+/// Names of models and datasets double as directory names: keep them short and plain.
+pub(crate) fn valid_name(kind: &str, name: &str) -> Result<(), ApiError> {
+    let ok = !name.is_empty()
+        && name.len() <= 64
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+    if ok {
+        Ok(())
+    } else {
+        Err(ApiError::BadRequest(format!(
+            "{kind} name `{name}` must be 1 to 64 characters of [A-Za-z0-9_-]"
+        )))
+    }
 }
 
 /// Parse a JSON body into `T`, turning every failure into a 4xx with a message.

@@ -122,7 +122,11 @@ pub(crate) async fn track(
     resp
 }
 
-/// `GET /metrics`: the Prometheus text format.
+/// Prometheus metrics (OpenMetrics text).
+#[utoipa::path(get, path = "/metrics", tag = "operations",
+    responses((status = 200, description = "Request counts and latency per route, env steps, \
+open sessions, scored transitions, loaded models",
+        content_type = "application/openmetrics-text", body = String)))]
 pub(crate) async fn render(State(state): State<Arc<AppState>>) -> Response {
     let mut out = String::new();
     if prometheus_client::encoding::text::encode(&mut out, &state.metrics.registry).is_err() {

@@ -10,9 +10,11 @@ use axum::extract::rejection::BytesRejection;
 use axum::extract::{Path, Query, State};
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
+use utoipa::{IntoParams, ToSchema};
 
+use crate::error::ErrorBody;
 use crate::{ApiError, AppState, parse_body};
 
 struct Session {
@@ -76,20 +78,45 @@ fn lock(s: &Mutex<Session>) -> Result<std::sync::MutexGuard<'_, Session>, ApiErr
         .map_err(|_| ApiError::Internal("session poisoned".into()))
 }
 
-fn spec_json(s: &mpg_envs::EnvSpec) -> Value {
-    json!({
-        "id": s.id,
-        "family": s.family,
-        "task": s.task,
-        "observation_space": s.observation_space,
-        "action_space": s.action_space,
-        "obs_dim": s.obs_dim(),
-        "act_dim": s.act_dim(),
-        "horizon": s.horizon,
-        "info_keys": s.info_keys,
-        "renders": s.renders,
-        "options": s.options,
-    })
+/// An env's spec: spaces, horizon, info keys, options.
+#[derive(Serialize, ToSchema)]
+pub(crate) struct SpecBody {
+    #[schema(example = "MPG-Maze2D-v0")]
+    id: String,
+    #[schema(value_type = String, example = "Maze2D")]
+    family: mpg_envs::Family,
+    task: String,
+    /// `{"Box": {"low", "high", "shape"}}` or `{"Discrete": {"n"}}`.
+    #[schema(value_type = Object)]
+    observation_space: mpg_envs::Space,
+    /// As `observation_space`.
+    #[schema(value_type = Object)]
+    action_space: mpg_envs::Space,
+    obs_dim: usize,
+    act_dim: usize,
+    horizon: u32,
+    /// Names of the `info` values every step reports.
+    info_keys: Vec<String>,
+    renders: bool,
+    /// The options the env was made with (factors of variation, horizon, ...).
+    #[schema(value_type = Object)]
+    options: mpg_envs::EnvOptions,
+}
+
+fn spec_json(s: &mpg_envs::EnvSpec) -> SpecBody {
+    SpecBody {
+        id: s.id.clone(),
+        family: s.family,
+        task: s.task.clone(),
+        observation_space: s.observation_space.clone(),
+        action_space: s.action_space.clone(),
+        obs_dim: s.obs_dim(),
+        act_dim: s.act_dim(),
+        horizon: s.horizon,
+        info_keys: s.info_keys.clone(),
+        renders: s.renders,
+        options: s.options.clone(),
+    }
 }
 
 fn info_json(s: &Session, success: Option<bool>) -> Value {
@@ -104,32 +131,59 @@ fn info_json(s: &Session, success: Option<bool>) -> Value {
     Value::Object(m)
 }
 
-/// `GET /v1/envs`: every registered id with its spaces.
-pub(crate) async fn list_ids() -> Result<Json<Value>, ApiError> {
-    let mut out = Vec::new();
+/// Every registered env.
+#[derive(Serialize, ToSchema)]
+pub(crate) struct EnvList {
+    envs: Vec<SpecBody>,
+}
+
+/// List every registered env id with its spaces.
+#[utoipa::path(get, operation_id = "list_envs", path = "/v1/envs", tag = "envs",
+    responses((status = 200, description = "Every registered env", body = EnvList)))]
+pub(crate) async fn list_ids() -> Result<Json<EnvList>, ApiError> {
+    let mut envs = Vec::new();
     for e in mpg_envs::registry::entries() {
-        out.push(spec_json(&mpg_envs::registry::spec(
+        envs.push(spec_json(&mpg_envs::registry::spec(
             e.id,
             &Default::default(),
         )?));
     }
-    Ok(Json(json!({"envs": out})))
+    Ok(Json(EnvList { envs }))
 }
 
-#[derive(Deserialize)]
+/// Open an env session.
+#[derive(Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
-struct CreateBody {
+pub(crate) struct OpenSession {
+    /// A registered env id.
+    #[schema(example = "MPG-Maze2D-v0")]
     id: String,
+    /// Env options (`horizon`, factors of variation, ...); unknown fields are a 400.
     #[serde(default)]
+    #[schema(value_type = Option<Object>, example = json!({"horizon": 500}))]
     options: Option<Value>,
 }
 
-/// `POST /v1/envs {"id", "options"}`: open a session.
+/// A new session and its env's spec.
+#[derive(Serialize, ToSchema)]
+pub(crate) struct SessionCreated {
+    #[schema(example = "s1")]
+    session: String,
+    spec: SpecBody,
+}
+
+/// Open an env session.
+#[utoipa::path(post, operation_id = "open_session", path = "/v1/envs", tag = "envs", request_body = OpenSession,
+    responses(
+        (status = 201, description = "The session is open", body = SessionCreated),
+        (status = 404, description = "No such env id", body = ErrorBody),
+        (status = 429, description = "Too many open sessions", body = ErrorBody),
+    ))]
 pub(crate) async fn create(
     State(state): State<Arc<AppState>>,
     body: Result<Bytes, BytesRejection>,
 ) -> Result<Response, ApiError> {
-    let b: CreateBody = parse_body(body)?;
+    let b: OpenSession = parse_body(body)?;
     let options: mpg_envs::EnvOptions = match b.options {
         None | Some(Value::Null) => Default::default(),
         Some(v) => serde_json::from_value(v)
@@ -170,24 +224,46 @@ pub(crate) async fn create(
     state.metrics.sessions.set(sessions.len() as i64);
     Ok((
         StatusCode::CREATED,
-        Json(json!({"session": key, "spec": spec})),
+        Json(SessionCreated { session: key, spec }),
     )
         .into_response())
 }
 
-/// `GET /v1/envs/{session}`.
+/// A session: its env's spec and the steps taken.
+#[derive(Serialize, ToSchema)]
+pub(crate) struct SessionInfo {
+    session: String,
+    spec: SpecBody,
+    steps: u64,
+}
+
+/// Describe a session.
+#[utoipa::path(get, operation_id = "get_session", path = "/v1/envs/{session}", tag = "envs",
+    params(("session" = String, Path, description = "Session id from `POST /v1/envs`")),
+    responses(
+        (status = 200, description = "The session", body = SessionInfo),
+        (status = 404, description = "No such session (closed or expired)", body = ErrorBody),
+    ))]
 pub(crate) async fn describe(
     State(state): State<Arc<AppState>>,
     Path(id): Path<String>,
-) -> Result<Json<Value>, ApiError> {
+) -> Result<Json<SessionInfo>, ApiError> {
     let s = state.sessions.get(&id)?;
     let s = lock(&s)?;
-    Ok(Json(
-        json!({"session": id, "spec": spec_json(s.env.spec()), "steps": s.steps}),
-    ))
+    Ok(Json(SessionInfo {
+        session: id,
+        spec: spec_json(s.env.spec()),
+        steps: s.steps,
+    }))
 }
 
-/// `DELETE /v1/envs/{session}`.
+/// Close a session.
+#[utoipa::path(delete, operation_id = "close_session", path = "/v1/envs/{session}", tag = "envs",
+    params(("session" = String, Path, description = "Session id")),
+    responses(
+        (status = 204, description = "Closed"),
+        (status = 404, description = "No such session", body = ErrorBody),
+    ))]
 pub(crate) async fn close(
     State(state): State<Arc<AppState>>,
     Path(id): Path<String>,
@@ -205,18 +281,37 @@ pub(crate) async fn close(
     }
 }
 
-#[derive(Deserialize, Default)]
+/// Reset a session's env.
+#[derive(Deserialize, Default, ToSchema)]
 #[serde(deny_unknown_fields)]
-struct ResetBody {
+pub(crate) struct ResetBody {
+    /// Seed of the episode; none continues the env's own stream.
+    #[schema(example = 7)]
     seed: Option<u64>,
 }
 
-/// `POST /v1/envs/{session}/reset {"seed"}`.
+/// The first observation of an episode.
+#[derive(Serialize, ToSchema)]
+pub(crate) struct ResetResponse {
+    obs: Vec<f32>,
+    /// The env's `info_keys` with their values.
+    #[schema(value_type = Object)]
+    info: Value,
+}
+
+/// Reset the env (an empty body is `{}`).
+#[utoipa::path(post, operation_id = "reset_session", path = "/v1/envs/{session}/reset", tag = "envs",
+    params(("session" = String, Path, description = "Session id")),
+    request_body(content = ResetBody, description = "May be empty"),
+    responses(
+        (status = 200, description = "The first observation", body = ResetResponse),
+        (status = 404, description = "No such session", body = ErrorBody),
+    ))]
 pub(crate) async fn reset(
     State(state): State<Arc<AppState>>,
     Path(id): Path<String>,
     body: Result<Bytes, BytesRejection>,
-) -> Result<Json<Value>, ApiError> {
+) -> Result<Json<ResetResponse>, ApiError> {
     let b: ResetBody = parse_body(body)?;
     let s = state.sessions.get(&id)?;
     let mut guard = lock(&s)?;
@@ -229,21 +324,57 @@ pub(crate) async fn reset(
     let mut info = std::mem::take(&mut s.info);
     s.env.info(&mut info)?;
     s.info = info;
-    Ok(Json(json!({"obs": s.obs, "info": info_json(s, None)})))
+    Ok(Json(ResetResponse {
+        obs: s.obs.clone(),
+        info: info_json(s, None),
+    }))
 }
 
-#[derive(Deserialize)]
+/// An action: a list of numbers for a box space, a bare integer for a discrete one.
+#[derive(Serialize, ToSchema)]
+#[serde(untagged)]
+#[allow(dead_code)] // documents the accepted forms; `StepBody` parses them by hand
+pub(crate) enum Action {
+    /// A discrete action.
+    Discrete(u32),
+    /// A box action.
+    Box(Vec<f32>),
+}
+
+/// Step a session's env.
+#[derive(Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
-struct StepBody {
+pub(crate) struct StepBody {
+    #[schema(value_type = Action, example = json!([0.5, -0.2]))]
     action: Value,
 }
 
-/// `POST /v1/envs/{session}/step {"action": [..] | n}`.
+/// One step's outcome.
+#[derive(Serialize, ToSchema)]
+pub(crate) struct StepResponse {
+    obs: Vec<f32>,
+    reward: f32,
+    terminated: bool,
+    truncated: bool,
+    /// The env's `info_keys` with `success` and `is_success`.
+    #[schema(value_type = Object)]
+    info: Value,
+}
+
+/// Step the env with one action.
+#[utoipa::path(post, operation_id = "step_session", path = "/v1/envs/{session}/step", tag = "envs",
+    params(("session" = String, Path, description = "Session id")),
+    request_body = StepBody,
+    responses(
+        (status = 200, description = "The step's outcome", body = StepResponse),
+        (status = 404, description = "No such session", body = ErrorBody),
+        (status = 409, description = "Step before reset, or after the episode ended", body = ErrorBody),
+    ))]
 pub(crate) async fn step(
     State(state): State<Arc<AppState>>,
     Path(id): Path<String>,
     body: Result<Bytes, BytesRejection>,
-) -> Result<Json<Value>, ApiError> {
+) -> Result<Json<StepResponse>, ApiError> {
     let b: StepBody = parse_body(body)?;
     // A discrete action may come as a bare integer; a box action as a list of numbers.
     let action: Vec<f32> = match &b.action {
@@ -278,23 +409,35 @@ pub(crate) async fn step(
     s.env.info(&mut info)?;
     s.info = info;
     state.metrics.env_steps.inc();
-    Ok(Json(json!({
-        "obs": s.obs,
-        "reward": out.reward,
-        "terminated": out.terminated,
-        "truncated": out.truncated,
-        "info": info_json(s, Some(out.success)),
-    })))
+    Ok(Json(StepResponse {
+        obs: s.obs.clone(),
+        reward: out.reward,
+        terminated: out.terminated,
+        truncated: out.truncated,
+        info: info_json(s, Some(out.success)),
+    }))
 }
 
-#[derive(Deserialize)]
+/// Frame size, pixels (1 to 2048 each).
+#[derive(Deserialize, IntoParams)]
 #[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
 pub(crate) struct RenderQuery {
+    /// Width, default 256.
     width: Option<u32>,
+    /// Height, default 256.
     height: Option<u32>,
 }
 
-/// `GET /v1/envs/{session}/render?width=W&height=H`: a PNG.
+/// Render the env's current state as a PNG.
+#[utoipa::path(get, operation_id = "render_session", path = "/v1/envs/{session}/render", tag = "envs",
+    params(("session" = String, Path, description = "Session id"), RenderQuery),
+    responses(
+        (status = 200, description = "An RGB PNG", content_type = "image/png", body = Vec<u8>),
+        (status = 400, description = "Bad size or unknown query field", body = ErrorBody),
+        (status = 404, description = "No such session", body = ErrorBody),
+        (status = 501, description = "This env does not render", body = ErrorBody),
+    ))]
 pub(crate) async fn render(
     State(state): State<Arc<AppState>>,
     Path(id): Path<String>,

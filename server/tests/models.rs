@@ -312,3 +312,333 @@ async fn bad_model_requests_are_4xx() {
     assert_eq!(s, StatusCode::OK);
     assert_eq!(v["observed"], 0, "a rejected observe must not be logged");
 }
+
+/// A dataset in the upload form: episodes alternate between the Minari layout (`T + 1`
+/// observations) and explicit `next_observations`, so both paths are covered.
+fn upload_body(name: &str, d: &mpg_envs::dataset::Dataset) -> Value {
+    let (od, ad) = (d.obs_dim, d.act_dim);
+    let rows = |x: &[f32], w: usize| x.chunks(w).map(|r| r.to_vec()).collect::<Vec<_>>();
+    let episodes: Vec<Value> = (0..d.num_episodes())
+        .map(|i| {
+            let s = d.episode_starts[i] as usize;
+            let t = d.episode_lengths[i] as usize;
+            let obs = rows(&d.observations[s * od..(s + t) * od], od);
+            let next = rows(&d.next_observations[s * od..(s + t) * od], od);
+            let mut e = json!({
+                "task": d.task_ids[s],
+                "seed": d.episode_seeds[i],
+                "actions": rows(&d.actions[s * ad..(s + t) * ad], ad),
+                "rewards": &d.rewards[s..s + t],
+                "terminals": &d.terminals[s..s + t],
+                "timeouts": &d.timeouts[s..s + t],
+                "successes": &d.successes[s..s + t],
+            });
+            if i % 2 == 0 {
+                let mut all = obs.clone();
+                all.push(next[t - 1].clone());
+                e["observations"] = json!(all);
+            } else {
+                e["observations"] = json!(obs);
+                e["next_observations"] = json!(next);
+            }
+            e
+        })
+        .collect();
+    json!({"name": name, "tasks": d.tasks, "episodes": episodes})
+}
+
+fn expert(id: &str, n: usize, seed: u64) -> mpg_envs::dataset::Dataset {
+    let cfg = mpg_envs::dataset::GenerateConfig {
+        episodes: n,
+        seed,
+        ..Default::default()
+    };
+    mpg_envs::dataset::generate(id, &Default::default(), &cfg, &|_| {}).unwrap()
+}
+
+#[tokio::test]
+async fn uploaded_datasets_make_the_same_model_as_generated_demos() {
+    let dir = tempfile::tempdir().unwrap();
+    let r = app(state(dir.path()));
+    // The demos `create` generates for `{"target_episodes": 2, "pool": [[TopRight, 4]], "seed": 0}`.
+    let target = expert("MPG-GridCorners-BottomLeft-v0", 2, 0);
+    let pool = expert("MPG-GridCorners-TopRight-v0", 4, 1_000_000);
+    let (s, v) = call(&r, "POST", "/v1/datasets", Some(upload_body("t", &target))).await;
+    assert_eq!(s, StatusCode::CREATED, "{v}");
+    assert_eq!(v["num_steps"], target.num_steps());
+    assert_eq!(v["num_episodes"], 2);
+    let (s, v) = call(&r, "POST", "/v1/datasets", Some(upload_body("p", &pool))).await;
+    assert_eq!(s, StatusCode::CREATED, "{v}");
+    let (s, v) = call(&r, "GET", "/v1/datasets", None).await;
+    assert_eq!(s, StatusCode::OK);
+    assert_eq!(v["datasets"].as_array().unwrap().len(), 2);
+    // Stored in the project's format: the loader (checksums, layout) reads it back as sent.
+    let (back, meta) =
+        mpg_envs::dataset::load(&dir.path().join("datasets").join("t").join("data")).unwrap();
+    assert_eq!(back.observations, target.observations);
+    assert_eq!(back.next_observations, target.next_observations);
+    assert_eq!(back.episode_lengths, target.episode_lengths);
+    assert_eq!(meta.policy, "uploaded");
+
+    create(&r, "gen").await;
+    let body = json!({
+        "name": "up",
+        "env_id": "MPG-GridCorners-BottomLeft-v0",
+        "method": "mpg",
+        "config": serde_json::from_str::<Value>(SMALL).unwrap(),
+        "seed": 1,
+        "demos": {"target_dataset": "t", "pool_dataset": "p"},
+    });
+    let (s, v) = call(&r, "POST", "/v1/models", Some(body)).await;
+    assert_eq!(s, StatusCode::CREATED, "{v}");
+    assert_eq!(v["demos"]["target_dataset"], "t");
+    let obs = [[3.0, 3.0, 0.0], [2.0, 1.0, 2.0], [0.0, 0.0, 5.0]];
+    let next = [[3.0, 2.0, 1.0], [1.0, 1.0, 2.0], [0.0, 1.0, 6.0]];
+    let act = [1.0, 2.0, 0.0];
+    let (_, a) = call(
+        &r,
+        "POST",
+        "/v2/models/gen/infer",
+        Some(infer_body(&obs, &act, &next)),
+    )
+    .await;
+    let (_, b) = call(
+        &r,
+        "POST",
+        "/v2/models/up/infer",
+        Some(infer_body(&obs, &act, &next)),
+    )
+    .await;
+    for k in 0..4 {
+        let x: Vec<f32> = serde_json::from_value(a["outputs"][k]["data"].clone()).unwrap();
+        let y: Vec<f32> = serde_json::from_value(b["outputs"][k]["data"].clone()).unwrap();
+        assert_eq!(x.len(), 3);
+        for (x, y) in x.iter().zip(&y) {
+            assert!((x - y).abs() <= 1e-6, "output {k}: {x} vs {y}");
+        }
+    }
+
+    // Deleting a dataset leaves the models made from it whole (they hold their own copy).
+    let (s, _) = call(&r, "DELETE", "/v1/datasets/t", None).await;
+    assert_eq!(s, StatusCode::NO_CONTENT);
+    let (s, _) = call(&r, "GET", "/v1/datasets/t", None).await;
+    assert_eq!(s, StatusCode::NOT_FOUND);
+    let (s, _) = call(
+        &r,
+        "POST",
+        "/v2/models/up/infer",
+        Some(infer_body(&obs, &act, &next)),
+    )
+    .await;
+    assert_eq!(s, StatusCode::OK);
+
+    // A restart finds the datasets left, and removes an upload a crash left half-staged.
+    let staged = dir.path().join("datasets").join(".incoming-x-1-1");
+    std::fs::create_dir_all(&staged).unwrap();
+    std::fs::write(staged.join("data.npz"), b"torn").unwrap();
+    drop(r);
+    let r2 = app(state(dir.path()));
+    let (s, v) = call(&r2, "GET", "/v1/datasets", None).await;
+    assert_eq!(s, StatusCode::OK);
+    let names: Vec<&str> = v["datasets"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|d| d["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["p"]);
+    assert!(!staged.exists());
+}
+
+#[tokio::test]
+async fn bad_dataset_uploads_are_4xx_and_store_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let st = AppState::new(ServerConfig {
+        data_dir: dir.path().to_path_buf(),
+        max_body_bytes: 256 << 10,
+        ..Default::default()
+    })
+    .unwrap();
+    let r = app(st);
+    let good = upload_body("g", &expert("MPG-GridCorners-BottomLeft-v0", 1, 0));
+    let (s, v) = call(&r, "POST", "/v1/datasets", Some(good.clone())).await;
+    assert_eq!(s, StatusCode::CREATED, "{v}");
+    let ep = |e: Value| json!({"name": "x", "tasks": ["a", "b"], "episodes": [e]});
+    let two = json!([[1, 1, 0], [1, 2, 1]]);
+    let mut with_big = good.clone();
+    with_big["name"] = json!("big");
+    let steps = vec![json!([0]); 40_000];
+    let obs = vec![json!([1, 1, 0]); 40_001];
+    with_big["episodes"][0]["actions"] = json!(steps);
+    with_big["episodes"][0]["observations"] = json!(obs);
+    with_big["episodes"][0]["rewards"] = Value::Null;
+    let cases: Vec<(Value, StatusCode)> = vec![
+        (good.clone(), StatusCode::CONFLICT),
+        (
+            json!({"name": "x", "tasks": ["a"]}),
+            StatusCode::BAD_REQUEST,
+        ),
+        (
+            json!({"name": "x", "tasks": ["a"], "episodes": []}),
+            StatusCode::BAD_REQUEST,
+        ),
+        (
+            json!({"name": "x", "tasks": [], "episodes": []}),
+            StatusCode::BAD_REQUEST,
+        ),
+        (
+            json!({"name": "../x", "tasks": ["a"], "episodes": []}),
+            StatusCode::BAD_REQUEST,
+        ),
+        (
+            json!({"name": "x", "tasks": ["a", "a"], "episodes": [{"observations": two, "actions": [[1]]}]}),
+            StatusCode::BAD_REQUEST,
+        ),
+        (
+            ep(json!({"observations": two, "actions": [[1]], "extra": 1})),
+            StatusCode::BAD_REQUEST,
+        ),
+        (
+            ep(json!({"observations": two, "actions": []})),
+            StatusCode::BAD_REQUEST,
+        ),
+        (
+            ep(json!({"observations": [[1, 1, 0]], "actions": [[1]]})),
+            StatusCode::BAD_REQUEST,
+        ),
+        (
+            ep(json!({"observations": [[1, 1, 0], [1, 2]], "actions": [[1]]})),
+            StatusCode::BAD_REQUEST,
+        ),
+        (
+            ep(json!({"observations": two, "actions": [[1, 2]], "next_observations": [[1, 1, 1]]})),
+            StatusCode::BAD_REQUEST,
+        ),
+        (
+            ep(json!({"observations": two, "actions": [[1e39]]})),
+            StatusCode::BAD_REQUEST,
+        ),
+        (
+            ep(json!({"observations": [[1, "a", 0], [1, 2, 1]], "actions": [[1]]})),
+            StatusCode::BAD_REQUEST,
+        ),
+        (
+            ep(json!({"observations": [[1, null, 0], [1, 2, 1]], "actions": [[1]]})),
+            StatusCode::BAD_REQUEST,
+        ),
+        (
+            ep(json!({"observations": two, "actions": [[1]], "task": 2})),
+            StatusCode::BAD_REQUEST,
+        ),
+        (
+            ep(json!({"observations": two, "actions": [[1]], "rewards": [1, 2]})),
+            StatusCode::BAD_REQUEST,
+        ),
+        (
+            ep(json!({"observations": two, "actions": [[1]], "successes": [1]})),
+            StatusCode::BAD_REQUEST,
+        ),
+        (
+            ep(json!({"observations": two, "actions": [[1]], "timeouts": [true, false]})),
+            StatusCode::BAD_REQUEST,
+        ),
+        (
+            ep(json!({"observations": [[], []], "actions": [[]]})),
+            StatusCode::BAD_REQUEST,
+        ),
+        (with_big, StatusCode::PAYLOAD_TOO_LARGE),
+    ];
+    for (body, want) in &cases {
+        let (s, v) = call(&r, "POST", "/v1/datasets", Some(body.clone())).await;
+        let shown: String = body.to_string().chars().take(300).collect();
+        assert_eq!(s, *want, "{shown}: {v}");
+        if s != StatusCode::PAYLOAD_TOO_LARGE {
+            assert!(
+                v["error"]["message"]
+                    .as_str()
+                    .is_some_and(|m| !m.is_empty()),
+                "{v}"
+            );
+        }
+    }
+    // Truncated and non-JSON bodies.
+    let text = good.to_string();
+    for raw in [&text[..text.len() / 2], "", "not json", "[1, 2]"] {
+        let req = Request::builder()
+            .method("POST")
+            .uri("/v1/datasets")
+            .header("content-type", "application/json")
+            .body(Body::from(raw.to_string()))
+            .unwrap();
+        let resp = r.clone().oneshot(req).await.unwrap();
+        assert_eq!(resp.status(), StatusCode::BAD_REQUEST, "{raw:?}");
+    }
+    // Models from a dataset that is missing, the wrong shape, or overlapping the target.
+    let maze = upload_body("maze", &expert("MPG-Maze2D-v0", 1, 0));
+    let (s, v) = call(&r, "POST", "/v1/datasets", Some(maze)).await;
+    assert_eq!(s, StatusCode::CREATED, "{v}");
+    let model = |demos: Value| json!({"name": "m", "env_id": "MPG-GridCorners-BottomLeft-v0", "config": serde_json::from_str::<Value>(SMALL).unwrap(), "demos": demos});
+    let bad_models: Vec<(Value, StatusCode)> = vec![
+        (
+            model(json!({"target_dataset": "nope"})),
+            StatusCode::NOT_FOUND,
+        ),
+        (
+            model(json!({"target_dataset": "g", "target_episodes": 2})),
+            StatusCode::BAD_REQUEST,
+        ),
+        (
+            model(json!({"target_dataset": "bad/name"})),
+            StatusCode::BAD_REQUEST,
+        ),
+        (
+            model(json!({"pool": [["MPG-GridCorners-TopRight-v0", 2]]})),
+            StatusCode::BAD_REQUEST,
+        ),
+        (
+            model(json!({"target_dataset": "maze"})),
+            StatusCode::BAD_REQUEST,
+        ),
+        (
+            model(json!({"target_dataset": "g", "pool_dataset": "maze"})),
+            StatusCode::BAD_REQUEST,
+        ),
+        (
+            model(json!({"target_dataset": "g", "pool_dataset": "g"})),
+            StatusCode::BAD_REQUEST,
+        ),
+        (
+            model(json!({"target_dataset": "g", "pool_dataset": "nope"})),
+            StatusCode::NOT_FOUND,
+        ),
+    ];
+    for (body, want) in &bad_models {
+        let (s, v) = call(&r, "POST", "/v1/models", Some(body.clone())).await;
+        assert_eq!(s, *want, "{body}: {v}");
+        assert!(
+            v["error"]["message"]
+                .as_str()
+                .is_some_and(|m| !m.is_empty()),
+            "{v}"
+        );
+    }
+    for (m, uri) in [
+        ("GET", "/v1/datasets/nope"),
+        ("DELETE", "/v1/datasets/nope"),
+        ("GET", "/v1/datasets/a.b"),
+    ] {
+        let (s, _) = call(&r, m, uri, None).await;
+        assert!(s.is_client_error(), "{m} {uri}: {s}");
+    }
+    // Only the two good uploads are stored, no staging is left, no model was made.
+    let mut left: Vec<String> = std::fs::read_dir(dir.path().join("datasets"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    left.sort();
+    assert_eq!(left, ["g", "maze"]);
+    let (_, v) = call(&r, "GET", "/v1/models", None).await;
+    assert_eq!(v["models"], json!([]));
+    let (s, _) = call(&r, "GET", "/v2/health/ready", None).await;
+    assert_eq!(s, StatusCode::OK);
+}

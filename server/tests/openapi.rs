@@ -1,0 +1,160 @@
+//! The OpenAPI document: the committed `server/openapi.json` is what the server serves, and
+//! every documented operation is a real route (and every route of a documented path is
+//! documented).
+//!
+//! After changing a route: `MPG_BLESS=1 cargo test -p mpg-server --test openapi` rewrites the
+//! committed file; review its diff like code.
+#![allow(clippy::unwrap_used)]
+
+use std::path::PathBuf;
+
+use axum::body::Body;
+use axum::http::{Method, Request, StatusCode};
+use http_body_util::BodyExt;
+use mpg_server::{AppState, ServerConfig, app};
+use serde_json::Value;
+use tower::ServiceExt;
+
+fn committed() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("openapi.json")
+}
+
+fn router() -> axum::Router {
+    let dir = tempfile::tempdir().unwrap().keep();
+    app(AppState::new(ServerConfig {
+        data_dir: dir,
+        ..Default::default()
+    })
+    .unwrap())
+}
+
+async fn send(r: &axum::Router, method: Method, uri: &str) -> (StatusCode, Vec<u8>) {
+    let req = Request::builder()
+        .method(method)
+        .uri(uri)
+        .header("content-type", "application/json")
+        .body(Body::empty())
+        .unwrap();
+    let resp = r.clone().oneshot(req).await.unwrap();
+    let s = resp.status();
+    (
+        s,
+        resp.into_body()
+            .collect()
+            .await
+            .unwrap()
+            .to_bytes()
+            .to_vec(),
+    )
+}
+
+#[tokio::test]
+async fn committed_document_is_what_the_server_serves() {
+    let (s, served) = send(&router(), Method::GET, "/openapi.json").await;
+    assert_eq!(s, StatusCode::OK);
+    let served = String::from_utf8(served).unwrap();
+    assert_eq!(served, mpg_server::openapi_json());
+    if std::env::var_os("MPG_BLESS").is_some() {
+        std::fs::write(committed(), &served).unwrap();
+        return;
+    }
+    let on_disk = std::fs::read_to_string(committed()).unwrap_or_default();
+    assert!(
+        on_disk == served,
+        "server/openapi.json is out of date with the routes: rerun with MPG_BLESS=1 \
+         cargo test -p mpg-server --test openapi, and commit the file"
+    );
+}
+
+#[tokio::test]
+async fn document_is_openapi_3_with_every_operation_described() {
+    let doc: Value = serde_json::from_str(mpg_server::openapi_json()).unwrap();
+    assert!(doc["openapi"].as_str().unwrap().starts_with("3."));
+    let paths = doc["paths"].as_object().unwrap();
+    assert!(paths.len() >= 20, "{} paths", paths.len());
+    let mut ids = std::collections::HashSet::new();
+    for (path, item) in paths {
+        for (method, op) in item.as_object().unwrap() {
+            let what = format!("{method} {path}");
+            let id = op["operationId"].as_str().unwrap();
+            assert!(
+                ids.insert(id.to_string()),
+                "{what}: operationId `{id}` is not unique"
+            );
+            assert!(
+                op["summary"].as_str().is_some_and(|s| !s.is_empty()),
+                "{what}: no summary"
+            );
+            assert!(
+                op["tags"].as_array().is_some_and(|t| !t.is_empty()),
+                "{what}: no tag"
+            );
+            let responses = op["responses"].as_object().unwrap();
+            assert!(
+                responses.keys().any(|k| k.starts_with('2')),
+                "{what}: no success response"
+            );
+            assert!(responses.contains_key("500"), "{what}: no 500");
+            // Every `{param}` in the path is declared.
+            for seg in path.split('/').filter(|s| s.starts_with('{')) {
+                let name = seg.trim_matches(|c| c == '{' || c == '}');
+                let declared = op["parameters"]
+                    .as_array()
+                    .is_some_and(|ps| ps.iter().any(|p| p["name"] == name && p["in"] == "path"));
+                assert!(declared, "{what}: path parameter `{name}` undeclared");
+            }
+        }
+    }
+    // Every schema referenced is defined.
+    let text = mpg_server::openapi_json();
+    let schemas = doc["components"]["schemas"].as_object().unwrap();
+    for part in text.split("\"#/components/schemas/").skip(1) {
+        let name = &part[..part.find('"').unwrap()];
+        assert!(
+            schemas.contains_key(name),
+            "schema {name} is referenced, not defined"
+        );
+    }
+}
+
+/// The router is built from the same `routes!` list as the document, so they cannot drift;
+/// this checks it from outside: each documented operation reaches a handler (not the
+/// fallback's "no route", not a 405), and no method left out of the document is routed.
+#[tokio::test]
+async fn every_documented_operation_is_routed_and_nothing_else_on_its_path() {
+    let doc: Value = serde_json::from_str(mpg_server::openapi_json()).unwrap();
+    let r = router();
+    let methods = [
+        Method::GET,
+        Method::POST,
+        Method::PUT,
+        Method::DELETE,
+        Method::PATCH,
+    ];
+    let mut operations = 0;
+    for (path, item) in doc["paths"].as_object().unwrap() {
+        // Concrete values for the parameters; unknown ids give the handler's own 404.
+        let uri = path.replace("{session}", "s999").replace("{name}", "nope");
+        let item = item.as_object().unwrap();
+        for m in &methods {
+            let documented = item.contains_key(&m.as_str().to_lowercase());
+            let (s, body) = send(&r, m.clone(), &uri).await;
+            let text = String::from_utf8_lossy(&body);
+            if documented {
+                operations += 1;
+                assert_ne!(s, StatusCode::METHOD_NOT_ALLOWED, "{m} {path}");
+                assert!(
+                    !text.contains("no route for"),
+                    "{m} {path} hit the fallback"
+                );
+            } else {
+                assert_eq!(
+                    s,
+                    StatusCode::METHOD_NOT_ALLOWED,
+                    "{m} {path} is routed but not documented: {text}"
+                );
+            }
+        }
+    }
+    assert!(operations >= 25, "{operations} operations");
+}
