@@ -7,13 +7,15 @@ episodes and runs some online updates (`observe` + `update`, as the trainer does
 two held-out episodes of the target task, one from the scripted expert and one from a random
 policy, and draws the components of each over time into one PNG. With the default budget the
 discriminator already tells them apart (the expert's d(s, a) is the higher one, and the printed
-means say so); the proximity needs far longer training than this to shape the reward, so here
-it stays close to 0 and R is mostly d(s, a).
+means say so). The proximity, at this budget, stays near 0 (about 1e-4) on both episodes,
+random states included, so the shaping term is tiny and R is mostly d(s, a); its axis is
+autoscaled so that its shape still shows.
 
 Needs matplotlib beside the `mpg` wheel (no PyTorch):
     python examples/python/plot_reward_components.py --out reward_components.png
-    python examples/python/plot_reward_components.py --quick   # a tiny budget, ~10 s
-Runtime on 2 cores: about 90 s with the defaults (200 pretraining steps), ~15 s with --quick.
+    python examples/python/plot_reward_components.py --quick   # a tiny budget, ~15 s
+Runtime on 2 cores: about 2 minutes with the defaults (200 pretraining steps, 100 online
+updates), ~15 s with --quick.
 """
 
 import argparse
