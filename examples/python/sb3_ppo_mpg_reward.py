@@ -9,8 +9,9 @@ the MPG reward and trains the reward online from the policy's transitions every
 Needs `pip install stable-baselines3` (which pulls PyTorch) beside the `mpg` wheel:
     python examples/python/sb3_ppo_mpg_reward.py --steps 20000
     python examples/python/sb3_ppo_mpg_reward.py --quick     # tiny budget (smoke test)
-Runtime on 2 cores: several minutes with the defaults (demo generation and 1000 reward
-pretraining steps dominate), ~15 s with --quick. 20k steps are far too few to open the door:
+Runtime on 2 cores (loaded machine): 3.5 minutes with the defaults (demos and 1000 reward
+pretraining steps 76 s, 20k PPO steps with online reward updates 130 s), ~10 s with --quick.
+20k steps are far too few to open the door (the greedy evaluation prints 0/4):
 `mpg train MPG-DoorLock-v0` is the full loop (BC initialisation, auxiliary BC loss).
 """
 import argparse
