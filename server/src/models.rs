@@ -10,9 +10,10 @@
 //! nothing acknowledged is lost, even to SIGKILL.
 
 use std::collections::HashMap;
+use std::collections::VecDeque;
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, RwLock};
+use std::sync::{Arc, Mutex, RwLock};
 
 use axum::Json;
 use axum::body::Bytes;
@@ -92,10 +93,32 @@ pub(crate) struct Entry {
     logged: usize,
 }
 
+/// A model and the queue of small infer requests waiting to be scored together.
+pub(crate) struct Slot {
+    entry: RwLock<Entry>,
+    queue: Mutex<Queue>,
+}
+
+impl Slot {
+    fn new(entry: Entry) -> Slot {
+        Slot {
+            entry: RwLock::new(entry),
+            queue: Mutex::new(Queue::default()),
+        }
+    }
+}
+
+impl std::ops::Deref for Slot {
+    type Target = RwLock<Entry>;
+    fn deref(&self) -> &RwLock<Entry> {
+        &self.entry
+    }
+}
+
 /// Every model, by name.
 #[derive(Default)]
 pub(crate) struct Models {
-    map: RwLock<HashMap<String, Arc<RwLock<Entry>>>>,
+    map: RwLock<HashMap<String, Arc<Slot>>>,
 }
 
 fn poisoned() -> ApiError {
@@ -206,12 +229,12 @@ impl Models {
                 .map
                 .write()
                 .map_err(|_| poisoned())?
-                .insert(entry.info.name.clone(), Arc::new(RwLock::new(entry)));
+                .insert(entry.info.name.clone(), Arc::new(Slot::new(entry)));
         }
         Ok(models)
     }
 
-    fn get(&self, name: &str) -> Result<Arc<RwLock<Entry>>, ApiError> {
+    fn get(&self, name: &str) -> Result<Arc<Slot>, ApiError> {
         self.map
             .read()
             .map_err(|_| poisoned())?
@@ -411,7 +434,7 @@ pub(crate) async fn create(
         .map
         .write()
         .map_err(|_| poisoned())?
-        .insert(entry.info.name.clone(), Arc::new(RwLock::new(entry)));
+        .insert(entry.info.name.clone(), Arc::new(Slot::new(entry)));
     state.metrics.models.set(state.models.len() as i64);
     Ok((StatusCode::CREATED, Json(body)).into_response())
 }
@@ -821,9 +844,173 @@ pub(crate) struct InferResponse {
 const OUTPUTS: [&str; 4] = ["reward", "discriminator", "proximity", "proximity_next"];
 
 /// Batches of at least this many rows are scored on the blocking pool, so a large batch never
-/// stalls the async workers that serve everyone else; smaller ones are scored in place when
-/// the model is not locked by training.
+/// stalls the async workers that serve everyone else; smaller ones go through [`score_small`].
 const BLOCKING_ROWS: usize = 64;
+/// Most rows [`score_small`] combines into one call.
+const COMBINED_ROWS: usize = 1024;
+
+/// The four outputs, in [`OUTPUTS`] order.
+type Cols = [Vec<f32>; 4];
+
+fn score_cols(g: &Entry, b: &Batch) -> Result<Cols, ApiError> {
+    let mut s = Scores::new();
+    g.model.score(&b.obs, &b.act, &b.next, &b.done, &mut s)?;
+    Ok([s.reward, s.discriminator, s.proximity, s.proximity_next])
+}
+
+/// Small requests waiting for a scorer, and whether one is at work.
+#[derive(Default)]
+pub(crate) struct Queue {
+    pending: VecDeque<Pending>,
+    running: bool,
+}
+
+struct Pending {
+    batch: Batch,
+    tx: tokio::sync::oneshot::Sender<Result<Cols, ApiError>>,
+}
+
+/// Score a small batch, combining it with whatever other small requests for the model are
+/// waiting (greedy dynamic batching, as Triton's dynamic batcher without a delay): one call
+/// for a batch of 64 rows costs a fraction of 64 single-row calls, which is what keeps latency
+/// flat under many concurrent clients. Nothing ever waits for company: a lone request on an
+/// idle model is scored at once, on this thread; requests that arrive while a scorer is busy
+/// queue and are scored together, on the blocking pool, as soon as it is free. Rows are scored
+/// independently, so a request's scores do not depend on what it was batched with.
+async fn score_small(slot: Arc<Slot>, b: Batch) -> Result<Cols, ApiError> {
+    let (tx, rx) = tokio::sync::oneshot::channel();
+    let lead = {
+        let mut q = slot.queue.lock().map_err(|_| poisoned())?;
+        if q.running {
+            q.pending.push_back(Pending { batch: b, tx });
+            None
+        } else {
+            q.running = true;
+            Some((b, tx))
+        }
+    };
+    let Some((b, tx)) = lead else {
+        return rx
+            .await
+            .map_err(|_| ApiError::Internal("the scorer stopped".into()))?;
+    };
+    // This request leads: score it now if training does not hold the model, else queue it.
+    let guard = RunningGuard(&slot);
+    let mine = match slot.try_read() {
+        Ok(g) => Some(score_cols(&g, &b)),
+        Err(_) => {
+            let mut q = slot.queue.lock().map_err(|_| poisoned())?;
+            q.pending.push_back(Pending { batch: b, tx });
+            None
+        }
+    };
+    drop(guard);
+    let more = {
+        let mut q = slot.queue.lock().map_err(|_| poisoned())?;
+        q.running = !q.pending.is_empty();
+        q.running
+    };
+    if more {
+        let s = slot.clone();
+        tokio::task::spawn_blocking(move || drain(&s));
+    }
+    match mine {
+        Some(r) => r,
+        None => rx
+            .await
+            .map_err(|_| ApiError::Internal("the scorer stopped".into()))?,
+    }
+}
+
+/// Clears the running flag if a scorer unwinds, so the next request takes over the queue
+/// (the requests of the round that failed see their senders dropped: a 500 each).
+struct RunningGuard<'a>(&'a Slot);
+
+impl Drop for RunningGuard<'_> {
+    fn drop(&mut self) {
+        if std::thread::panicking()
+            && let Ok(mut q) = self.0.queue.lock()
+        {
+            q.running = false;
+        }
+    }
+}
+
+/// Score queued requests, a round of up to [`COMBINED_ROWS`] rows per call, until none is left.
+fn drain(slot: &Slot) {
+    let _guard = RunningGuard(slot);
+    loop {
+        let round: Vec<Pending> = {
+            let Ok(mut q) = slot.queue.lock() else {
+                return;
+            };
+            let mut rows = 0;
+            let mut round = Vec::new();
+            while let Some(n) = q.pending.front().map(|p| p.batch.done.len()) {
+                if !round.is_empty() && rows + n > COMBINED_ROWS {
+                    break;
+                }
+                rows += n;
+                round.extend(q.pending.pop_front());
+            }
+            if round.is_empty() {
+                q.running = false;
+                return;
+            }
+            round
+        };
+        match slot.read() {
+            Ok(g) => score_round(&g, round),
+            Err(_) => {
+                for p in round {
+                    let _ = p.tx.send(Err(poisoned()));
+                }
+            }
+        }
+    }
+}
+
+fn score_round(g: &Entry, round: Vec<Pending>) {
+    if round.len() == 1 {
+        for p in round {
+            let r = score_cols(g, &p.batch);
+            let _ = p.tx.send(r);
+        }
+        return;
+    }
+    let rows: usize = round.iter().map(|p| p.batch.done.len()).sum();
+    let (od, ad) = (g.model.spec().obs_dim(), g.model.spec().act_dim());
+    let mut all = Batch {
+        obs: Vec::with_capacity(rows * od),
+        act: Vec::with_capacity(rows * ad),
+        next: Vec::with_capacity(rows * od),
+        done: Vec::with_capacity(rows),
+    };
+    for p in &round {
+        all.obs.extend_from_slice(&p.batch.obs);
+        all.act.extend_from_slice(&p.batch.act);
+        all.next.extend_from_slice(&p.batch.next);
+        all.done.extend_from_slice(&p.batch.done);
+    }
+    match score_cols(g, &all) {
+        Ok(cols) => {
+            let mut at = 0;
+            for p in round {
+                let n = p.batch.done.len();
+                let part = cols.each_ref().map(|c| c[at..at + n].to_vec());
+                at += n;
+                let _ = p.tx.send(Ok(part));
+            }
+        }
+        // One bad request must not fail the others: score each alone for its own answer.
+        Err(_) => {
+            for p in round {
+                let r = score_cols(g, &p.batch);
+                let _ = p.tx.send(r);
+            }
+        }
+    }
+}
 
 /// Score transitions: reward and its components (Open Inference Protocol).
 #[utoipa::path(post, operation_id = "infer", path = "/v2/models/{name}/infer", tag = "inference",
@@ -868,37 +1055,19 @@ pub(crate) async fn infer(
         (g.model.spec().obs_dim(), g.model.spec().act_dim())
     };
     let b = batch_from_tensors(req.inputs, od, ad)?;
-    let score = |g: &Entry, b: &Batch| -> Result<Scores, ApiError> {
-        let mut scores = Scores::new();
-        g.model
-            .score(&b.obs, &b.act, &b.next, &b.done, &mut scores)?;
-        Ok(scores)
-    };
-    let inline = if b.done.len() < BLOCKING_ROWS {
-        match e.try_read() {
-            Ok(g) => Some(score(&g, &b)),
-            Err(_) => None,
-        }
+    let cols = if b.done.len() < BLOCKING_ROWS {
+        score_small(e, b).await?
     } else {
-        None
-    };
-    let scores = match inline {
-        Some(s) => s?,
-        None => tokio::task::spawn_blocking(move || {
+        tokio::task::spawn_blocking(move || {
             let g = e.read().map_err(|_| poisoned())?;
-            score(&g, &b)
+            score_cols(&g, &b)
         })
         .await
-        .map_err(|e| ApiError::Internal(format!("scoring task failed: {e}")))??,
+        .map_err(|e| ApiError::Internal(format!("scoring task failed: {e}")))??
     };
-    let n = scores.len();
+    let mut cols = cols;
+    let n = cols[0].len();
     state.metrics.scored.inc_by(n as u64);
-    let mut cols = [
-        scores.reward,
-        scores.discriminator,
-        scores.proximity,
-        scores.proximity_next,
-    ];
     let outputs = wanted
         .into_iter()
         .map(|k| OutputTensor {

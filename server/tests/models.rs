@@ -642,3 +642,89 @@ async fn bad_dataset_uploads_are_4xx_and_store_nothing() {
     let (s, _) = call(&r, "GET", "/v2/health/ready", None).await;
     assert_eq!(s, StatusCode::OK);
 }
+
+/// A bounded loopback load: 16 keep-alive clients, 25 single-transition requests each, plus
+/// batches, against a real socket. Concurrent small requests are scored together (dynamic
+/// batching): each must still get exactly its own rows' scores.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn concurrent_small_requests_get_their_own_scores() {
+    use http_body_util::Full;
+    use hyper::body::Bytes;
+    let dir = tempfile::tempdir().unwrap();
+    let st = state(dir.path());
+    let r = app(st.clone());
+    create(&r, "grid").await;
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let server = tokio::spawn(async move { axum::serve(listener, app(st)).await });
+
+    let model = mpg_reward::RewardModel::load(&dir.path().join("models").join("grid")).unwrap();
+    // Every cell of the 7x7 grid with each of the 4 actions: distinct rows, distinct scores.
+    let rows: Vec<([f32; 3], f32, [f32; 3])> = (0..196)
+        .map(|i| {
+            let (x, y, a) = ((i / 28) as f32, ((i / 4) % 7) as f32, (i % 4) as f32);
+            ([x, y, 0.0], a, [x, y, 1.0])
+        })
+        .collect();
+    let want: Vec<f32> = rows
+        .iter()
+        .map(|(o, a, n)| {
+            let mut sc = mpg_reward::Scores::new();
+            model.score(o, &[*a], n, &[0.0], &mut sc).unwrap();
+            sc.reward[0]
+        })
+        .collect();
+    let rows = Arc::new(rows);
+    let mut tasks = Vec::new();
+    for c in 0..16usize {
+        let rows = rows.clone();
+        tasks.push(tokio::spawn(async move {
+            let stream = tokio::net::TcpStream::connect(addr).await.unwrap();
+            let (mut tx, conn) =
+                hyper::client::conn::http1::handshake(hyper_util::rt::TokioIo::new(stream))
+                    .await
+                    .unwrap();
+            tokio::spawn(conn);
+            let mut got = Vec::new();
+            for k in 0..25 {
+                // A few requests carry 3 rows, so rounds mix request sizes.
+                let first = (c * 25 + k) % rows.len();
+                let n = if k % 5 == 0 { 3 } else { 1 };
+                let idx: Vec<usize> = (first..first + n).map(|i| i % rows.len()).collect();
+                let obs: Vec<[f32; 3]> = idx.iter().map(|&i| rows[i].0).collect();
+                let act: Vec<f32> = idx.iter().map(|&i| rows[i].1).collect();
+                let next: Vec<[f32; 3]> = idx.iter().map(|&i| rows[i].2).collect();
+                let body = infer_body(&obs, &act, &next).to_string();
+                tx.ready().await.unwrap();
+                let req = Request::builder()
+                    .method("POST")
+                    .uri("/v2/models/grid/infer")
+                    .header("host", "localhost")
+                    .header("content-type", "application/json")
+                    .body(Full::new(Bytes::from(body)))
+                    .unwrap();
+                let resp = tx.send_request(req).await.unwrap();
+                assert_eq!(resp.status(), StatusCode::OK);
+                let b = resp.into_body().collect().await.unwrap().to_bytes();
+                let v: Value = serde_json::from_slice(&b).unwrap();
+                let r: Vec<f32> = serde_json::from_value(v["outputs"][0]["data"].clone()).unwrap();
+                got.push((idx, r));
+            }
+            got
+        }));
+    }
+    let mut scored = 0;
+    for t in tasks {
+        for (idx, r) in t.await.unwrap() {
+            assert_eq!(r.len(), idx.len());
+            for (i, v) in idx.iter().zip(&r) {
+                assert!((v - want[*i]).abs() <= 1e-6, "row {i}: {v} vs {}", want[*i]);
+            }
+            scored += idx.len();
+        }
+    }
+    assert_eq!(scored, 16 * (20 + 5 * 3));
+    let (s, _) = call(&r, "GET", "/v2/health/ready", None).await;
+    assert_eq!(s, StatusCode::OK);
+    server.abort();
+}
