@@ -54,12 +54,13 @@ mod config;
 mod data;
 mod error;
 pub mod fast;
+pub mod grad;
 mod model;
 pub mod nets;
 pub mod nn;
 pub mod oracle;
 
-pub use config::{Method, RewardConfig};
+pub use config::{Method, ObsScaling, RewardConfig};
 pub use error::{Result, RewardError};
 pub use model::{RewardModel, Scores, Stats, UpdateStats};
 

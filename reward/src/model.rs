@@ -13,12 +13,13 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{Method, RewardConfig};
+use crate::config::{Method, ObsScaling, RewardConfig};
 use crate::data::{Demos, InputEncoder, Ring, sample_row};
 use crate::error::{Result, RewardError};
 use crate::fast::{FastDisc, FastMlp, Scratch, grow, sigmoid};
+use crate::grad;
 use crate::nets::{DiscConfig, Discriminator, Proximity};
-use crate::nn::{LstmConfig, ParamStore, accuracy, bce_with_logits, mse, proximity_loss, to_vec};
+use crate::nn::{LstmConfig, ParamStore, accuracy, mse, to_vec};
 
 /// Rows per block of the scoring path; blocks run in parallel for large batches.
 const BLOCK: usize = 256;
@@ -169,8 +170,9 @@ pub struct RewardModel {
     disc: Option<Discriminator>,
     prox: Option<Proximity>,
     goal: Vec<Proximity>,
-    opt_disc: Option<AdamW>,
-    opt_prox: Option<AdamW>,
+    /// The hand-written training state of the discriminator and proximity (see
+    /// [`crate::grad`]).
+    training: Training,
     opt_goal: Vec<AdamW>,
     rng: ChaCha8Rng,
     /// Encoded policy (s, a): the discriminator's negatives.
@@ -214,6 +216,115 @@ fn adam(vars: Vec<candle_core::Var>, lr: f64) -> Result<AdamW> {
     )?)
 }
 
+/// A network's weights as flat buffers while it trains, with their gradients and Adam. The
+/// candle variables stay the weights of record (checkpoints, scoring, the candle
+/// reference); `load`/`store` copy between the two around each training call.
+#[derive(Debug)]
+struct Flat {
+    vars: Vec<candle_core::Var>,
+    params: Vec<Vec<f32>>,
+    grads: Vec<Vec<f32>>,
+    adam: grad::Adam,
+}
+
+impl Flat {
+    fn new(vars: Vec<candle_core::Var>, lr: f64) -> Self {
+        let lens: Vec<usize> = vars.iter().map(|v| v.elem_count()).collect();
+        Flat {
+            params: lens.iter().map(|&n| vec![0.0; n]).collect(),
+            grads: lens.iter().map(|&n| vec![0.0; n]).collect(),
+            adam: grad::Adam::new(lens, lr),
+            vars,
+        }
+    }
+
+    fn load(&mut self) -> Result<()> {
+        for (p, v) in self.params.iter_mut().zip(&self.vars) {
+            *p = to_vec(v.as_tensor())?;
+        }
+        Ok(())
+    }
+
+    fn store(&self) -> Result<()> {
+        for (p, v) in self.params.iter().zip(&self.vars) {
+            v.set(&Tensor::from_slice(p, v.as_tensor().shape(), &Device::Cpu)?)?;
+        }
+        Ok(())
+    }
+
+    fn zero_grads(&mut self) {
+        self.grads.iter_mut().for_each(|g| g.fill(0.0));
+    }
+
+    fn step(&mut self) -> Result<()> {
+        self.adam.step(&mut self.params, &self.grads)
+    }
+}
+
+/// The discriminator's training state: weights, shape, [`grad::disc_grads`]'s buffers.
+#[derive(Debug)]
+struct DiscTrain {
+    flat: Flat,
+    shape: grad::DiscShape,
+    ws: grad::DiscWorkspace,
+}
+
+impl DiscTrain {
+    fn new(shape: grad::DiscShape, vars: Vec<candle_core::Var>, lr: f64) -> Result<Self> {
+        if vars.len() != shape.num_buffers() {
+            return Err(RewardError::InvalidConfig(format!(
+                "the discriminator has {} parameters, its shape needs {}",
+                vars.len(),
+                shape.num_buffers()
+            )));
+        }
+        Ok(DiscTrain {
+            flat: Flat::new(vars, lr),
+            shape,
+            ws: grad::DiscWorkspace::default(),
+        })
+    }
+}
+
+/// The proximity's training state.
+#[derive(Debug)]
+struct ProxTrain {
+    flat: Flat,
+    sizes: Vec<usize>,
+    tape: grad::Tape,
+    d: Vec<f32>,
+    x: Vec<f32>,
+}
+
+/// Everything the hand-written training passes keep between steps.
+#[derive(Debug, Default)]
+struct Training {
+    disc: Option<DiscTrain>,
+    prox: Option<ProxTrain>,
+}
+
+impl Training {
+    fn load(&mut self) -> Result<()> {
+        if let Some(d) = &mut self.disc {
+            d.flat.load()?;
+        }
+        if let Some(p) = &mut self.prox {
+            p.flat.load()?;
+        }
+        Ok(())
+    }
+
+    fn store(&self) -> Result<()> {
+        if let Some(d) = &self.disc {
+            d.flat.store()?;
+        }
+        if let Some(p) = &self.prox {
+            p.flat.store()?;
+        }
+        Ok(())
+    }
+}
+
 fn row_hash(bits: impl Iterator<Item = u32>) -> u64 {
     // FNV-1a: deterministic across runs and platforms, unlike std's RandomState.
     let mut h = 0xcbf2_9ce4_8422_2325u64;
@@ -244,7 +355,21 @@ impl RewardModel {
     ) -> Result<Self> {
         config.validate()?;
         let m = config.method;
-        let enc = InputEncoder::new(spec)?;
+        let mut enc = InputEncoder::new(spec)?;
+        if config.obs_norm == ObsScaling::Data {
+            let od = enc.obs_dim;
+            let pool_rows: &[f32] = if m.uses_pool() {
+                &pool.observations
+            } else {
+                &[]
+            };
+            enc.fit_obs(
+                target
+                    .observations
+                    .chunks_exact(od)
+                    .chain(pool_rows.chunks_exact(od)),
+            );
+        }
         let demos = Demos::new(
             &enc,
             target,
@@ -294,16 +419,29 @@ impl RewardModel {
             }
         }
         let vars = store.vars();
-        let opt_disc = if disc.is_some() {
-            Some(adam(vars[..n_disc].to_vec(), config.lr)?)
-        } else {
-            None
+        let disc_train = match &disc {
+            Some(_) => Some(DiscTrain::new(
+                grad::DiscShape {
+                    sa_in: enc.sa_in(),
+                    hidden: h,
+                    lstm: m.conditioned().then_some(grad::LstmShape {
+                        input: enc.sa_in(),
+                        hidden: config.lstm_hidden,
+                        layers: config.lstm_layers,
+                    }),
+                },
+                vars[..n_disc].to_vec(),
+                config.lr,
+            )?),
+            None => None,
         };
-        let opt_prox = if prox.is_some() {
-            Some(adam(vars[n_disc..n_prox].to_vec(), config.lr)?)
-        } else {
-            None
-        };
+        let prox_train = prox.as_ref().map(|_| ProxTrain {
+            flat: Flat::new(vars[n_disc..n_prox].to_vec(), config.lr),
+            sizes: vec![od, h, h, 1],
+            tape: grad::Tape::default(),
+            d: Vec::new(),
+            x: Vec::new(),
+        });
         let per = if goal.is_empty() {
             0
         } else {
@@ -348,8 +486,10 @@ impl RewardModel {
             disc,
             prox,
             goal,
-            opt_disc,
-            opt_prox,
+            training: Training {
+                disc: disc_train,
+                prox: prox_train,
+            },
             opt_goal,
             rng,
             sqil_index,
@@ -419,6 +559,22 @@ impl RewardModel {
         Ok(())
     }
 
+    /// Run `f` with the training state holding the current weights, then write the trained
+    /// weights back into the candle parameters (also when `f` fails, so the model never
+    /// keeps a half-synchronised copy).
+    fn with_training<R>(
+        &mut self,
+        f: impl FnOnce(&mut Self, &mut Training) -> Result<R>,
+    ) -> Result<R> {
+        let mut tr = std::mem::take(&mut self.training);
+        let out = tr.load().and_then(|()| f(self, &mut tr));
+        let stored = tr.store();
+        self.training = tr;
+        let r = out?;
+        stored?;
+        Ok(r)
+    }
+
     /// `(K, demo_len, sa_in)` for the demos `idx`.
     fn demo_tensor(&self, idx: &[usize]) -> Result<Tensor> {
         let (l, w) = (self.config.demo_len, self.enc.sa_in());
@@ -450,15 +606,21 @@ impl RewardModel {
             st.seconds = t0.elapsed().as_secs_f64();
             return Ok(st);
         }
-        for i in 0..steps {
-            if self.disc_step(&mut acc)? {
-                st.disc_steps += 1;
+        let (mut disc_steps, mut prox_steps) = (0, 0);
+        self.with_training(|me, tr| {
+            for i in 0..steps {
+                if me.disc_step(tr.disc.as_mut(), &mut acc)? {
+                    disc_steps += 1;
+                }
+                if me.prox_step(tr.prox.as_mut(), &mut acc, true)? {
+                    prox_steps += 1;
+                }
+                progress(i + 1, steps);
             }
-            if self.prox_step(&mut acc, true)? {
-                st.prox_steps += 1;
-            }
-            progress(i + 1, steps);
-        }
+            Ok(())
+        })?;
+        st.disc_steps = disc_steps;
+        st.prox_steps = prox_steps;
         self.refresh_fast()?;
         self.finish(st, acc, t0)
     }
@@ -525,20 +687,30 @@ impl RewardModel {
         };
         let m = self.config.method;
         if m.trains_online() && m.has_discriminator() {
-            for _ in 0..steps {
-                if self.disc_step(&mut acc)? {
-                    st.disc_steps += 1;
+            let mut n = 0;
+            self.with_training(|me, tr| {
+                for _ in 0..steps {
+                    if me.disc_step(tr.disc.as_mut(), &mut acc)? {
+                        n += 1;
+                    }
                 }
-            }
+                Ok(())
+            })?;
+            st.disc_steps = n;
             self.refresh_fast()?;
         }
         st.relabelled = self.route_pending()?;
         if m.trains_online() {
-            for _ in 0..steps {
-                if self.prox_step(&mut acc, false)? {
-                    st.prox_steps += 1;
+            let mut n = 0;
+            self.with_training(|me, tr| {
+                for _ in 0..steps {
+                    if me.prox_step(tr.prox.as_mut(), &mut acc, false)? {
+                        n += 1;
+                    }
                 }
-            }
+                Ok(())
+            })?;
+            st.prox_steps = n;
             self.refresh_fast()?;
         }
         self.updates += 1;
@@ -589,11 +761,11 @@ impl RewardModel {
     }
 
     /// One discriminator step; `false` if the method has none or there are no negatives.
-    fn disc_step(&mut self, acc: &mut StepAcc) -> Result<bool> {
+    fn disc_step(&mut self, dt: Option<&mut DiscTrain>, acc: &mut StepAcc) -> Result<bool> {
         let m = self.config.method;
-        if self.disc.is_none() {
+        let Some(dt) = dt else {
             return Ok(false);
-        }
+        };
         let b = self.config.batch_size;
         let w = self.enc.sa_in();
         let nt = self.demos.num_tasks();
@@ -640,36 +812,37 @@ impl RewardModel {
                 self.fill_row(0, r, b, pf, &mut sa, &mut labels, &mut kinds);
             }
         }
-        let dev = Device::Cpu;
-        let seqs = if idx.is_empty() {
-            None
-        } else {
-            Some(self.demo_tensor(&idx)?)
+        let (l, w_sa) = (self.config.demo_len, self.enc.sa_in());
+        let mut seqs = Vec::with_capacity(idx.len() * l * w_sa);
+        for &i in &idx {
+            seqs.extend_from_slice(&self.demos.seqs[i * l * w_sa..(i + 1) * l * w_sa]);
+        }
+        dt.flat.zero_grads();
+        let batch = grad::DiscBatch {
+            demos: &seqs,
+            num_demos: idx.len().max(1),
+            demo_len: l,
+            demo_idx: &demo_rows,
+            sa: &sa,
+            labels: &labels,
         };
-        let Some(disc) = &self.disc else {
-            return Ok(false);
-        };
-        let emb = match &seqs {
-            Some(x) => disc.encode(x)?,
-            None => None,
-        };
-        let sa_t = Tensor::from_vec(sa, (b, w), &dev)?;
-        let y = Tensor::from_slice(&labels, b, &dev)?;
-        let idx_t = Tensor::from_vec(demo_rows, b, &dev)?;
-        let z = disc.logits(emb.as_ref(), &idx_t, &sa_t)?;
-        let loss = bce_with_logits(&z, &y)?;
-        let lv = loss.to_scalar::<f32>()?;
+        let lv = grad::disc_grads(
+            &dt.shape,
+            &dt.flat.params,
+            &batch,
+            &mut dt.ws,
+            &mut dt.flat.grads,
+        )?;
         if !lv.is_finite() {
             return Err(RewardError::InvalidValue(format!(
                 "discriminator loss is {lv}: training diverged"
             )));
         }
-        if let Some(opt) = &mut self.opt_disc {
-            opt.backward_step(&loss)?;
-        }
-        let zv = to_vec(&z)?;
+        dt.flat.step()?;
+        let lv = lv as f32;
+        let zv = &dt.ws.logits;
         acc.disc_loss.add(lv);
-        acc.disc_acc.add(accuracy(&zv, &labels));
+        acc.disc_acc.add(accuracy(zv, &labels));
         for (kind, a) in [(0u8, &mut acc.acc_other), (1u8, &mut acc.acc_policy)] {
             let (zs, ys): (Vec<f32>, Vec<f32>) = zv
                 .iter()
@@ -726,11 +899,16 @@ impl RewardModel {
 
     /// One proximity step (or one step of every GoalPro member); `false` when there is
     /// nothing to train on.
-    fn prox_step(&mut self, acc: &mut StepAcc, pretraining: bool) -> Result<bool> {
+    fn prox_step(
+        &mut self,
+        pt: Option<&mut ProxTrain>,
+        acc: &mut StepAcc,
+        pretraining: bool,
+    ) -> Result<bool> {
         if self.config.method == Method::GoalPro {
             return self.goal_step(acc);
         }
-        let Some(prox) = &self.prox else {
+        let Some(pt) = pt else {
             return Ok(false);
         };
         let (b, od) = (self.config.batch_size, self.enc.obs_dim);
@@ -767,32 +945,34 @@ impl RewardModel {
                 s_e.extend_from_slice(self.relabelled.row(i - n_target));
             }
         }
-        // One forward over all four groups keeps the op count (the overhead) down.
-        let mut all = s_max;
-        all.extend_from_slice(&s_c);
-        all.extend_from_slice(&n_c);
-        all.extend_from_slice(&s_e);
-        let x = Tensor::from_vec(all, (4 * b, od), &Device::Cpu)?;
-        let p = prox.forward(&x)?;
+        let x = &mut pt.x;
+        x.clear();
+        x.extend_from_slice(&s_max);
+        x.extend_from_slice(&s_c);
+        x.extend_from_slice(&n_c);
+        x.extend_from_slice(&s_e);
         let c = &self.config;
-        let loss = proximity_loss(
-            &p.narrow(0, 0, b)?,
-            &p.narrow(0, b, b)?,
-            &p.narrow(0, 2 * b, b)?,
-            &p.narrow(0, 3 * b, b)?,
-            c.alpha as f64,
-            c.beta as f64,
-            c.zeta as f64,
-        )?;
-        let lv = loss.to_scalar::<f32>()?;
+        pt.flat.zero_grads();
+        let lv = grad::prox_grads(
+            &pt.sizes,
+            &pt.flat.params,
+            x,
+            grad::ProxGroups {
+                max: b,
+                pairs: b,
+                expert: b,
+            },
+            (c.alpha, c.beta, c.zeta),
+            &mut pt.tape,
+            &mut pt.d,
+            &mut pt.flat.grads,
+        )? as f32;
         if !lv.is_finite() {
             return Err(RewardError::InvalidValue(format!(
                 "proximity loss is {lv}: training diverged"
             )));
         }
-        if let Some(opt) = &mut self.opt_prox {
-            opt.backward_step(&loss)?;
-        }
+        pt.flat.step()?;
         acc.prox_loss.add(lv);
         Ok(true)
     }
@@ -1140,14 +1320,17 @@ impl RewardModel {
                 &Tensor::from_vec(rows, b, &dev)?,
                 &Tensor::from_vec(sa, (b, w), &dev)?,
             )?;
-            out.push(bce_with_logits(&z, &Tensor::from_vec(y, b, &dev)?)?);
+            out.push(crate::nn::bce_with_logits(
+                &z,
+                &Tensor::from_vec(y, b, &dev)?,
+            )?);
         }
         if let Some(p) = &self.prox {
             let od = self.enc.obs_dim;
             let x = Tensor::from_vec(self.demos.target_states[..4 * od].to_vec(), (4, od), &dev)?;
             let v = p.forward(&x)?;
             let n = |i| v.narrow(0, i, 1);
-            out.push(proximity_loss(
+            out.push(crate::nn::proximity_loss(
                 &n(0)?,
                 &n(1)?,
                 &n(2)?,

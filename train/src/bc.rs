@@ -92,20 +92,35 @@ impl Demos {
         norm: &ObsNormalizer,
         ac: &ActorCritic,
     ) -> Result<(Tensor, Tensor)> {
+        let (mut nobs, mut act) = (Vec::new(), Vec::new());
+        self.sample_into(batch, rng, norm, &mut nobs, &mut act);
+        Ok((
+            Tensor::from_vec(nobs, (batch, self.obs_dim), ac.device())?,
+            ac.action_tensor(&act, batch)?,
+        ))
+    }
+
+    /// [`Demos::sample`] into plain buffers (normalised observations, actions as stored),
+    /// drawing the same pairs from `rng`.
+    pub fn sample_into(
+        &self,
+        batch: usize,
+        rng: &mut impl rand::Rng,
+        norm: &ObsNormalizer,
+        nobs: &mut Vec<f32>,
+        act: &mut Vec<f32>,
+    ) {
         let (od, ad, n) = (self.obs_dim, self.act_dim, self.len());
         let mut raw = Vec::with_capacity(batch * od);
-        let mut act = Vec::with_capacity(batch * ad);
+        act.clear();
         for _ in 0..batch {
             let i = rng.random_range(0..n);
             raw.extend_from_slice(&self.obs[i * od..(i + 1) * od]);
             act.extend_from_slice(&self.actions[i * ad..(i + 1) * ad]);
         }
-        let mut nobs = vec![0.0; raw.len()];
-        norm.apply(&raw, &mut nobs);
-        Ok((
-            Tensor::from_vec(nobs, (batch, od), ac.device())?,
-            ac.action_tensor(&act, batch)?,
-        ))
+        nobs.clear();
+        nobs.resize(raw.len(), 0.0);
+        norm.apply(&raw, nobs);
     }
 }
 

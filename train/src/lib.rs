@@ -23,6 +23,7 @@
 
 #![warn(missing_docs)]
 
+mod backprop;
 pub mod bc;
 pub mod config;
 pub mod error;

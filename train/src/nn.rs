@@ -69,6 +69,13 @@ impl Mlp {
         Ok(h)
     }
 
+    /// Layer widths, input first.
+    pub fn sizes(&self) -> Vec<usize> {
+        let mut s: Vec<usize> = self.layers.iter().map(|(w, _)| w.dims()[0]).collect();
+        s.extend(self.layers.last().map(|(w, _)| w.dims()[1]));
+        s
+    }
+
     /// The trainable variables, weight then bias per layer.
     pub fn vars(&self) -> Vec<Var> {
         self.layers
@@ -297,6 +304,74 @@ impl Adam {
             }
         }
         let norm = sq.sqrt();
+        let (step, inv_bc2, scale) = self.begin(norm, max_norm)?;
+        for (k, g) in gs.into_iter().enumerate() {
+            let Some(g) = g else { continue };
+            let var = self.vars[k].clone();
+            let mut w = var.as_tensor().flatten_all()?.to_vec1::<f32>()?;
+            self.apply(k, &mut w, &g, step, inv_bc2, scale);
+            let t = Tensor::from_vec(w, var.as_tensor().shape(), var.as_tensor().device())?;
+            var.set(&t)?;
+        }
+        Ok(norm)
+    }
+
+    /// One Adam step on plain buffers holding the variables' values (in the order of the
+    /// variables, see [`Adam::values`]) with their gradients; the same update as
+    /// [`Adam::step`], for training loops that compute gradients by hand. The variables
+    /// themselves change only at [`Adam::store`].
+    pub fn step_buffers(
+        &mut self,
+        params: &mut [Vec<f32>],
+        grads: &[Vec<f32>],
+        max_norm: Option<f64>,
+    ) -> Result<f64> {
+        if params.len() != self.vars.len()
+            || grads.len() != self.vars.len()
+            || (0..self.vars.len())
+                .any(|k| params[k].len() != self.m[k].len() || grads[k].len() != self.m[k].len())
+        {
+            return Err(TrainError::InvalidInput(
+                "Adam buffers do not match its variables".into(),
+            ));
+        }
+        let sq: f64 = grads
+            .iter()
+            .flatten()
+            .map(|&x| (x as f64) * (x as f64))
+            .sum();
+        let norm = sq.sqrt();
+        let (step, inv_bc2, scale) = self.begin(norm, max_norm)?;
+        for (k, (w, g)) in params.iter_mut().zip(grads).enumerate() {
+            self.apply(k, w, g, step, inv_bc2, scale);
+        }
+        Ok(norm)
+    }
+
+    /// The variables' current values, flattened, in order.
+    pub fn values(&self) -> Result<Vec<Vec<f32>>> {
+        self.vars
+            .iter()
+            .map(|v| Ok(v.as_tensor().flatten_all()?.to_vec1::<f32>()?))
+            .collect()
+    }
+
+    /// Write buffers from [`Adam::values`] / [`Adam::step_buffers`] back into the variables.
+    pub fn store(&self, params: &[Vec<f32>]) -> Result<()> {
+        if params.len() != self.vars.len() {
+            return Err(TrainError::InvalidInput(
+                "Adam buffers do not match its variables".into(),
+            ));
+        }
+        for (var, w) in self.vars.iter().zip(params) {
+            let t = Tensor::from_slice(w, var.as_tensor().shape(), var.as_tensor().device())?;
+            var.set(&t)?;
+        }
+        Ok(())
+    }
+
+    /// Count the step and return its step size, `1/(1 − β₂ᵗ)` and the clipping scale.
+    fn begin(&mut self, norm: f64, max_norm: Option<f64>) -> Result<(f32, f32, f32)> {
         if !norm.is_finite() {
             return Err(TrainError::Diverged(format!("gradient norm is {norm}")));
         }
@@ -308,24 +383,18 @@ impl Adam {
         let t = self.t.min(i32::MAX as u64) as i32;
         let bc1 = 1.0 - self.beta1.powi(t);
         let bc2 = 1.0 - self.beta2.powi(t);
-        let step = (self.lr / bc1) as f32;
-        let inv_bc2 = (1.0 / bc2) as f32;
+        Ok(((self.lr / bc1) as f32, (1.0 / bc2) as f32, scale))
+    }
+
+    fn apply(&mut self, k: usize, w: &mut [f32], g: &[f32], step: f32, inv_bc2: f32, scale: f32) {
         let (b1, b2, eps) = (self.beta1 as f32, self.beta2 as f32, self.eps as f32);
-        for (k, g) in gs.into_iter().enumerate() {
-            let Some(g) = g else { continue };
-            let var = &self.vars[k];
-            let mut w = var.as_tensor().flatten_all()?.to_vec1::<f32>()?;
-            let (m, v) = (&mut self.m[k], &mut self.v[k]);
-            for i in 0..w.len() {
-                let gi = g[i] * scale;
-                m[i] = b1 * m[i] + (1.0 - b1) * gi;
-                v[i] = b2 * v[i] + (1.0 - b2) * gi * gi;
-                w[i] -= step * m[i] / ((v[i] * inv_bc2).sqrt() + eps);
-            }
-            let t = Tensor::from_vec(w, var.as_tensor().shape(), var.as_tensor().device())?;
-            var.set(&t)?;
+        let (m, v) = (&mut self.m[k], &mut self.v[k]);
+        for i in 0..w.len() {
+            let gi = g[i] * scale;
+            m[i] = b1 * m[i] + (1.0 - b1) * gi;
+            v[i] = b2 * v[i] + (1.0 - b2) * gi * gi;
+            w[i] -= step * m[i] / ((v[i] * inv_bc2).sqrt() + eps);
         }
-        Ok(norm)
     }
 
     /// Named moment tensors for a checkpoint.

@@ -166,6 +166,16 @@ impl ActorCritic {
         v
     }
 
+    /// The actor network's layer widths (observation width first, head last).
+    pub fn actor_sizes(&self) -> Vec<usize> {
+        self.actor.sizes()
+    }
+
+    /// The critic network's layer widths.
+    pub fn critic_sizes(&self) -> Vec<usize> {
+        self.critic.sizes()
+    }
+
     /// The critic's variables.
     pub fn critic_vars(&self) -> Vec<Var> {
         self.critic.vars()

@@ -10,6 +10,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::backprop;
 use crate::bc::{self, BcStats, Demos};
 use crate::config::{ObsNorm, TrainConfig};
 use crate::error::{Result, TrainError};
@@ -810,10 +811,23 @@ impl Trainer {
         let mut idx: Vec<usize> = (0..total).collect();
         let mut st = UpdateStats::default();
         let mut count = 0usize;
-        let dev = self.ac.device().clone();
         let (mut o_b, mut a_b, mut lp_b, mut adv_b, mut ret_b) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let (mut bc_o, mut bc_a) = (Vec::new(), Vec::new());
         let use_bc = self.bc_weight > 0.0 && self.demos.is_some();
+        // The update runs on plain buffers (see `backprop`); the candle variables get the
+        // new weights once, at the end.
+        let (actor_sizes, critic_sizes) = (self.ac.actor_sizes(), self.ac.critic_sizes());
+        let mut ap = self.opt_policy.values()?;
+        let mut cp = self.opt_critic.values()?;
+        let mut ga: Vec<Vec<f32>> = ap.iter().map(|v| vec![0.0; v.len()]).collect();
+        let mut gc: Vec<Vec<f32>> = cp.iter().map(|v| vec![0.0; v.len()]).collect();
+        let mut ws = backprop::Workspace::default();
+        let weights = backprop::LossWeights {
+            clip: cfg.clip as f32,
+            value_coef: cfg.value_coef as f32,
+            entropy_coef: cfg.entropy_coef as f32,
+        };
         'epochs: for _ in 0..cfg.epochs {
             for i in (1..total).rev() {
                 let j = rng.random_range(0..=i);
@@ -825,7 +839,6 @@ impl Trainer {
                 if chunk.len() < 2 && total >= 2 {
                     continue;
                 }
-                let m = chunk.len();
                 o_b.clear();
                 a_b.clear();
                 lp_b.clear();
@@ -838,59 +851,65 @@ impl Trainer {
                     adv_b.push(adv[i]);
                     ret_b.push(self.buf.returns[i]);
                 }
-                let obs_t = Tensor::from_slice(&o_b, (m, od), &dev)?;
-                let act_t = self.ac.action_tensor(&a_b, m)?;
-                let old_lp = Tensor::from_slice(&lp_b, m, &dev)?;
-                let adv_t = Tensor::from_slice(&adv_b, m, &dev)?;
-                let ret_t = Tensor::from_slice(&ret_b, m, &dev)?;
-                let ev = self.ac.evaluate(&obs_t, &act_t)?;
-                let log_ratio = ev.log_prob.sub(&old_lp)?;
-                let ratio = log_ratio.exp()?;
-                let s1 = ratio.mul(&adv_t)?;
-                let s2 = ratio
-                    .clamp(1.0 - cfg.clip as f32, 1.0 + cfg.clip as f32)?
-                    .mul(&adv_t)?;
-                let pg = s1.minimum(&s2)?.mean_all()?.neg()?;
-                let vloss = ev.value.sub(&ret_t)?.sqr()?.mean_all()?;
-                let ent = ev.entropy.mean_all()?;
-                let mut loss = pg
-                    .add(&vloss.affine(cfg.value_coef, 0.0)?)?
-                    .sub(&ent.affine(cfg.entropy_coef, 0.0)?)?;
-                let mut bc_l = 0.0;
-                if use_bc && let Some(demos) = &self.demos {
-                    let (dobs, dact) =
-                        demos.sample(self.config.bc.batch_size, rng, &self.norm, &self.ac)?;
-                    let l = bc::aux_loss(&self.ac, &dobs, &dact)?;
-                    bc_l = l.to_scalar::<f32>()? as f64;
-                    loss = loss.add(&l.affine(self.bc_weight, 0.0)?)?;
+                let bc = match (&self.demos, use_bc) {
+                    (Some(demos), true) => {
+                        demos.sample_into(
+                            self.config.bc.batch_size,
+                            rng,
+                            &self.norm,
+                            &mut bc_o,
+                            &mut bc_a,
+                        );
+                        Some(backprop::BcBatch {
+                            obs: &bc_o,
+                            actions: &bc_a,
+                            weight: self.bc_weight,
+                        })
+                    }
+                    _ => None,
+                };
+                for g in ga.iter_mut().chain(gc.iter_mut()) {
+                    g.fill(0.0);
                 }
-                let loss_v = loss.to_scalar::<f32>()?;
-                if !loss_v.is_finite() {
-                    return Err(TrainError::Diverged(format!("PPO loss is {loss_v}")));
+                let nets = backprop::Nets {
+                    kind: self.ac.kind(),
+                    actor_sizes: &actor_sizes,
+                    actor: &ap,
+                    critic_sizes: &critic_sizes,
+                    critic: &cp,
+                };
+                let batch = backprop::PpoBatch {
+                    obs: &o_b,
+                    actions: &a_b,
+                    old_log_prob: &lp_b,
+                    advantages: &adv_b,
+                    returns: &ret_b,
+                };
+                let mbs = backprop::ppo_grads(
+                    &nets,
+                    &batch,
+                    bc.as_ref(),
+                    weights,
+                    &mut ws,
+                    &mut ga,
+                    &mut gc,
+                )?;
+                if !mbs.loss.is_finite() {
+                    return Err(TrainError::Diverged(format!("PPO loss is {}", mbs.loss)));
                 }
-                let grads = loss.backward()?;
-                st.grad_norm_policy += self.opt_policy.step(&grads, cfg.max_grad_norm)?;
-                st.grad_norm_critic += self.opt_critic.step(&grads, cfg.max_grad_norm)?;
-                // Schulman's low-variance KL estimator, (r − 1) − ln r.
-                let kl = ratio
-                    .affine(1.0, -1.0)?
-                    .sub(&log_ratio)?
-                    .mean_all()?
-                    .to_scalar::<f32>()? as f64;
-                let clipped = ratio
-                    .affine(1.0, -1.0)?
-                    .abs()?
-                    .gt(cfg.clip)?
-                    .to_dtype(candle_core::DType::F32)?
-                    .mean_all()?
-                    .to_scalar::<f32>()? as f64;
-                st.policy_loss += pg.to_scalar::<f32>()? as f64;
-                st.value_loss += vloss.to_scalar::<f32>()? as f64;
-                st.entropy += ent.to_scalar::<f32>()? as f64;
-                st.bc_loss += bc_l;
-                st.approx_kl += kl;
-                st.clip_fraction += clipped;
-                epoch_kl += kl;
+                st.grad_norm_policy +=
+                    self.opt_policy
+                        .step_buffers(&mut ap, &ga, cfg.max_grad_norm)?;
+                st.grad_norm_critic +=
+                    self.opt_critic
+                        .step_buffers(&mut cp, &gc, cfg.max_grad_norm)?;
+                st.policy_loss += mbs.policy_loss;
+                st.value_loss += mbs.value_loss;
+                st.entropy += mbs.entropy;
+                st.bc_loss += mbs.bc_loss;
+                st.approx_kl += mbs.approx_kl;
+                st.clip_fraction += mbs.clip_fraction;
+                epoch_kl += mbs.approx_kl;
                 epoch_n += 1;
                 count += 1;
             }
@@ -901,6 +920,8 @@ impl Trainer {
                 break 'epochs;
             }
         }
+        self.opt_policy.store(&ap)?;
+        self.opt_critic.store(&cp)?;
         let c = count.max(1) as f64;
         for v in [
             &mut st.policy_loss,

@@ -1,0 +1,1009 @@
+//! Hand-written training passes: forward and backward of dense layers and of the stacked
+//! LSTM on plain `f32` buffers, the discriminator's loss gradient, and Adam.
+//!
+//! At the paper's sizes (batch 128, 2×256, an LSTM over 8 demos × 50 steps) candle's
+//! autodiff spends most of a step in per-op dispatch, allocation and page faults rather than
+//! in the products: an LSTM step is ~10 tiny ops per time step forward and more backward.
+//! Here every layer is one `sgemm` forward and two backward (strides make the transposes
+//! free), an LSTM layer's input projection and weight gradients are one product over all
+//! time steps, and buffers are reused between steps. The candle modules stay the reference:
+//! the tests hold every gradient here equal to candle's autodiff of the same loss.
+//!
+//! Parameters are flat buffers in the order of the [`crate::nn::ParamStore`] that created
+//! them: per dense layer `weight (in, out)` row-major then `bias (out)`; per LSTM layer
+//! `w_ih (in, 4H)`, `w_hh (H, 4H)`, `b (4H)` with PyTorch's gate order (i, f, g, o).
+
+use crate::error::{Result, RewardError};
+use crate::fast::{sigmoid, tanh_inplace};
+
+/// `c = op(a)·op(b) + beta·c` on strided views: `a` is `m × k` with row/column strides
+/// `sa`, `b` is `k × n` with strides `sb`, `c` is `m × n` with row stride `rsc`.
+///
+/// # Panics
+/// If a view reaches past its slice.
+#[allow(clippy::too_many_arguments)]
+pub fn gemm(
+    m: usize,
+    k: usize,
+    n: usize,
+    a: &[f32],
+    sa: (usize, usize),
+    b: &[f32],
+    sb: (usize, usize),
+    beta: f32,
+    c: &mut [f32],
+    rsc: usize,
+) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    let last =
+        |rows: usize, cols: usize, (rs, cs): (usize, usize)| (rows - 1) * rs + (cols - 1) * cs;
+    if k == 0 {
+        for r in 0..m {
+            for v in &mut c[r * rsc..r * rsc + n] {
+                *v *= beta;
+            }
+        }
+        return;
+    }
+    assert!(last(m, k, sa) < a.len() && last(k, n, sb) < b.len());
+    assert!(rsc >= n && (m - 1) * rsc + n <= c.len());
+    // SAFETY: the asserts bound every index the kernel reads in `a` and `b` and writes in
+    // `c`; `c` is borrowed mutably, so it aliases neither input.
+    unsafe {
+        matrixmultiply::sgemm(
+            m,
+            k,
+            n,
+            1.0,
+            a.as_ptr(),
+            sa.0 as isize,
+            sa.1 as isize,
+            b.as_ptr(),
+            sb.0 as isize,
+            sb.1 as isize,
+            beta,
+            c.as_mut_ptr(),
+            rsc as isize,
+            1,
+        );
+    }
+}
+
+/// A layer's activation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Act {
+    /// None (a linear output).
+    Identity,
+    /// `max(0, x)`.
+    Relu,
+    /// `tanh x`.
+    Tanh,
+}
+
+impl Act {
+    fn forward(self, y: &mut [f32]) {
+        match self {
+            Act::Identity => {}
+            Act::Relu => y.iter_mut().for_each(|v| *v = v.max(0.0)),
+            Act::Tanh => tanh_inplace(y),
+        }
+    }
+
+    /// Turn the gradient wrt the output `y` into the gradient wrt the pre-activation.
+    fn backward(self, y: &[f32], g: &mut [f32]) {
+        match self {
+            Act::Identity => {}
+            Act::Relu => g.iter_mut().zip(y).for_each(|(g, &y)| {
+                if y <= 0.0 {
+                    *g = 0.0
+                }
+            }),
+            Act::Tanh => g.iter_mut().zip(y).for_each(|(g, &y)| *g *= 1.0 - y * y),
+        }
+    }
+}
+
+/// A stack of dense layers `sizes[0] → … → sizes[L]`, layer `l` followed by `acts[l]`,
+/// over borrowed parameters.
+#[derive(Debug, Clone, Copy)]
+pub struct Dense<'a> {
+    sizes: &'a [usize],
+    acts: &'a [Act],
+    params: &'a [Vec<f32>],
+}
+
+/// Activations of a [`Dense`] forward, kept for its backward; reusable across calls.
+#[derive(Debug, Default)]
+pub struct Tape {
+    acts: Vec<Vec<f32>>,
+    grad: Vec<f32>,
+    grad_in: Vec<f32>,
+    batch: usize,
+}
+
+impl Tape {
+    /// The output of the last forward, `batch × sizes[L]`.
+    pub fn output(&self) -> &[f32] {
+        self.acts.last().map_or(&[], |v| v.as_slice())
+    }
+}
+
+impl<'a> Dense<'a> {
+    /// Check the parameters against the sizes (`2·L` buffers of the right lengths).
+    pub fn new(sizes: &'a [usize], acts: &'a [Act], params: &'a [Vec<f32>]) -> Result<Self> {
+        let layers = sizes.len().saturating_sub(1);
+        let ok = layers > 0
+            && acts.len() == layers
+            && params.len() == 2 * layers
+            && (0..layers).all(|l| {
+                params[2 * l].len() == sizes[l] * sizes[l + 1]
+                    && params[2 * l + 1].len() == sizes[l + 1]
+            });
+        if !ok {
+            return Err(RewardError::InvalidConfig(format!(
+                "{} parameter buffers do not fit the layer sizes {sizes:?}",
+                params.len()
+            )));
+        }
+        Ok(Dense {
+            sizes,
+            acts,
+            params,
+        })
+    }
+
+    /// Forward `x (batch × sizes[0])`, recording the activations in `tape`.
+    pub fn forward(&self, x: &[f32], batch: usize, tape: &mut Tape) {
+        let layers = self.sizes.len() - 1;
+        tape.acts.resize_with(layers + 1, Vec::new);
+        tape.batch = batch;
+        tape.acts[0].clear();
+        tape.acts[0].extend_from_slice(&x[..batch * self.sizes[0]]);
+        for l in 0..layers {
+            let (inp, out) = (self.sizes[l], self.sizes[l + 1]);
+            let (done, rest) = tape.acts.split_at_mut(l + 1);
+            let y = &mut rest[0];
+            y.clear();
+            for _ in 0..batch {
+                y.extend_from_slice(&self.params[2 * l + 1]);
+            }
+            let w = &self.params[2 * l];
+            gemm(
+                batch,
+                inp,
+                out,
+                &done[l],
+                (inp, 1),
+                w,
+                (out, 1),
+                1.0,
+                y,
+                out,
+            );
+            self.acts[l].forward(y);
+        }
+    }
+
+    /// Backward from `d_out` (the loss's gradient wrt the last forward's output), adding
+    /// each parameter's gradient into `grads` (laid out as the parameters) and, when given,
+    /// writing the gradient wrt the input into `d_in`.
+    pub fn backward(
+        &self,
+        tape: &mut Tape,
+        d_out: &[f32],
+        grads: &mut [Vec<f32>],
+        mut d_in: Option<&mut Vec<f32>>,
+    ) {
+        let layers = self.sizes.len() - 1;
+        let batch = tape.batch;
+        tape.grad.clear();
+        tape.grad
+            .extend_from_slice(&d_out[..batch * self.sizes[layers]]);
+        for l in (0..layers).rev() {
+            let (inp, out) = (self.sizes[l], self.sizes[l + 1]);
+            self.acts[l].backward(&tape.acts[l + 1], &mut tape.grad);
+            let (h, dz) = (&tape.acts[l], &tape.grad);
+            // d weight (in, out) += hᵀ · dz
+            gemm(
+                inp,
+                batch,
+                out,
+                h,
+                (1, inp),
+                dz,
+                (out, 1),
+                1.0,
+                &mut grads[2 * l],
+                out,
+            );
+            let db = &mut grads[2 * l + 1];
+            for row in dz.chunks_exact(out) {
+                db.iter_mut().zip(row).for_each(|(g, &d)| *g += d);
+            }
+            let target = if l == 0 {
+                match d_in.as_deref_mut() {
+                    Some(v) => v,
+                    None => break,
+                }
+            } else {
+                &mut tape.grad_in
+            };
+            // d h (batch, in) = dz · weightᵀ
+            target.clear();
+            target.resize(batch * inp, 0.0);
+            let w = &self.params[2 * l];
+            gemm(batch, out, inp, dz, (out, 1), w, (1, out), 0.0, target, inp);
+            if l > 0 {
+                std::mem::swap(&mut tape.grad, &mut tape.grad_in);
+            }
+        }
+    }
+}
+
+/// Shape of a stacked LSTM for [`lstm_forward`] / [`lstm_backward`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LstmShape {
+    /// Input width of the first layer.
+    pub input: usize,
+    /// Hidden size `H` of every layer.
+    pub hidden: usize,
+    /// Stacked layers.
+    pub layers: usize,
+}
+
+impl LstmShape {
+    /// Number of parameter buffers (three per layer).
+    pub fn num_buffers(&self) -> usize {
+        3 * self.layers
+    }
+
+    fn check(&self, params: &[Vec<f32>]) -> Result<()> {
+        let h4 = 4 * self.hidden;
+        let ok = self.layers > 0
+            && params.len() == self.num_buffers()
+            && (0..self.layers).all(|l| {
+                let inp = if l == 0 { self.input } else { self.hidden };
+                params[3 * l].len() == inp * h4
+                    && params[3 * l + 1].len() == self.hidden * h4
+                    && params[3 * l + 2].len() == h4
+            });
+        if ok {
+            Ok(())
+        } else {
+            Err(RewardError::InvalidConfig(format!(
+                "{} parameter buffers do not fit the LSTM {self:?}",
+                params.len()
+            )))
+        }
+    }
+}
+
+/// Per-layer activations of an LSTM forward, time-major (row `t·B + b`).
+#[derive(Debug, Default)]
+struct LstmLayerTape {
+    /// Gates after their nonlinearity, `(L·B, 4H)`: σ(i), σ(f), tanh(g), σ(o).
+    gates: Vec<f32>,
+    /// Cell states `(L·B, H)`.
+    c: Vec<f32>,
+    /// `tanh(c)`.
+    tc: Vec<f32>,
+    /// Hidden states, the next layer's input.
+    h: Vec<f32>,
+}
+
+/// Activations of an LSTM forward and the backward's buffers; reusable across calls.
+#[derive(Debug, Default)]
+pub struct LstmTape {
+    x: Vec<f32>,
+    layers: Vec<LstmLayerTape>,
+    d_gates: Vec<f32>,
+    d_seq: Vec<f32>,
+    d_seq_lower: Vec<f32>,
+    carry: Vec<f32>,
+    dc: Vec<f32>,
+    batch: usize,
+    steps: usize,
+}
+
+/// Forward a batch of sequences `x (B, L, input)` (batch-major, as stored) through the LSTM;
+/// returns the last layer's final hidden state `(B, H)`.
+pub fn lstm_forward<'t>(
+    shape: &LstmShape,
+    params: &[Vec<f32>],
+    x: &[f32],
+    batch: usize,
+    steps: usize,
+    tape: &'t mut LstmTape,
+) -> Result<&'t [f32]> {
+    shape.check(params)?;
+    let (hd, h4, inp0) = (shape.hidden, 4 * shape.hidden, shape.input);
+    if steps == 0 || batch == 0 || x.len() != batch * steps * inp0 {
+        return Err(RewardError::InvalidConfig(format!(
+            "LSTM input has {} values, not {batch}×{steps}×{inp0}",
+            x.len()
+        )));
+    }
+    tape.batch = batch;
+    tape.steps = steps;
+    // Time-major copy: every step's rows are contiguous.
+    tape.x.clear();
+    tape.x.resize(steps * batch * inp0, 0.0);
+    for b in 0..batch {
+        for t in 0..steps {
+            let src = &x[(b * steps + t) * inp0..(b * steps + t + 1) * inp0];
+            tape.x[(t * batch + b) * inp0..(t * batch + b + 1) * inp0].copy_from_slice(src);
+        }
+    }
+    tape.layers
+        .resize_with(shape.layers, LstmLayerTape::default);
+    let n = steps * batch;
+    for li in 0..shape.layers {
+        let inp = if li == 0 { inp0 } else { hd };
+        let (w_ih, w_hh, bias) = (&params[3 * li], &params[3 * li + 1], &params[3 * li + 2]);
+        let (lower, rest) = tape.layers.split_at_mut(li);
+        let lt = &mut rest[0];
+        let xs: &[f32] = if li == 0 { &tape.x } else { &lower[li - 1].h };
+        lt.gates.clear();
+        for _ in 0..n {
+            lt.gates.extend_from_slice(bias);
+        }
+        gemm(
+            n,
+            inp,
+            h4,
+            xs,
+            (inp, 1),
+            w_ih,
+            (h4, 1),
+            1.0,
+            &mut lt.gates,
+            h4,
+        );
+        lt.c.resize(n * hd, 0.0);
+        lt.tc.resize(n * hd, 0.0);
+        lt.h.resize(n * hd, 0.0);
+        for t in 0..steps {
+            let rows = t * batch..(t + 1) * batch;
+            if t > 0 {
+                let (hp, _) = lt.h.split_at(t * batch * hd);
+                let hprev = &hp[(t - 1) * batch * hd..];
+                let g = &mut lt.gates[rows.start * h4..rows.end * h4];
+                gemm(batch, hd, h4, hprev, (hd, 1), w_hh, (h4, 1), 1.0, g, h4);
+            }
+            for r in rows {
+                let g = &mut lt.gates[r * h4..(r + 1) * h4];
+                for v in &mut g[..2 * hd] {
+                    *v = sigmoid(*v);
+                }
+                tanh_inplace(&mut g[2 * hd..3 * hd]);
+                for v in &mut g[3 * hd..] {
+                    *v = sigmoid(*v);
+                }
+                for j in 0..hd {
+                    let cprev = if t > 0 {
+                        lt.c[(r - batch) * hd + j]
+                    } else {
+                        0.0
+                    };
+                    lt.c[r * hd + j] = g[hd + j] * cprev + g[j] * g[2 * hd + j];
+                }
+                lt.tc[r * hd..(r + 1) * hd].copy_from_slice(&lt.c[r * hd..(r + 1) * hd]);
+                tanh_inplace(&mut lt.tc[r * hd..(r + 1) * hd]);
+                for j in 0..hd {
+                    lt.h[r * hd + j] = g[3 * hd + j] * lt.tc[r * hd + j];
+                }
+            }
+        }
+    }
+    let top = &tape.layers[shape.layers - 1].h;
+    Ok(&top[(steps - 1) * batch * hd..])
+}
+
+/// Backward of the last [`lstm_forward`] from `d_final (B, H)`, the gradient wrt the final
+/// hidden state; adds the parameter gradients into `grads`.
+pub fn lstm_backward(
+    shape: &LstmShape,
+    params: &[Vec<f32>],
+    tape: &mut LstmTape,
+    d_final: &[f32],
+    grads: &mut [Vec<f32>],
+) -> Result<()> {
+    shape.check(params)?;
+    let (hd, h4) = (shape.hidden, 4 * shape.hidden);
+    let (batch, steps) = (tape.batch, tape.steps);
+    let n = batch * steps;
+    if d_final.len() != batch * hd || tape.layers.len() != shape.layers {
+        return Err(RewardError::InvalidConfig(
+            "LSTM backward without its forward".into(),
+        ));
+    }
+    // Gradient wrt each step's hidden output of the current layer (from above).
+    tape.d_seq.clear();
+    tape.d_seq.resize(n * hd, 0.0);
+    tape.d_seq[(steps - 1) * batch * hd..].copy_from_slice(d_final);
+    for li in (0..shape.layers).rev() {
+        let inp = if li == 0 { shape.input } else { hd };
+        let (w_ih, w_hh) = (&params[3 * li], &params[3 * li + 1]);
+        let lt = &tape.layers[li];
+        tape.d_gates.clear();
+        tape.d_gates.resize(n * h4, 0.0);
+        tape.carry.clear();
+        tape.carry.resize(batch * hd, 0.0);
+        tape.dc.clear();
+        tape.dc.resize(batch * hd, 0.0);
+        for t in (0..steps).rev() {
+            for b in 0..batch {
+                let r = t * batch + b;
+                let g = &lt.gates[r * h4..(r + 1) * h4];
+                let dg = &mut tape.d_gates[r * h4..(r + 1) * h4];
+                for j in 0..hd {
+                    let dh = tape.d_seq[r * hd + j] + tape.carry[b * hd + j];
+                    let (i, f, gg, o) = (g[j], g[hd + j], g[2 * hd + j], g[3 * hd + j]);
+                    let tc = lt.tc[r * hd + j];
+                    let cprev = if t > 0 {
+                        lt.c[(r - batch) * hd + j]
+                    } else {
+                        0.0
+                    };
+                    let dc = tape.dc[b * hd + j] + dh * o * (1.0 - tc * tc);
+                    dg[j] = dc * gg * i * (1.0 - i);
+                    dg[hd + j] = dc * cprev * f * (1.0 - f);
+                    dg[2 * hd + j] = dc * i * (1.0 - gg * gg);
+                    dg[3 * hd + j] = dh * tc * o * (1.0 - o);
+                    tape.dc[b * hd + j] = dc * f;
+                }
+            }
+            if t > 0 {
+                let dg = &tape.d_gates[t * batch * h4..(t + 1) * batch * h4];
+                gemm(
+                    batch,
+                    h4,
+                    hd,
+                    dg,
+                    (h4, 1),
+                    w_hh,
+                    (1, h4),
+                    0.0,
+                    &mut tape.carry,
+                    hd,
+                );
+            }
+        }
+        let xs: &[f32] = if li == 0 {
+            &tape.x
+        } else {
+            &tape.layers[li - 1].h
+        };
+        // Weight gradients over all steps at once: W_ih from the inputs, W_hh from h_{t−1}.
+        gemm(
+            inp,
+            n,
+            h4,
+            xs,
+            (1, inp),
+            &tape.d_gates,
+            (h4, 1),
+            1.0,
+            &mut grads[3 * li],
+            h4,
+        );
+        if steps > 1 {
+            let m = (steps - 1) * batch;
+            gemm(
+                hd,
+                m,
+                h4,
+                &lt.h[..m * hd],
+                (1, hd),
+                &tape.d_gates[batch * h4..],
+                (h4, 1),
+                1.0,
+                &mut grads[3 * li + 1],
+                h4,
+            );
+        }
+        let db = &mut grads[3 * li + 2];
+        for row in tape.d_gates.chunks_exact(h4) {
+            db.iter_mut().zip(row).for_each(|(g, &d)| *g += d);
+        }
+        if li > 0 {
+            tape.d_seq_lower.clear();
+            tape.d_seq_lower.resize(n * hd, 0.0);
+            gemm(
+                n,
+                h4,
+                hd,
+                &tape.d_gates,
+                (h4, 1),
+                w_ih,
+                (1, h4),
+                0.0,
+                &mut tape.d_seq_lower,
+                hd,
+            );
+            std::mem::swap(&mut tape.d_seq, &mut tape.d_seq_lower);
+        }
+    }
+    Ok(())
+}
+
+/// Shape of a discriminator for [`disc_grads`]: optional LSTM demo encoder, tanh MLP
+/// `sa_in → hidden → hidden`, head `[emb, sa] → hidden (tanh) → 1`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DiscShape {
+    /// Encoded (s, a) width.
+    pub sa_in: usize,
+    /// MLP width.
+    pub hidden: usize,
+    /// The demo encoder, if any.
+    pub lstm: Option<LstmShape>,
+}
+
+impl DiscShape {
+    /// Number of parameter buffers, in [`crate::nets::Discriminator::init`]'s order.
+    pub fn num_buffers(&self) -> usize {
+        self.lstm.map_or(0, |l| l.num_buffers()) + 4 + 4
+    }
+}
+
+/// One discriminator minibatch for [`disc_grads`].
+#[derive(Debug, Clone, Copy)]
+pub struct DiscBatch<'a> {
+    /// Demo sequences `(K, L, sa_in)`, batch-major; empty without an encoder.
+    pub demos: &'a [f32],
+    /// `K`.
+    pub num_demos: usize,
+    /// `L`.
+    pub demo_len: usize,
+    /// Row `r` is conditioned on demo `demo_idx[r]`.
+    pub demo_idx: &'a [u32],
+    /// `(n, sa_in)` encoded (s, a) rows.
+    pub sa: &'a [f32],
+    /// `(n)` labels in {0, 1}.
+    pub labels: &'a [f32],
+}
+
+/// Buffers of [`disc_grads`], reusable across steps.
+#[derive(Debug, Default)]
+pub struct DiscWorkspace {
+    lstm: LstmTape,
+    sa: Tape,
+    head: Tape,
+    x: Vec<f32>,
+    dz: Vec<f32>,
+    dx: Vec<f32>,
+    d_sa: Vec<f32>,
+    d_emb: Vec<f32>,
+    /// The logits of the last step, `(n)`.
+    pub logits: Vec<f32>,
+}
+
+/// The discriminator's mean BCE-with-logits loss on a batch (the stable form of
+/// [`crate::nn::bce_with_logits`]) and its gradient, added into `grads` (laid out as
+/// `params`). The logits are left in `ws.logits`.
+pub fn disc_grads(
+    shape: &DiscShape,
+    params: &[Vec<f32>],
+    batch: &DiscBatch<'_>,
+    ws: &mut DiscWorkspace,
+    grads: &mut [Vec<f32>],
+) -> Result<f64> {
+    if params.len() != shape.num_buffers() || grads.len() != params.len() {
+        return Err(RewardError::InvalidConfig(
+            "discriminator buffers do not fit its shape".into(),
+        ));
+    }
+    let n = batch.labels.len();
+    let (w, hd) = (shape.sa_in, shape.hidden);
+    if n == 0 || batch.sa.len() != n * w {
+        return Err(RewardError::InvalidConfig(
+            "discriminator batch is empty or ragged".into(),
+        ));
+    }
+    let nl = shape.lstm.map_or(0, |l| l.num_buffers());
+    let emb_w = shape.lstm.map_or(0, |l| l.hidden);
+    let (lstm_p, rest) = params.split_at(nl);
+    let (sa_p, head_p) = rest.split_at(4);
+    let sa_sizes = [w, hd, hd];
+    let head_sizes = [emb_w + hd, hd, 1];
+    let sa_net = Dense::new(&sa_sizes, &[Act::Tanh, Act::Tanh], sa_p)?;
+    let head_net = Dense::new(&head_sizes, &[Act::Tanh, Act::Identity], head_p)?;
+    let emb: &[f32] = match &shape.lstm {
+        Some(l) => {
+            if batch.demo_idx.len() != n
+                || batch
+                    .demo_idx
+                    .iter()
+                    .any(|&i| i as usize >= batch.num_demos)
+            {
+                return Err(RewardError::InvalidConfig(
+                    "demo indices do not fit the batch".into(),
+                ));
+            }
+            lstm_forward(
+                l,
+                lstm_p,
+                batch.demos,
+                batch.num_demos,
+                batch.demo_len,
+                &mut ws.lstm,
+            )?
+        }
+        None => &[],
+    };
+    sa_net.forward(batch.sa, n, &mut ws.sa);
+    let xw = emb_w + hd;
+    ws.x.clear();
+    for (r, h) in ws.sa.output().chunks_exact(hd).enumerate() {
+        if emb_w > 0 {
+            let k = batch.demo_idx[r] as usize;
+            ws.x.extend_from_slice(&emb[k * emb_w..(k + 1) * emb_w]);
+        }
+        ws.x.extend_from_slice(h);
+    }
+    head_net.forward(&ws.x, n, &mut ws.head);
+    ws.logits.clear();
+    ws.logits.extend_from_slice(ws.head.output());
+    // Mean of relu(z) − z·y + ln(1 + e^−|z|); its derivative is σ(z) − y.
+    let mut loss = 0.0f64;
+    ws.dz.clear();
+    for (&z, &y) in ws.logits.iter().zip(batch.labels) {
+        loss += (z.max(0.0) - z * y + (-z.abs()).exp().ln_1p()) as f64;
+        ws.dz.push((sigmoid(z) - y) / n as f32);
+    }
+    loss /= n as f64;
+    let (g_lstm, g_rest) = grads.split_at_mut(nl);
+    let (g_sa, g_head) = g_rest.split_at_mut(4);
+    head_net.backward(&mut ws.head, &ws.dz, g_head, Some(&mut ws.dx));
+    ws.d_sa.clear();
+    ws.d_emb.clear();
+    ws.d_emb.resize(batch.num_demos * emb_w, 0.0);
+    for (r, row) in ws.dx.chunks_exact(xw).enumerate() {
+        if emb_w > 0 {
+            let k = batch.demo_idx[r] as usize;
+            let de = &mut ws.d_emb[k * emb_w..(k + 1) * emb_w];
+            de.iter_mut().zip(&row[..emb_w]).for_each(|(a, &b)| *a += b);
+        }
+        ws.d_sa.extend_from_slice(&row[emb_w..]);
+    }
+    sa_net.backward(&mut ws.sa, &ws.d_sa, g_sa, None);
+    if let Some(l) = &shape.lstm {
+        lstm_backward(l, lstm_p, &mut ws.lstm, &ws.d_emb, g_lstm)?;
+    }
+    Ok(loss)
+}
+
+/// Sizes of the four row groups of a proximity batch for [`prox_grads`], in this order:
+/// states whose proximity is maximised, both ends of the constrained transitions (`s`,
+/// then `s'`, equal counts), expert states.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ProxGroups {
+    /// Non-expert states of the maximisation term.
+    pub max: usize,
+    /// Constrained transitions.
+    pub pairs: usize,
+    /// Expert states.
+    pub expert: usize,
+}
+
+/// The Lagrangian of Eq. 3 as a loss (as [`crate::nn::proximity_loss`]:
+/// `−mean p(a) + α·mean (p(s) − p(s') − ζ)⁺ + β·mean |p(e)|`) with `p = σ(mlp(x))`, and its
+/// gradient added into `grads`. `x` holds the groups' rows in [`ProxGroups`] order; `sizes`
+/// are the MLP's widths (tanh hidden layers, a linear logit).
+#[allow(clippy::too_many_arguments)]
+pub fn prox_grads(
+    sizes: &[usize],
+    params: &[Vec<f32>],
+    x: &[f32],
+    groups: ProxGroups,
+    (alpha, beta, zeta): (f32, f32, f32),
+    tape: &mut Tape,
+    d: &mut Vec<f32>,
+    grads: &mut [Vec<f32>],
+) -> Result<f64> {
+    let layers = sizes.len().saturating_sub(1);
+    let mut acts = vec![Act::Tanh; layers];
+    if let Some(a) = acts.last_mut() {
+        *a = Act::Identity;
+    }
+    let net = Dense::new(sizes, &acts, params)?;
+    let ProxGroups { max, pairs, expert } = groups;
+    let n = max + 2 * pairs + expert;
+    if max == 0 || pairs == 0 || expert == 0 || x.len() != n * sizes[0] || sizes[layers] != 1 {
+        return Err(RewardError::InvalidConfig(
+            "proximity batch groups do not fit its rows".into(),
+        ));
+    }
+    net.forward(x, n, tape);
+    let p: Vec<f32> = tape.output().iter().map(|&z| sigmoid(z)).collect();
+    d.clear();
+    d.resize(n, 0.0);
+    let (gain, viol, anchor);
+    {
+        let (pm, rest) = p.split_at(max);
+        let (ps, rest) = rest.split_at(pairs);
+        let (pn, pe) = rest.split_at(pairs);
+        gain = pm.iter().map(|&v| v as f64).sum::<f64>() / max as f64;
+        let mut v = 0.0f64;
+        for i in 0..pairs {
+            let e = ps[i] - pn[i] - zeta;
+            if e > 0.0 {
+                v += e as f64;
+                d[max + i] += alpha / pairs as f32;
+                d[max + pairs + i] -= alpha / pairs as f32;
+            }
+        }
+        viol = v / pairs as f64;
+        anchor = pe.iter().map(|&v| v.abs() as f64).sum::<f64>() / expert as f64;
+        d[..max].fill(-1.0 / max as f32);
+        for (i, &v) in pe.iter().enumerate() {
+            d[max + 2 * pairs + i] = beta * v.signum() / expert as f32;
+        }
+    }
+    // Through the sigmoid.
+    for (g, &q) in d.iter_mut().zip(&p) {
+        *g *= q * (1.0 - q);
+    }
+    net.backward(tape, d, grads, None);
+    Ok(alpha as f64 * viol + beta as f64 * anchor - gain)
+}
+
+/// Adam without weight decay on flat buffers (PyTorch's defaults: β = 0.9, 0.999; ε = 1e-8),
+/// the same update as candle's `AdamW` with zero decay.
+#[derive(Debug, Clone)]
+pub struct Adam {
+    m: Vec<Vec<f32>>,
+    v: Vec<Vec<f32>>,
+    t: u64,
+    lr: f64,
+}
+
+impl Adam {
+    /// Zero moments for buffers of the given lengths.
+    pub fn new(lens: impl IntoIterator<Item = usize>, lr: f64) -> Self {
+        let m: Vec<Vec<f32>> = lens.into_iter().map(|n| vec![0.0; n]).collect();
+        Adam {
+            v: m.clone(),
+            m,
+            t: 0,
+            lr,
+        }
+    }
+
+    /// One step: `params -= lr · m̂ / (√v̂ + ε)`. A non-finite gradient changes nothing and is
+    /// an error.
+    pub fn step(&mut self, params: &mut [Vec<f32>], grads: &[Vec<f32>]) -> Result<()> {
+        if params.len() != self.m.len()
+            || grads.len() != self.m.len()
+            || (0..self.m.len())
+                .any(|k| params[k].len() != self.m[k].len() || grads[k].len() != self.m[k].len())
+        {
+            return Err(RewardError::InvalidConfig(
+                "Adam buffers do not fit its parameters".into(),
+            ));
+        }
+        if grads.iter().flatten().any(|g| !g.is_finite()) {
+            return Err(RewardError::InvalidValue(
+                "a gradient is NaN or infinite: training diverged".into(),
+            ));
+        }
+        self.t += 1;
+        let t = self.t.min(i32::MAX as u64) as i32;
+        let (b1, b2, eps) = (0.9f32, 0.999f32, 1e-8f32);
+        let bc1 = 1.0 - 0.9f64.powi(t);
+        let bc2 = 1.0 - 0.999f64.powi(t);
+        let step = (self.lr / bc1) as f32;
+        let inv_bc2 = (1.0 / bc2) as f32;
+        for (k, (w, g)) in params.iter_mut().zip(grads).enumerate() {
+            let (m, v) = (&mut self.m[k], &mut self.v[k]);
+            for i in 0..w.len() {
+                m[i] = b1 * m[i] + (1.0 - b1) * g[i];
+                v[i] = b2 * v[i] + (1.0 - b2) * g[i] * g[i];
+                w[i] -= step * m[i] / ((v[i] * inv_bc2).sqrt() + eps);
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nets::{DiscConfig, Discriminator};
+    use crate::nn::{LstmConfig, ParamStore, bce_with_logits, to_vec};
+    use candle_core::{Device, Tensor};
+    use rand::{RngExt, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn check_disc(with_lstm: bool) {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let (sa_in, hidden, lh, k, l, n) = (5usize, 16usize, 6usize, 3usize, 4usize, 10usize);
+        let lstm = with_lstm.then_some(LstmConfig {
+            input: sa_in,
+            hidden: lh,
+            layers: 2,
+        });
+        let mut store = ParamStore::default();
+        let disc = Discriminator::init(
+            &DiscConfig {
+                sa_in,
+                hidden,
+                lstm: lstm.clone(),
+            },
+            &mut store,
+            &mut rng,
+        )
+        .unwrap();
+        let demos: Vec<f32> = (0..k * l * sa_in)
+            .map(|_| rng.random_range(-1.5f32..1.5))
+            .collect();
+        let sa: Vec<f32> = (0..n * sa_in)
+            .map(|_| rng.random_range(-1.5f32..1.5))
+            .collect();
+        let labels: Vec<f32> = (0..n).map(|i| (i % 2) as f32).collect();
+        let idx: Vec<u32> = (0..n).map(|i| (i % k) as u32).collect();
+        let dev = Device::Cpu;
+        let emb = disc
+            .encode(&Tensor::from_slice(&demos, (k, l, sa_in), &dev).unwrap())
+            .unwrap();
+        let z = disc
+            .logits(
+                emb.as_ref(),
+                &Tensor::from_slice(&idx, n, &dev).unwrap(),
+                &Tensor::from_slice(&sa, (n, sa_in), &dev).unwrap(),
+            )
+            .unwrap();
+        let loss = bce_with_logits(&z, &Tensor::from_slice(&labels, n, &dev).unwrap()).unwrap();
+        let want_grads = loss.backward().unwrap();
+        let vars = store.vars();
+        let params: Vec<Vec<f32>> = vars
+            .iter()
+            .map(|v| to_vec(v.as_tensor()).unwrap())
+            .collect();
+        let mut grads: Vec<Vec<f32>> = params.iter().map(|p| vec![0.0; p.len()]).collect();
+        let shape = DiscShape {
+            sa_in,
+            hidden,
+            lstm: lstm.map(|c| LstmShape {
+                input: c.input,
+                hidden: c.hidden,
+                layers: c.layers,
+            }),
+        };
+        let mut ws = DiscWorkspace::default();
+        let got = disc_grads(
+            &shape,
+            &params,
+            &DiscBatch {
+                demos: if with_lstm { &demos } else { &[] },
+                num_demos: k,
+                demo_len: l,
+                demo_idx: &idx,
+                sa: &sa,
+                labels: &labels,
+            },
+            &mut ws,
+            &mut grads,
+        )
+        .unwrap();
+        let want = loss.to_scalar::<f32>().unwrap() as f64;
+        assert!((got - want).abs() < 1e-5, "loss {got} vs {want}");
+        for (a, b) in to_vec(&z).unwrap().iter().zip(&ws.logits) {
+            assert!((a - b).abs() < 1e-5, "logit {a} vs {b}");
+        }
+        for (i, v) in vars.iter().enumerate() {
+            let want = want_grads
+                .get(v.as_tensor())
+                .map(|g| to_vec(g).unwrap())
+                .unwrap_or_else(|| vec![0.0; v.elem_count()]);
+            let scale = want.iter().fold(1e-4f32, |s, &x| s.max(x.abs()));
+            assert!(want.iter().any(|&x| x != 0.0), "buffer {i} has no gradient");
+            for (a, b) in want.iter().zip(&grads[i]) {
+                assert!((a - b).abs() <= 2e-4 * scale, "buffer {i}: {a} vs {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn demo_conditioned_discriminator_gradients_match_candle() {
+        check_disc(true);
+    }
+
+    #[test]
+    fn plain_discriminator_gradients_match_candle() {
+        check_disc(false);
+    }
+
+    #[test]
+    fn proximity_gradients_match_candle() {
+        use crate::nets::Proximity;
+        use crate::nn::proximity_loss;
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let (od, h) = (4usize, 8usize);
+        let mut store = ParamStore::default();
+        let prox = Proximity::init(od, h, &mut store, "prox", &mut rng).unwrap();
+        let groups = ProxGroups {
+            max: 5,
+            pairs: 6,
+            expert: 3,
+        };
+        let n = groups.max + 2 * groups.pairs + groups.expert;
+        let x: Vec<f32> = (0..n * od)
+            .map(|_| rng.random_range(-2.0f32..2.0))
+            .collect();
+        let (alpha, beta, zeta) = (3.0f32, 2.0f32, 0.01f32);
+        let dev = Device::Cpu;
+        let p = prox
+            .forward(&Tensor::from_slice(&x, (n, od), &dev).unwrap())
+            .unwrap();
+        let g = |a: usize, len: usize| p.narrow(0, a, len).unwrap();
+        let (m, c) = (groups.max, groups.pairs);
+        let loss = proximity_loss(
+            &g(0, m),
+            &g(m, c),
+            &g(m + c, c),
+            &g(m + 2 * c, groups.expert),
+            alpha as f64,
+            beta as f64,
+            zeta as f64,
+        )
+        .unwrap();
+        let want_grads = loss.backward().unwrap();
+        let vars = store.vars();
+        let params: Vec<Vec<f32>> = vars
+            .iter()
+            .map(|v| to_vec(v.as_tensor()).unwrap())
+            .collect();
+        let mut grads: Vec<Vec<f32>> = params.iter().map(|p| vec![0.0; p.len()]).collect();
+        let got = prox_grads(
+            &[od, h, h, 1],
+            &params,
+            &x,
+            groups,
+            (alpha, beta, zeta),
+            &mut Tape::default(),
+            &mut Vec::new(),
+            &mut grads,
+        )
+        .unwrap();
+        let want = loss.to_scalar::<f32>().unwrap() as f64;
+        assert!((got - want).abs() < 1e-5, "loss {got} vs {want}");
+        for (i, v) in vars.iter().enumerate() {
+            let want = to_vec(want_grads.get(v.as_tensor()).unwrap()).unwrap();
+            let scale = want.iter().fold(1e-4f32, |s, &x| s.max(x.abs()));
+            for (a, b) in want.iter().zip(&grads[i]) {
+                assert!((a - b).abs() <= 2e-4 * scale, "buffer {i}: {a} vs {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn adam_matches_candle() {
+        use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+        let dev = Device::Cpu;
+        let x = candle_core::Var::from_slice(&[0.5f32, -1.0, 2.0], 3, &dev).unwrap();
+        let mut opt = AdamW::new(
+            vec![x.clone()],
+            ParamsAdamW {
+                lr: 0.01,
+                weight_decay: 0.0,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let mut mine = vec![vec![0.5f32, -1.0, 2.0]];
+        let mut adam = Adam::new([3], 0.01);
+        for _ in 0..5 {
+            let loss = x.as_tensor().sqr().unwrap().sum_all().unwrap();
+            opt.backward_step(&loss).unwrap();
+            let g: Vec<f32> = mine[0].iter().map(|v| 2.0 * v).collect();
+            adam.step(&mut mine, &[g]).unwrap();
+        }
+        for (a, b) in to_vec(x.as_tensor()).unwrap().iter().zip(&mine[0]) {
+            assert!((a - b).abs() < 1e-6, "{a} vs {b}");
+        }
+        assert!(adam.step(&mut mine, &[vec![f32::NAN; 3]]).is_err());
+    }
+}
