@@ -175,6 +175,29 @@ pub struct RewardConfig {
     pub goalpro_gamma: f32,
     /// GoalPro: weight of the ensemble's standard deviation in the reward (0.01).
     pub goalpro_std_coef: f32,
+    /// How the reward networks scale observations (`data`).
+    pub obs_norm: ObsScaling,
+}
+
+/// How the reward networks scale observations before they read them.
+///
+/// The bounds of an observation space are often far wider than what the demos visit (a
+/// maze's velocity bound, a box around the whole workspace), which leaves the networks
+/// nearly constant functions of the state at initialisation: the proximity then collapses
+/// to `p ≡ 0` under its expert anchor before it separates anything (measured on Maze2D:
+/// `p` ≈ 1e-4 on target and pool states alike after 50 pretraining steps with `bounds`,
+/// 0.0006 vs 0.55 with `data`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ObsScaling {
+    /// Z-score each dimension by the mean and standard deviation of the demos the model is
+    /// built from (the target demos, and the pool where the method uses it); dimensions that
+    /// are constant in the demos fall back to `bounds`. The statistics are a function of the
+    /// demos, which checkpoints carry, so a loaded model scales exactly as the saved one.
+    #[default]
+    Data,
+    /// Map the observation space's box to `[-1, 1]` per dimension.
+    Bounds,
 }
 
 impl Default for RewardConfig {
@@ -199,6 +222,7 @@ impl Default for RewardConfig {
             goalpro_ensemble: 5,
             goalpro_gamma: 0.95,
             goalpro_std_coef: 0.01,
+            obs_norm: ObsScaling::Data,
         }
     }
 }

@@ -83,6 +83,37 @@ impl InputEncoder {
         })
     }
 
+    /// Replace the observation scaling by the z-score of `rows` (each `obs_dim` long); a
+    /// dimension with (near) zero spread in `rows` keeps its bounds scaling.
+    pub fn fit_obs<'a>(&mut self, rows: impl Iterator<Item = &'a [f32]> + Clone) {
+        let od = self.obs_dim;
+        let mut n = 0usize;
+        let mut mean = vec![0.0f64; od];
+        for r in rows.clone() {
+            n += 1;
+            mean.iter_mut().zip(r).for_each(|(m, &v)| *m += v as f64);
+        }
+        if n < 2 {
+            return;
+        }
+        mean.iter_mut().for_each(|m| *m /= n as f64);
+        let mut var = vec![0.0f64; od];
+        for r in rows {
+            for ((s, &v), &m) in var.iter_mut().zip(r).zip(&mean) {
+                *s += (v as f64 - m).powi(2);
+            }
+        }
+        for j in 0..od {
+            let sd = (var[j] / n as f64).sqrt();
+            // "Constant" relative to the dimension's bounds, when those are finite.
+            let half = (1.0 / self.obs_inv_half[j] as f64).max(1e-12);
+            if sd > 1e-6 * half.max(1.0) {
+                self.obs_mid[j] = mean[j] as f32;
+                self.obs_inv_half[j] = (1.0 / sd) as f32;
+            }
+        }
+    }
+
     /// Width of an encoded (s, a) row.
     pub fn sa_in(&self) -> usize {
         self.obs_dim + self.act_in
