@@ -158,3 +158,52 @@ async fn every_documented_operation_is_routed_and_nothing_else_on_its_path() {
     }
     assert!(operations >= 25, "{operations} operations");
 }
+
+/// docs/HTTP.md shows a curl for every documented operation (method and path).
+#[test]
+fn http_md_has_a_curl_example_for_every_operation() {
+    let md =
+        std::fs::read_to_string(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../docs/HTTP.md"))
+            .unwrap();
+    // (method, path) of every curl in the guide.
+    let mut examples = Vec::new();
+    for line in md.lines().filter(|l| l.contains("curl ")) {
+        let words: Vec<&str> = line.split_whitespace().collect();
+        let method = words
+            .iter()
+            .position(|w| *w == "-X")
+            .and_then(|i| words.get(i + 1))
+            .map_or("GET", |m| m);
+        for w in &words {
+            let w = w.trim_matches(|c| c == '\'' || c == '"');
+            if let Some(rest) = w.split("localhost:8080").nth(1) {
+                let path = rest.split(['?', '\'', '"']).next().unwrap_or("");
+                examples.push((method.to_lowercase(), path.to_string()));
+            }
+        }
+    }
+    let matches = |template: &str, path: &str| {
+        let (t, p): (Vec<&str>, Vec<&str>) =
+            (template.split('/').collect(), path.split('/').collect());
+        t.len() == p.len()
+            && t.iter()
+                .zip(&p)
+                .all(|(t, p)| t == p || (t.starts_with('{') && !p.is_empty()))
+    };
+    let doc: Value = serde_json::from_str(mpg_server::openapi_json()).unwrap();
+    let mut missing = Vec::new();
+    for (path, item) in doc["paths"].as_object().unwrap() {
+        for method in item.as_object().unwrap().keys() {
+            if !examples
+                .iter()
+                .any(|(m, p)| m == method && matches(path, p))
+            {
+                missing.push(format!("{} {path}", method.to_uppercase()));
+            }
+        }
+    }
+    assert!(
+        missing.is_empty(),
+        "docs/HTTP.md has no curl for: {missing:?}"
+    );
+}
