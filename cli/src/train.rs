@@ -18,7 +18,7 @@ use crate::{CliError, CliResult};
 pub struct Args {
     /// Target environment id (e.g. `MPG-DoorLock-v0`).
     pub id: String,
-    /// Method: mpg, gail, mt-airl, dvd, goalpro, sqil, disc-only, prox-only, no-multitask, bc.
+    /// Method: mpg, gail, mt-airl, dvd, goalpro, sqil, disc-only, prox-only, no-multitask, bc, democond-bc.
     #[arg(long, default_value = "mpg")]
     pub method: String,
     /// Seed of networks, action noise and training envs.
@@ -231,13 +231,21 @@ pub fn run(a: Args) -> CliResult {
     single_threaded_tensors();
     let (r, out) = train_one(&a)?;
     let t = &r.train;
-    let files = json!({
-        "result": out.join("result.json"),
-        "curve_csv": out.join("curve.csv"),
-        "curve_png": out.join("curve.png"),
-        "policy": out.join("policy.safetensors"),
-        "checkpoint": out.join("checkpoint"),
-    });
+    // Only the files this method wrote (DemoConditioned-BC has no PPO policy or checkpoint).
+    let mut files = serde_json::Map::new();
+    for (k, name) in [
+        ("result", "result.json"),
+        ("curve_csv", "curve.csv"),
+        ("curve_png", "curve.png"),
+        ("policy", "policy.safetensors"),
+        ("checkpoint", "checkpoint"),
+        ("democond", "democond.json"),
+    ] {
+        let p = out.join(name);
+        if p.exists() {
+            files.insert(k.into(), json!(p));
+        }
+    }
     if a.json {
         crate::print_json(&json!({
             "method": t.method,
@@ -264,8 +272,8 @@ pub fn run(a: Args) -> CliResult {
              (rollout + reward + PPO updates, without evaluation)",
             t.env_steps, r.total_s, r.reward_pretrain_s, t.env_steps_per_s
         );
-        for k in ["result", "curve_csv", "curve_png", "policy", "checkpoint"] {
-            println!("  {k:<10} {}", files[k].as_str().unwrap_or_default());
+        for (k, p) in &files {
+            println!("  {k:<10} {}", p.as_str().unwrap_or_default());
         }
     }
     Ok(())

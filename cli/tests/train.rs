@@ -109,16 +109,34 @@ fn train_runs_end_to_end_and_writes_a_valid_result() {
 }
 
 #[test]
-fn bad_methods_and_unbuilt_methods_fail_clearly() {
+fn bad_methods_fail_clearly() {
     let dir = tempfile::tempdir().unwrap();
     let (data, out) = (dir.path().join("data"), dir.path().join("run"));
     let (code, _, stderr) = train(&data, &out, "mgp", &[]);
     assert_eq!(code, 2);
     assert!(stderr.contains("unknown method `mgp`"), "{stderr}");
     assert!(stderr.contains("no-multitask"), "{stderr}");
-    let (code, _, stderr) = train(&data, &out, "democond-bc", &[]);
-    assert_eq!(code, 2);
-    assert!(stderr.contains("not implemented"), "{stderr}");
+}
+
+#[test]
+fn democond_bc_pretrains_on_the_pool_and_runs_no_rl() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, out) = (dir.path().join("data"), dir.path().join("run"));
+    let (code, stdout, stderr) = train(&data, &out, "democond-bc", &[]);
+    assert_eq!(code, 0, "{stderr}");
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(v["method"], "democond-bc");
+    assert_eq!(v["env_steps"], 0);
+    assert!(v["files"]["democond"].is_string(), "{v}");
+    assert!(v["files"].get("checkpoint").is_none(), "{v}");
+    let stats: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("democond.json")).unwrap()).unwrap();
+    let pool = &stats["democond"]["pool"];
+    assert!(pool["steps"].as_u64().unwrap() > 0, "{stats}");
+    assert!(
+        pool["final_loss"].as_f64() < pool["initial_loss"].as_f64(),
+        "{stats}"
+    );
 }
 
 #[test]

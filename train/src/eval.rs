@@ -29,6 +29,9 @@ pub struct EvalStats {
     pub seed: u64,
 }
 
+/// Writes the env actions of `n` observation rows: `act(obs, n, actions)`.
+type ActFn<'a> = dyn FnMut(&[f32], usize, &mut [f32]) -> Result<()> + 'a;
+
 /// Runs evaluations of one env on a fixed set of seeds.
 pub struct Evaluator {
     venv: VecEnv,
@@ -71,11 +74,38 @@ impl Evaluator {
 
     /// Evaluate the deterministic policy (mean action, clipped; or the most likely choice).
     pub fn run(&mut self, policy: &mut PolicySnapshot) -> Result<EvalStats> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let mut out = std::mem::take(&mut self.out);
+        let r = self.run_with(&mut |obs, n, actions| {
+            policy.act(obs, n, true, false, &mut rng, &mut out)?;
+            actions.copy_from_slice(&out.env);
+            Ok(())
+        });
+        self.out = out;
+        r
+    }
+
+    /// Evaluate any [`mpg_envs::Policy`], one env row at a time.
+    pub fn run_policy(&mut self, policy: &mut dyn mpg_envs::Policy) -> Result<EvalStats> {
+        let (od, ad) = (self.venv.spec().obs_dim(), self.venv.spec().act_dim());
+        self.run_with(&mut |obs, n, actions| {
+            for i in 0..n {
+                policy.act(
+                    &obs[i * od..(i + 1) * od],
+                    &mut actions[i * ad..(i + 1) * ad],
+                )?;
+            }
+            Ok(())
+        })
+    }
+
+    /// The evaluation loop; `act(obs, n, actions)` writes the env actions of `n` rows.
+    fn run_with(&mut self, act: &mut ActFn<'_>) -> Result<EvalStats> {
         let n = self.venv.num_envs();
         let od = self.venv.spec().obs_dim();
         let (mut any, mut fin, mut ret, mut len) = (0usize, 0usize, 0.0f64, 0u64);
         let mut done_eps = 0;
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let mut actions = vec![0.0f32; n * self.venv.spec().act_dim()];
         while done_eps < self.episodes {
             let k = (self.episodes - done_eps).min(n);
             self.venv
@@ -87,8 +117,8 @@ impl Evaluator {
             let mut ep_any = vec![false; n];
             let mut obs = self.venv.buffers().obs.clone();
             while active.iter().any(|&a| a) {
-                policy.act(&obs, n, true, false, &mut rng, &mut self.out)?;
-                let b = self.venv.step(&self.out.env)?;
+                act(&obs, n, &mut actions)?;
+                let b = self.venv.step(&actions)?;
                 for i in 0..k {
                     if !active[i] {
                         continue;

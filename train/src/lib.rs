@@ -26,6 +26,7 @@
 mod backprop;
 pub mod bc;
 pub mod config;
+pub mod democond;
 pub mod error;
 pub mod eval;
 pub mod gae;

@@ -9,7 +9,9 @@ use std::time::Instant;
 use serde::{Deserialize, Serialize};
 
 use crate::config::TrainConfig;
+use crate::democond::{self, DemoCondConfig};
 use crate::error::{Result, TrainError};
+use crate::eval::Evaluator;
 use crate::learned::{LearnedReward, LoopConfig, NoRl, RewardConfig, Stats, TrainMethod};
 use crate::reward::RewardSource;
 use crate::trainer::{CurveRow, TrainResult, Trainer};
@@ -33,6 +35,8 @@ pub struct RunConfig {
     pub loop_: LoopConfig,
     /// Env options of the target env (training and evaluation).
     pub options: EnvOptions,
+    /// DemoConditioned-BC (`--method democond-bc`).
+    pub democond: DemoCondConfig,
 }
 
 impl Default for RunConfig {
@@ -82,6 +86,7 @@ impl RunConfig {
             reward,
             loop_,
             options: EnvOptions::default(),
+            democond: DemoCondConfig::default(),
         }
     }
 
@@ -323,13 +328,7 @@ pub fn run(
             config.train.total_env_steps = 0;
             (Box::new(NoRl), None, 0.0)
         }
-        TrainMethod::DemoCondBc => {
-            return Err(TrainError::NotImplemented(
-                "method `democond-bc` (a demo-conditioned policy pretrained on the pool) is \
-                 not built yet; use `bc` for the BC baseline"
-                    .into(),
-            ));
-        }
+        TrainMethod::DemoCondBc => return run_democond(id, &spec, &config, data, out, t0),
     };
     let mut trainer = Trainer::new(
         config.train.clone(),
@@ -348,6 +347,75 @@ pub fn run(
         reward_pretrain_s: pretrain_s,
         total_s: t0.elapsed().as_secs_f64(),
         resumed,
+        target_demos: (data.target.num_episodes(), data.target.num_steps()),
+        pool: (data.pool_stems.len(), data.pool.num_episodes()),
+    };
+    let json =
+        serde_json::to_vec_pretty(&result).map_err(|e| TrainError::InvalidInput(e.to_string()))?;
+    dataset::write_atomic(&out.join("result.json"), &json)?;
+    Ok(result)
+}
+
+/// DemoConditioned-BC: no RL, so no trainer; pretrain, fine-tune, evaluate, report.
+fn run_democond(
+    id: &str,
+    spec: &mpg_envs::EnvSpec,
+    config: &RunConfig,
+    data: &RunData,
+    out: &Path,
+    t0: Instant,
+) -> Result<RunResult> {
+    let (mut policy, stats) = democond::train(
+        spec,
+        &data.target,
+        &data.pool,
+        &config.democond,
+        config.train.seed,
+    )?;
+    let ev = &config.train.eval;
+    let mut evaluator = Evaluator::new(
+        id,
+        &config.options,
+        ev.episodes.max(1),
+        ev.seed,
+        ev.success,
+        config.train.env_threads,
+    )?;
+    let final_eval = evaluator.run_policy(&mut policy)?;
+    // A one-point learning curve (no RL: the policy after fine-tuning), so that the files of
+    // a run are the same for every method.
+    let row = CurveRow {
+        wall_clock_s: t0.elapsed().as_secs_f64(),
+        eval: Some(final_eval.clone()),
+        ..CurveRow::default()
+    };
+    let mut line = serde_json::to_vec(&row).map_err(|e| TrainError::InvalidInput(e.to_string()))?;
+    line.push(b'\n');
+    dataset::write_atomic(&out.join("curve.jsonl"), &line)?;
+    let train = TrainResult {
+        method: TrainMethod::DemoCondBc.name().into(),
+        env: id.into(),
+        options: config.options.clone(),
+        seed: config.train.seed,
+        success_rate: final_eval.success_rate,
+        final_eval,
+        env_steps: 0,
+        iterations: 0,
+        wall_clock_s: t0.elapsed().as_secs_f64(),
+        env_steps_per_s: 0.0,
+        bc: Some(stats.finetune.clone()),
+        config: config.train.clone(),
+    };
+    let json = serde_json::to_vec_pretty(&serde_json::json!({ "democond": stats }))
+        .map_err(|e| TrainError::InvalidInput(e.to_string()))?;
+    dataset::write_atomic(&out.join("democond.json"), &json)?;
+    let result = RunResult {
+        train,
+        run_config: config.clone(),
+        reward_pretrain: None,
+        reward_pretrain_s: 0.0,
+        total_s: t0.elapsed().as_secs_f64(),
+        resumed: false,
         target_demos: (data.target.num_episodes(), data.target.num_steps()),
         pool: (data.pool_stems.len(), data.pool.num_episodes()),
     };
