@@ -43,6 +43,7 @@ pub fn run(a: Args) -> CliResult {
         session_ttl: std::time::Duration::from_secs(a.session_ttl.max(1)),
         ..Default::default()
     };
+    mpg_server::tune_malloc();
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()

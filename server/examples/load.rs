@@ -274,6 +274,11 @@ fn serve_child() -> Result<(), Error> {
         data_dir: data,
         ..Default::default()
     };
+    // As `mpg serve` does; MPG_LOAD_MALLOC=default leaves glibc's dynamic threshold on,
+    // to see what it costs.
+    if std::env::var("MPG_LOAD_MALLOC").as_deref() != Ok("default") {
+        mpg_server::tune_malloc();
+    }
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()?;
@@ -425,12 +430,24 @@ async fn run(a: &Args, addr: &str, pid: u32, data: &Path) -> Result<Value, Error
     w2?;
     let rss_before = rss_kib(pid)?;
     let t = Instant::now();
+    // RSS every eighth of the soak: growth that levels off is the allocator settling, growth
+    // that keeps going is a leak.
+    let soak = a.soak_seconds;
+    let sampler = tokio::spawn(async move {
+        let mut trace = Vec::new();
+        for _ in 0..8 {
+            tokio::time::sleep(Duration::from_secs_f64(soak / 8.0)).await;
+            trace.push(rss_kib(pid).unwrap_or(0));
+        }
+        trace
+    });
     let (sl, bl) = tokio::join!(
-        closed_loop(addr, 64, single.clone(), usize::MAX, a.soak_seconds),
-        closed_loop(addr, 2, batch.clone(), usize::MAX, a.soak_seconds),
+        closed_loop(addr, 64, single.clone(), usize::MAX, soak),
+        closed_loop(addr, 2, batch.clone(), usize::MAX, soak),
     );
     let (sl, bl) = (sl?, bl?);
     let rss_after = rss_kib(pid)?;
+    let trace = sampler.await?;
     let soak_requests = sl.0.len() + bl.0.len();
     eprintln!(
         "soak {:.0} s: {soak_requests} requests ({} single, {} batch 1024); RSS {rss_before} KiB -> {rss_after} KiB ({:+.1}%)",
@@ -439,6 +456,7 @@ async fn run(a: &Args, addr: &str, pid: u32, data: &Path) -> Result<Value, Error
         bl.0.len(),
         100.0 * (rss_after as f64 - rss_before as f64) / rss_before as f64
     );
+    eprintln!("RSS during the soak, KiB: {trace:?}");
     let (_, metrics) = c.send("GET", "/metrics", hyper::body::Bytes::new()).await?;
     let scored = String::from_utf8_lossy(&metrics)
         .lines()
@@ -456,6 +474,7 @@ async fn run(a: &Args, addr: &str, pid: u32, data: &Path) -> Result<Value, Error
         "singles": singles,
         "rss_kib_before": rss_before,
         "rss_kib_after": rss_after,
+        "rss_kib_trace": trace,
         "soak_requests": soak_requests,
         "server_scored_transitions": scored,
         "loadavg_after": load.trim(),

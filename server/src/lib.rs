@@ -2,7 +2,10 @@
 //!
 //! An axum application: environment sessions any HTTP client can drive (make, reset, step,
 //! render, close), reward models scored through the Open Inference Protocol (KServe v2) and
-//! trained online through MPG's own routes, health, and Prometheus metrics. [`app`] builds the router apart from [`serve`], so tests drive it without a socket.
+//! trained online through MPG's own routes, uploaded demonstration datasets, health, and
+//! Prometheus metrics. [`app`] builds the router apart from [`serve`], so tests drive it
+//! without a socket. [`openapi`] is the OpenAPI 3 document of every route, served at
+//! `GET /openapi.json` and committed as `server/openapi.json`.
 //!
 //! Every bad input is a 4xx with a JSON body `{"error": {"code", "message"}}` ([`ApiError`]).
 //! Limits: body size, sessions, request time, concurrent requests. A bearer token is required
@@ -283,6 +286,26 @@ pub(crate) fn parse_body<T: serde::de::DeserializeOwned>(
     }
     serde_json::from_slice(&bytes)
         .map_err(|e| ApiError::BadRequest(format!("invalid JSON body: {e}")))
+}
+
+/// Fix glibc's malloc thresholds for a long-running server: blocks of 4 MiB and more are
+/// mmapped, and up to 2 MiB free at the top of a heap is kept rather than trimmed. Call once at
+/// start, from a binary that runs the server (`mpg serve` does). No-op off glibc.
+///
+/// By default glibc raises both thresholds each time a large mmapped block is freed; under a
+/// steady mix of 1024-row batches and single transitions the server's RSS then crept up by
+/// 20-30% over two minutes and kept going (measured: docs/BENCHMARKS.md, "HTTP server").
+/// Fixing the mmap threshold at glibc's initial 128 KiB stopped the creep but cost a page
+/// fault storm per request (the SGEMM packing buffers of a score are ~256 KiB: single-request
+/// latency went from 0.12 to 0.33 ms); these values keep both the latency and a flat RSS.
+pub fn tune_malloc() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only sets an allocator parameter; glibc documents it as safe to call at
+    // any time, and a failure (return 0) leaves the defaults, which are fine.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 4 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 2 << 20);
+    }
 }
 
 /// Bind `addr` and serve until SIGINT/SIGTERM, finishing in-flight requests.

@@ -97,6 +97,7 @@ pub(crate) struct Entry {
 pub(crate) struct Slot {
     entry: RwLock<Entry>,
     queue: Mutex<Queue>,
+    scores: Mutex<Vec<Scores>>,
 }
 
 impl Slot {
@@ -104,6 +105,7 @@ impl Slot {
         Slot {
             entry: RwLock::new(entry),
             queue: Mutex::new(Queue::default()),
+            scores: Mutex::new(Vec::new()),
         }
     }
 }
@@ -852,10 +854,33 @@ const COMBINED_ROWS: usize = 1024;
 /// The four outputs, in [`OUTPUTS`] order.
 type Cols = [Vec<f32>; 4];
 
-fn score_cols(g: &Entry, b: &Batch) -> Result<Cols, ApiError> {
-    let mut s = Scores::new();
-    g.model.score(&b.obs, &b.act, &b.next, &b.done, &mut s)?;
-    Ok([s.reward, s.discriminator, s.proximity, s.proximity_next])
+/// Score buffers kept for reuse: a batch of 1024 rows needs megabytes of activations, and
+/// allocating them per request both costs time and, with glibc's malloc, lets the heap creep
+/// (freed large blocks raise its mmap threshold, and later ones fragment the arenas).
+const POOLED_SCORES: usize = 8;
+
+fn score_cols(slot: &Slot, g: &Entry, b: &Batch) -> Result<Cols, ApiError> {
+    let mut s = slot
+        .scores
+        .lock()
+        .ok()
+        .and_then(|mut p| p.pop())
+        .unwrap_or_default();
+    let r = g.model.score(&b.obs, &b.act, &b.next, &b.done, &mut s);
+    let cols = r.map(|()| {
+        [
+            s.reward.clone(),
+            s.discriminator.clone(),
+            s.proximity.clone(),
+            s.proximity_next.clone(),
+        ]
+    });
+    if let Ok(mut p) = slot.scores.lock()
+        && p.len() < POOLED_SCORES
+    {
+        p.push(s);
+    }
+    Ok(cols?)
 }
 
 /// Small requests waiting for a scorer, and whether one is at work.
@@ -897,7 +922,7 @@ async fn score_small(slot: Arc<Slot>, b: Batch) -> Result<Cols, ApiError> {
     // This request leads: score it now if training does not hold the model, else queue it.
     let guard = RunningGuard(&slot);
     let mine = match slot.try_read() {
-        Ok(g) => Some(score_cols(&g, &b)),
+        Ok(g) => Some(score_cols(&slot, &g, &b)),
         Err(_) => {
             let mut q = slot.queue.lock().map_err(|_| poisoned())?;
             q.pending.push_back(Pending { batch: b, tx });
@@ -960,7 +985,7 @@ fn drain(slot: &Slot) {
             round
         };
         match slot.read() {
-            Ok(g) => score_round(&g, round),
+            Ok(g) => score_round(slot, &g, round),
             Err(_) => {
                 for p in round {
                     let _ = p.tx.send(Err(poisoned()));
@@ -970,10 +995,10 @@ fn drain(slot: &Slot) {
     }
 }
 
-fn score_round(g: &Entry, round: Vec<Pending>) {
+fn score_round(slot: &Slot, g: &Entry, round: Vec<Pending>) {
     if round.len() == 1 {
         for p in round {
-            let r = score_cols(g, &p.batch);
+            let r = score_cols(slot, g, &p.batch);
             let _ = p.tx.send(r);
         }
         return;
@@ -992,7 +1017,7 @@ fn score_round(g: &Entry, round: Vec<Pending>) {
         all.next.extend_from_slice(&p.batch.next);
         all.done.extend_from_slice(&p.batch.done);
     }
-    match score_cols(g, &all) {
+    match score_cols(slot, g, &all) {
         Ok(cols) => {
             let mut at = 0;
             for p in round {
@@ -1005,7 +1030,7 @@ fn score_round(g: &Entry, round: Vec<Pending>) {
         // One bad request must not fail the others: score each alone for its own answer.
         Err(_) => {
             for p in round {
-                let r = score_cols(g, &p.batch);
+                let r = score_cols(slot, g, &p.batch);
                 let _ = p.tx.send(r);
             }
         }
@@ -1060,7 +1085,7 @@ pub(crate) async fn infer(
     } else {
         tokio::task::spawn_blocking(move || {
             let g = e.read().map_err(|_| poisoned())?;
-            score_cols(&g, &b)
+            score_cols(&e, &g, &b)
         })
         .await
         .map_err(|e| ApiError::Internal(format!("scoring task failed: {e}")))??
