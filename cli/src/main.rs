@@ -10,6 +10,7 @@ mod demos;
 mod envs;
 mod eval;
 mod experiment;
+mod heatmap;
 mod inspect;
 mod progress;
 mod render;
@@ -73,6 +74,8 @@ enum Command {
     Experiment(experiment::Args),
     /// Tabulate runs: mean success ± 95% CI over seeds, curves as PNG.
     Report(report::Args),
+    /// Grid-corners reward maps (d and p per cell) as PNG heatmaps and JSON.
+    Heatmap(heatmap::Args),
 }
 
 fn main() {
@@ -89,6 +92,7 @@ fn main() {
         Command::Train(a) => train::run(a),
         Command::Experiment(a) => experiment::run(a),
         Command::Report(a) => report::run(a),
+        Command::Heatmap(a) => heatmap::run(a),
     };
     if let Err(e) = result {
         eprintln!("mpg: error: {e}");

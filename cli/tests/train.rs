@@ -149,3 +149,27 @@ fn bc_trains_no_rl() {
     assert_eq!(v["method"], "bc");
     assert_eq!(v["env_steps"], 0);
 }
+
+#[test]
+fn heatmap_draws_the_grid_maps_and_refuses_other_families() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, out) = (dir.path().join("data"), dir.path().join("maps"));
+    let (d, o) = (data.to_str().unwrap(), out.to_str().unwrap());
+    let (code, stdout, stderr) =
+        mpg(&["heatmap", "--steps", "5", "--data", d, "--out", o, "--json"]);
+    assert_eq!(code, 0, "{stderr}");
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert!(v["proximity_png"].is_string(), "{v}");
+    for f in ["discriminator.png", "proximity.png"] {
+        let bytes = std::fs::read(out.join(f)).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG", "{f}");
+    }
+    let maps: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("maps.json")).unwrap()).unwrap();
+    let rows = maps["discriminator"].as_array().unwrap();
+    assert_eq!(rows.len(), 6);
+    assert!(rows.iter().all(|r| r.as_array().unwrap().len() == 6));
+    let (code, _, stderr) = mpg(&["heatmap", "MPG-Maze2D-v0", "--data", d, "--out", o]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("not a grid-corners env"), "{stderr}");
+}

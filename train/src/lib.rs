@@ -46,6 +46,8 @@ pub use config::{
 pub use error::{Result, TrainError};
 pub use eval::{EvalStats, Evaluator};
 pub use learned::{LearnedReward, LoopConfig, NoRl, TrainMethod};
+/// The reward crate, re-exported for front ends that drive both.
+pub use mpg_reward;
 pub use normalize::ObsNormalizer;
 pub use policy::{ActionKind, ActorCritic, PolicySnapshot};
 pub use reward::{EnvReward, RewardSource, RewardStats, Transitions};

@@ -205,9 +205,93 @@ pub fn line_chart(path: &Path, series: &[Series], y_min: f64, y_max: f64) -> Res
     Ok(())
 }
 
+/// Write `grid` (rows top to bottom, equal lengths) as a PNG heatmap, `cell` pixels per
+/// value, colours from dark blue (`lo`) through green to yellow (`hi`); non-finite values
+/// are grey.
+pub fn heatmap(path: &Path, grid: &[Vec<f32>], lo: f32, hi: f32, cell: usize) -> Result<()> {
+    let rows = grid.len();
+    let cols = grid.first().map_or(0, Vec::len);
+    if rows == 0 || cols == 0 || cell == 0 || grid.iter().any(|r| r.len() != cols) {
+        return Err(TrainError::InvalidInput(
+            "a heatmap needs a non-empty rectangular grid".into(),
+        ));
+    }
+    if !(lo.is_finite() && hi.is_finite() && hi > lo) {
+        return Err(TrainError::InvalidInput(format!(
+            "heatmap range [{lo}, {hi}] is empty or not finite"
+        )));
+    }
+    // Three stops of a viridis-like ramp.
+    let stops = [
+        (68.0f32, 1.0f32, 84.0f32),
+        (33.0, 145.0, 140.0),
+        (253.0, 231.0, 37.0),
+    ];
+    let colour = |v: f32| -> [u8; 3] {
+        if !v.is_finite() {
+            return [128, 128, 128];
+        }
+        let t = ((v - lo) / (hi - lo)).clamp(0.0, 1.0) * 2.0;
+        let (i, f) = if t >= 2.0 {
+            (1, 1.0)
+        } else {
+            (t as usize, t.fract())
+        };
+        let (a, b) = (stops[i], stops[i + 1]);
+        [
+            (a.0 + f * (b.0 - a.0)) as u8,
+            (a.1 + f * (b.1 - a.1)) as u8,
+            (a.2 + f * (b.2 - a.2)) as u8,
+        ]
+    };
+    let (w, h) = (cols * cell, rows * cell);
+    let mut px = vec![0u8; w * h * 3];
+    for (r, row) in grid.iter().enumerate() {
+        for (c, &v) in row.iter().enumerate() {
+            let rgb = colour(v);
+            for y in r * cell..(r + 1) * cell {
+                for x in c * cell..(c + 1) * cell {
+                    // A one-pixel grid line between cells.
+                    let edge = x % cell == 0 || y % cell == 0;
+                    let o = (y * w + x) * 3;
+                    px[o..o + 3].copy_from_slice(if edge { &[255, 255, 255] } else { &rgb });
+                }
+            }
+        }
+    }
+    let mut bytes = Vec::new();
+    let mut enc = png::Encoder::new(&mut bytes, w as u32, h as u32);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    let png_err = |e: png::EncodingError| TrainError::format(path, e.to_string());
+    let mut wr = enc.write_header().map_err(png_err)?;
+    wr.write_image_data(&px).map_err(png_err)?;
+    wr.finish().map_err(png_err)?;
+    mpg_envs::dataset::write_atomic(path, &bytes)?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn heatmap_colours_follow_the_values() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("h.png");
+        heatmap(&p, &[vec![0.0, 1.0], vec![0.5, f32::NAN]], 0.0, 1.0, 10).unwrap();
+        let dec = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&p).unwrap()));
+        let mut r = dec.read_info().unwrap();
+        assert_eq!((r.info().width, r.info().height), (20, 20));
+        let mut buf = vec![0; r.output_buffer_size().unwrap()];
+        r.next_frame(&mut buf).unwrap();
+        let at = |x: usize, y: usize| &buf[(y * 20 + x) * 3..(y * 20 + x) * 3 + 3];
+        assert_eq!(at(5, 5), &[68, 1, 84]);
+        assert_eq!(at(15, 5), &[253, 231, 37]);
+        assert_eq!(at(15, 15), &[128, 128, 128]);
+        assert!(heatmap(&p, &[vec![0.0], vec![]], 0.0, 1.0, 4).is_err());
+        assert!(heatmap(&p, &[vec![0.0]], 1.0, 1.0, 4).is_err());
+    }
 
     #[test]
     fn writes_a_decodable_png() {
