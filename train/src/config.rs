@@ -25,6 +25,10 @@ pub enum ObsNorm {
     /// Running mean and standard deviation (initialised from the demos, updated after every
     /// rollout, clipped to ±5 standard deviations as in robot-learning).
     Running,
+    /// The target demos' mean and standard deviation, fixed after they are computed (as
+    /// `bounds`, the BC-initialised policy keeps its inputs during PPO); elements constant in
+    /// the demos pass through centred.
+    Demos,
 }
 
 /// Which steps of an episode count for its success.

@@ -68,7 +68,31 @@ impl ObsNormalizer {
     /// Fold a batch of raw observations (`rows × dim`) into the running statistics; a no-op
     /// for the fixed modes.
     pub fn update(&mut self, obs: &[f32]) {
-        if self.mode != ObsNorm::Running || self.dim() == 0 {
+        if self.mode != ObsNorm::Running {
+            return;
+        }
+        self.fold(obs);
+    }
+
+    /// The initial statistics: the running modes start from `obs` (the demos), `demos`
+    /// keeps them for good (elements constant in `obs` pass through centred); a no-op for
+    /// `none` and `bounds`.
+    pub fn fit(&mut self, obs: &[f32]) {
+        if !matches!(self.mode, ObsNorm::Running | ObsNorm::Demos) {
+            return;
+        }
+        self.fold(obs);
+        if self.mode == ObsNorm::Demos {
+            for i in 0..self.dim() {
+                if self.count > 0.0 && self.m2[i] / self.count < 1e-12 {
+                    self.scale[i] = 1.0;
+                }
+            }
+        }
+    }
+
+    fn fold(&mut self, obs: &[f32]) {
+        if self.dim() == 0 {
             return;
         }
         let d = self.dim();
@@ -108,7 +132,7 @@ impl ObsNormalizer {
     /// Scale `rows × dim` raw observations into `out`.
     pub fn apply(&self, raw: &[f32], out: &mut [f32]) {
         let d = self.dim();
-        let clip = self.mode == ObsNorm::Running;
+        let clip = matches!(self.mode, ObsNorm::Running | ObsNorm::Demos);
         for (o_row, r_row) in out.chunks_exact_mut(d).zip(raw.chunks_exact(d)) {
             for i in 0..d {
                 let v = (r_row[i] - self.shift[i]) * self.scale[i];
@@ -148,5 +172,20 @@ mod tests {
         let mut out = [0.0; 1];
         n.apply(&[3.0 + 2f32.sqrt()], &mut out);
         assert!((out[0] - 1.0).abs() < 1e-4, "{}", out[0]);
+    }
+
+    #[test]
+    fn demo_stats_are_fixed_and_constant_elements_pass_centred() {
+        let s = Space::uniform_box(2, -10.0, 10.0);
+        let mut n = ObsNormalizer::new(ObsNorm::Demos, &s).unwrap();
+        n.fit(&[1.0, 7.0, 3.0, 7.0]);
+        n.update(&[100.0, 100.0]);
+        let mut out = [0.0; 2];
+        n.apply(&[3.0, 8.0], &mut out);
+        // Element 0: mean 2, sd 1; element 1: constant 7, scale 1.
+        assert!(
+            (out[0] - 1.0).abs() < 1e-4 && (out[1] - 1.0).abs() < 1e-6,
+            "{out:?}"
+        );
     }
 }

@@ -242,8 +242,8 @@ impl Trainer {
         let opt_policy = Adam::new(ac.actor_vars(), config.ppo.policy_lr)?;
         let opt_critic = Adam::new(ac.critic_vars(), config.ppo.critic_lr)?;
         let mut norm = ObsNormalizer::new(config.obs_norm, &spec.observation_space)?;
-        if let (ObsNorm::Running, Some(d)) = (config.obs_norm, &demos) {
-            norm.update(d.observations());
+        if let (ObsNorm::Running | ObsNorm::Demos, Some(d)) = (config.obs_norm, &demos) {
+            norm.fit(d.observations());
         }
         let bc_weight = if demos.is_some() {
             config.bc.aux_weight
