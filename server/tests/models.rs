@@ -643,9 +643,9 @@ async fn bad_dataset_uploads_are_4xx_and_store_nothing() {
     assert_eq!(s, StatusCode::OK);
 }
 
-/// A bounded loopback load: 16 keep-alive clients, 25 single-transition requests each, plus
-/// batches, against a real socket. Concurrent small requests are scored together (dynamic
-/// batching): each must still get exactly its own rows' scores.
+/// A bounded loopback load: 16 keep-alive clients, 25 small requests each, against a real
+/// socket. Concurrent small requests are scored together (dynamic batching): each must still
+/// get exactly its own rows' scores, and a bad one its own 400.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn concurrent_small_requests_get_their_own_scores() {
     use http_body_util::Full;
@@ -692,7 +692,13 @@ async fn concurrent_small_requests_get_their_own_scores() {
                 let n = if k % 5 == 0 { 3 } else { 1 };
                 let idx: Vec<usize> = (first..first + n).map(|i| i % rows.len()).collect();
                 let obs: Vec<[f32; 3]> = idx.iter().map(|&i| rows[i].0).collect();
-                let act: Vec<f32> = idx.iter().map(|&i| rows[i].1).collect();
+                // Every seventh request has an action outside the space: it alone must fail,
+                // whatever it was batched with.
+                let bad = k % 7 == 3;
+                let act: Vec<f32> = idx
+                    .iter()
+                    .map(|&i| if bad { 9.0 } else { rows[i].1 })
+                    .collect();
                 let next: Vec<[f32; 3]> = idx.iter().map(|&i| rows[i].2).collect();
                 let body = infer_body(&obs, &act, &next).to_string();
                 tx.ready().await.unwrap();
@@ -704,9 +710,14 @@ async fn concurrent_small_requests_get_their_own_scores() {
                     .body(Full::new(Bytes::from(body)))
                     .unwrap();
                 let resp = tx.send_request(req).await.unwrap();
-                assert_eq!(resp.status(), StatusCode::OK);
+                let status = resp.status();
                 let b = resp.into_body().collect().await.unwrap().to_bytes();
                 let v: Value = serde_json::from_slice(&b).unwrap();
+                if bad {
+                    assert_eq!(status, StatusCode::BAD_REQUEST, "{v}");
+                    continue;
+                }
+                assert_eq!(status, StatusCode::OK, "{v}");
                 let r: Vec<f32> = serde_json::from_value(v["outputs"][0]["data"].clone()).unwrap();
                 got.push((idx, r));
             }
@@ -723,7 +734,8 @@ async fn concurrent_small_requests_get_their_own_scores() {
             scored += idx.len();
         }
     }
-    assert_eq!(scored, 16 * (20 + 5 * 3));
+    // Per client: 25 requests, k = 3, 10, 17, 24 bad (one of them, k = 10, of 3 rows).
+    assert_eq!(scored, 16 * (20 + 5 * 3 - 3 - 3));
     let (s, _) = call(&r, "GET", "/v2/health/ready", None).await;
     assert_eq!(s, StatusCode::OK);
     server.abort();
