@@ -797,14 +797,41 @@ impl Adam {
         let step = (self.lr / bc1) as f32;
         let inv_bc2 = (1.0 / bc2) as f32;
         for (k, (w, g)) in params.iter_mut().zip(grads).enumerate() {
-            let (m, v) = (&mut self.m[k], &mut self.v[k]);
-            for i in 0..w.len() {
-                m[i] = b1 * m[i] + (1.0 - b1) * g[i];
-                v[i] = b2 * v[i] + (1.0 - b2) * g[i] * g[i];
-                w[i] -= step * m[i] / ((v[i] * inv_bc2).sqrt() + eps);
-            }
+            adam_update(
+                w,
+                g,
+                &mut self.m[k],
+                &mut self.v[k],
+                (b1, b2, eps),
+                step,
+                inv_bc2,
+                1.0,
+            );
         }
         Ok(())
+    }
+}
+
+/// One Adam update of a buffer: moments `m`, `v` from the gradient `g · scale`, then
+/// `w -= step · m / (√(v · inv_bc2) + eps)` (`step` already divided by β₁'s bias
+/// correction). Shared by every hand-written optimiser of the workspace.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+pub fn adam_update(
+    w: &mut [f32],
+    g: &[f32],
+    m: &mut [f32],
+    v: &mut [f32],
+    (b1, b2, eps): (f32, f32, f32),
+    step: f32,
+    inv_bc2: f32,
+    scale: f32,
+) {
+    for (((w, &g), m), v) in w.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
+        let g = g * scale;
+        *m = b1 * *m + (1.0 - b1) * g;
+        *v = b2 * *v + (1.0 - b2) * g * g;
+        *w -= step * *m / ((*v * inv_bc2).sqrt() + eps);
     }
 }
 

@@ -387,14 +387,9 @@ impl Adam {
     }
 
     fn apply(&mut self, k: usize, w: &mut [f32], g: &[f32], step: f32, inv_bc2: f32, scale: f32) {
-        let (b1, b2, eps) = (self.beta1 as f32, self.beta2 as f32, self.eps as f32);
+        let betas = (self.beta1 as f32, self.beta2 as f32, self.eps as f32);
         let (m, v) = (&mut self.m[k], &mut self.v[k]);
-        for i in 0..w.len() {
-            let gi = g[i] * scale;
-            m[i] = b1 * m[i] + (1.0 - b1) * gi;
-            v[i] = b2 * v[i] + (1.0 - b2) * gi * gi;
-            w[i] -= step * m[i] / ((v[i] * inv_bc2).sqrt() + eps);
-        }
+        mpg_reward::grad::adam_update(w, g, m, v, betas, step, inv_bc2, scale);
     }
 
     /// Named moment tensors for a checkpoint.

@@ -193,14 +193,19 @@ pub fn line_chart(path: &Path, series: &[Series], y_min: f64, y_max: f64) -> Res
             }
         }
     }
+    write_rgb_png(path, W, H, &cv.px)
+}
+
+/// Encode `px` (`w × h` RGB, row-major) as a PNG and write it atomically.
+fn write_rgb_png(path: &Path, w: usize, h: usize, px: &[u8]) -> Result<()> {
     let mut bytes = Vec::new();
-    let mut enc = png::Encoder::new(&mut bytes, W as u32, H as u32);
+    let mut enc = png::Encoder::new(&mut bytes, w as u32, h as u32);
     enc.set_color(png::ColorType::Rgb);
     enc.set_depth(png::BitDepth::Eight);
     let png_err = |e: png::EncodingError| TrainError::format(path, e.to_string());
-    let mut w = enc.write_header().map_err(png_err)?;
-    w.write_image_data(&cv.px).map_err(png_err)?;
-    w.finish().map_err(png_err)?;
+    let mut wr = enc.write_header().map_err(png_err)?;
+    wr.write_image_data(px).map_err(png_err)?;
+    wr.finish().map_err(png_err)?;
     mpg_envs::dataset::write_atomic(path, &bytes)?;
     Ok(())
 }
@@ -259,16 +264,7 @@ pub fn heatmap(path: &Path, grid: &[Vec<f32>], lo: f32, hi: f32, cell: usize) ->
             }
         }
     }
-    let mut bytes = Vec::new();
-    let mut enc = png::Encoder::new(&mut bytes, w as u32, h as u32);
-    enc.set_color(png::ColorType::Rgb);
-    enc.set_depth(png::BitDepth::Eight);
-    let png_err = |e: png::EncodingError| TrainError::format(path, e.to_string());
-    let mut wr = enc.write_header().map_err(png_err)?;
-    wr.write_image_data(&px).map_err(png_err)?;
-    wr.finish().map_err(png_err)?;
-    mpg_envs::dataset::write_atomic(path, &bytes)?;
-    Ok(())
+    write_rgb_png(path, w, h, &px)
 }
 
 #[cfg(test)]
