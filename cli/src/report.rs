@@ -178,13 +178,23 @@ pub fn markdown(report: &Value) -> String {
          |---|---|---|---|---|---|---|\n",
     );
     for r in report["rows"].as_array().into_iter().flatten() {
+        let seeds = r["seeds"].as_array().map_or(0, |v| v.len());
+        let mean = 100.0 * r["mean"].as_f64().unwrap_or(f64::NAN);
+        // One seed has no interval; "± 0.0" would read as a certain result.
+        let success = if seeds < 2 {
+            format!("{mean:.1} (one seed)")
+        } else {
+            format!(
+                "{mean:.1} ± {:.1}",
+                100.0 * r["ci95"].as_f64().unwrap_or(f64::NAN)
+            )
+        };
         s.push_str(&format!(
-            "| {} | {} | {:.1} ± {:.1} | {} | {} | {:.0} | {} |\n",
+            "| {} | {} | {} | {} | {} | {:.0} | {} |\n",
             r["env"].as_str().unwrap_or(""),
             r["method"].as_str().unwrap_or(""),
-            100.0 * r["mean"].as_f64().unwrap_or(f64::NAN),
-            100.0 * r["ci95"].as_f64().unwrap_or(f64::NAN),
-            r["seeds"].as_array().map_or(0, |v| v.len()),
+            success,
+            seeds,
             r["env_steps"],
             r["wall_clock_s_mean"].as_f64().unwrap_or(0.0),
             r["colour"].as_str().unwrap_or(""),
@@ -230,5 +240,15 @@ mod tests {
         // sd 0.2, n 3: 4.303 · 0.2 / √3.
         assert!((c - 4.303 * 0.2 / 3f64.sqrt()).abs() < 1e-9);
         assert_eq!(mean_ci(&[0.5]), (0.5, 0.0));
+    }
+
+    #[test]
+    fn one_seed_has_no_interval_in_the_table() {
+        let row = |seeds: Vec<u64>| {
+            serde_json::json!({"rows": [{"env": "E", "method": "m", "mean": 0.5, "ci95": 0.0,
+                "seeds": seeds, "env_steps": 10, "wall_clock_s_mean": 1.0, "colour": "red"}]})
+        };
+        assert!(markdown(&row(vec![0])).contains("| 50.0 (one seed) | 1 |"));
+        assert!(markdown(&row(vec![0, 1])).contains("| 50.0 ± 0.0 | 2 |"));
     }
 }
