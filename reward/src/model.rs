@@ -567,7 +567,12 @@ impl RewardModel {
         f: impl FnOnce(&mut Self, &mut Training) -> Result<R>,
     ) -> Result<R> {
         let mut tr = std::mem::take(&mut self.training);
-        let out = tr.load().and_then(|()| f(self, &mut tr));
+        if let Err(e) = tr.load() {
+            // Nothing trained: the candle weights are still the right ones.
+            self.training = tr;
+            return Err(e);
+        }
+        let out = f(self, &mut tr);
         let stored = tr.store();
         self.training = tr;
         let r = out?;
