@@ -228,9 +228,17 @@ impl Dataset {
 
     /// Check every array against the sizes; `path` names the file in errors.
     fn validate(&self, path: &Path) -> Result<()> {
+        self.check_layout()
+            .map_err(|msg| EnvError::format(path, msg))
+    }
+
+    /// Check that the arrays fit together: every per-step array has one value (or row) per
+    /// step, the episodes tile the steps in order, task ids index `tasks`, and observations
+    /// and actions are finite. Loading a file runs this; so does every consumer of datasets
+    /// built in memory (the reward core, uploads), which is why it is public.
+    pub fn check_layout(&self) -> std::result::Result<(), String> {
         let t = self.num_steps();
         let e = self.num_episodes();
-        let bad = |msg: String| Err(EnvError::format(path, msg));
         let checks: [(&str, usize, usize); 10] = [
             ("observations", self.observations.len(), t * self.obs_dim),
             (
@@ -249,7 +257,7 @@ impl Dataset {
         ];
         for (name, got, want) in checks {
             if got != want {
-                return bad(format!("array `{name}` has {got} values, expected {want}"));
+                return Err(format!("array `{name}` has {got} values, expected {want}"));
             }
         }
         let mut next = 0i64;
@@ -260,14 +268,14 @@ impl Dataset {
             .enumerate()
         {
             if s != next || l <= 0 {
-                return bad(format!(
+                return Err(format!(
                     "episode {i} starts at {s} with length {l}; expected start {next} and a positive length"
                 ));
             }
             next = s + l;
         }
         if next as usize != t {
-            return bad(format!(
+            return Err(format!(
                 "episodes cover {next} steps but the arrays hold {t}"
             ));
         }
@@ -276,7 +284,7 @@ impl Dataset {
             .iter()
             .find(|&&id| id < 0 || id as usize >= self.tasks.len())
         {
-            return bad(format!(
+            return Err(format!(
                 "task id {id} is outside the {} tasks",
                 self.tasks.len()
             ));
@@ -284,10 +292,11 @@ impl Dataset {
         if self
             .observations
             .iter()
+            .chain(&self.next_observations)
             .chain(&self.actions)
             .any(|v| !v.is_finite())
         {
-            return bad("observations or actions contain NaN or infinity".into());
+            return Err("observations or actions contain NaN or infinity".into());
         }
         Ok(())
     }

@@ -87,24 +87,11 @@ impl InputEncoder {
     /// dimension with (near) zero spread in `rows` keeps its bounds scaling.
     pub fn fit_obs<'a>(&mut self, rows: impl Iterator<Item = &'a [f32]> + Clone) {
         let od = self.obs_dim;
-        let mut n = 0usize;
-        let mut mean = vec![0.0f64; od];
-        for r in rows.clone() {
-            n += 1;
-            mean.iter_mut().zip(r).for_each(|(m, &v)| *m += v as f64);
-        }
+        let (n, mean, sd) = crate::grad::column_stats(rows, od);
         if n < 2 {
             return;
         }
-        mean.iter_mut().for_each(|m| *m /= n as f64);
-        let mut var = vec![0.0f64; od];
-        for r in rows {
-            for ((s, &v), &m) in var.iter_mut().zip(r).zip(&mean) {
-                *s += (v as f64 - m).powi(2);
-            }
-        }
-        for j in 0..od {
-            let sd = (var[j] / n as f64).sqrt();
+        for (j, &sd) in sd.iter().enumerate() {
             // "Constant" relative to the dimension's bounds, when those are finite.
             let half = (1.0 / self.obs_inv_half[j] as f64).max(1e-12);
             if sd > 1e-6 * half.max(1.0) {
@@ -212,49 +199,6 @@ impl InputEncoder {
     }
 }
 
-/// The array sizes and episode ranges of a dataset built by hand (loaded ones are checked by
-/// `mpg_envs::dataset::load`); `Dataset::episode` would panic on a bad range.
-fn check_layout(d: &Dataset) -> std::result::Result<(), String> {
-    let t = d.num_steps();
-    let sizes = [
-        ("observations", d.observations.len(), t * d.obs_dim),
-        (
-            "next_observations",
-            d.next_observations.len(),
-            t * d.obs_dim,
-        ),
-        ("actions", d.actions.len(), t * d.act_dim),
-        ("successes", d.successes.len(), t),
-        ("task_ids", d.task_ids.len(), t),
-        ("episode_lengths", d.episode_lengths.len(), d.num_episodes()),
-        ("episode_seeds", d.episode_seeds.len(), d.num_episodes()),
-    ];
-    for (name, got, want) in sizes {
-        if got != want {
-            return Err(format!("`{name}` has {got} values, expected {want}"));
-        }
-    }
-    let mut next = 0i64;
-    for (i, (&s, &l)) in d.episode_starts.iter().zip(&d.episode_lengths).enumerate() {
-        if s != next || l <= 0 {
-            return Err(format!(
-                "episode {i} starts at {s} with length {l}, expected start {next}"
-            ));
-        }
-        next = s + l;
-    }
-    if next as usize != t {
-        return Err(format!("episodes cover {next} steps of {t}"));
-    }
-    if d.task_ids
-        .iter()
-        .any(|&id| id < 0 || id as usize >= d.tasks.len().max(1))
-    {
-        return Err("a task id is outside the task list".into());
-    }
-    Ok(())
-}
-
 /// Indices of `demo_len` evenly spaced steps of an episode of `len` steps, first and last
 /// included (the LSTM's subsampling).
 pub fn resample_indices(len: usize, demo_len: usize) -> impl Iterator<Item = usize> {
@@ -312,7 +256,8 @@ impl Demos {
             if d.num_steps() == 0 && what == "target" {
                 return Err(RewardError::Data("the target dataset has no steps".into()));
             }
-            check_layout(d).map_err(|m| RewardError::Data(format!("{what} dataset: {m}")))?;
+            d.check_layout()
+                .map_err(|m| RewardError::Data(format!("{what} dataset: {m}")))?;
             if d.num_steps() > 0 && (d.obs_dim, d.act_dim) != (enc.obs_dim, enc.act_dim) {
                 return Err(RewardError::Data(format!(
                     "{what} dataset has obs/action lengths ({}, {}), the env has ({}, {})",

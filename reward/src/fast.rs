@@ -30,6 +30,11 @@ impl FastLinear {
         })
     }
 
+    /// Floating-point operations of one row (a multiply-add counts 2).
+    pub fn flops(&self) -> u64 {
+        2 * (self.input * self.output) as u64
+    }
+
     /// `y (n × output) = x (n × input) · W + b`.
     pub fn forward(&self, x: &[f32], n: usize, y: &mut [f32]) {
         let (k, m) = (self.input, self.output);
@@ -81,6 +86,11 @@ impl FastMlp {
                 .collect::<Result<_>>()?,
             linear_out: m.linear_out,
         })
+    }
+
+    /// Floating-point operations of one row through every layer (tanh not counted).
+    pub fn flops(&self) -> u64 {
+        self.layers.iter().map(FastLinear::flops).sum()
     }
 
     /// Output width.
@@ -180,6 +190,13 @@ impl FastDisc {
             hidden,
             k,
         })
+    }
+
+    /// Floating-point operations of one row: the (s, a) MLP, its share of the first head
+    /// layer, and per demo the add, the second head layer's dot product (tanh not counted).
+    pub fn flops(&self) -> u64 {
+        let h = self.hidden as u64;
+        self.sa.flops() + 2 * h * h + self.k as u64 * 3 * h
     }
 
     /// `d` for `n` encoded rows `sa (n × sa_in)` into `out (n)`.

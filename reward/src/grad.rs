@@ -689,7 +689,8 @@ pub struct ProxGroups {
 }
 
 /// The Lagrangian of Eq. 3 as a loss (as [`crate::nn::proximity_loss`]:
-/// `−mean p(a) + α·mean (p(s) − p(s') − ζ)⁺ + β·mean |p(e)|`) with `p = σ(mlp(x))`, and its
+/// `−mean p(a) + α·mean (p(s) − p(s') − ζ)⁺ + β·mean (p(e) − slack)⁺`) with `p = σ(mlp(x))`
+/// (`slack` absolute: [`crate::RewardConfig::expert_slack`] times ζ), and its
 /// gradient added into `grads`. `x` holds the groups' rows in [`ProxGroups`] order; `sizes`
 /// are the MLP's widths (tanh hidden layers, a linear logit).
 #[allow(clippy::too_many_arguments)]
@@ -698,7 +699,7 @@ pub fn prox_grads(
     params: &[Vec<f32>],
     x: &[f32],
     groups: ProxGroups,
-    (alpha, beta, zeta): (f32, f32, f32),
+    (alpha, beta, zeta, slack): (f32, f32, f32, f32),
     tape: &mut Tape,
     d: &mut Vec<f32>,
     grads: &mut [Vec<f32>],
@@ -736,10 +737,13 @@ pub fn prox_grads(
             }
         }
         viol = v / pairs as f64;
-        anchor = pe.iter().map(|&v| v.abs() as f64).sum::<f64>() / expert as f64;
+        // p = σ(z) > 0, so (p − slack)⁺ is |p| when slack = 0.
+        anchor = pe.iter().map(|&v| (v - slack).max(0.0) as f64).sum::<f64>() / expert as f64;
         d[..max].fill(-1.0 / max as f32);
         for (i, &v) in pe.iter().enumerate() {
-            d[max + 2 * pairs + i] = beta * v.signum() / expert as f32;
+            if v > slack {
+                d[max + 2 * pairs + i] = beta / expert as f32;
+            }
         }
     }
     // Through the sigmoid.
@@ -748,6 +752,33 @@ pub fn prox_grads(
     }
     net.backward(tape, d, grads, None);
     Ok(alpha as f64 * viol + beta as f64 * anchor - gain)
+}
+
+/// Per-column mean and standard deviation (population, in f64) of `dim`-wide rows, and
+/// how many rows there were: the z-score statistics every input scaling here is fitted
+/// with (the reward networks', the demo-conditioned policy's).
+pub fn column_stats<'a>(
+    rows: impl Iterator<Item = &'a [f32]> + Clone,
+    dim: usize,
+) -> (usize, Vec<f64>, Vec<f64>) {
+    let mut n = 0usize;
+    let mut mean = vec![0.0f64; dim];
+    for r in rows.clone() {
+        n += 1;
+        mean.iter_mut().zip(r).for_each(|(m, &v)| *m += v as f64);
+    }
+    if n == 0 {
+        return (0, mean, vec![0.0; dim]);
+    }
+    mean.iter_mut().for_each(|m| *m /= n as f64);
+    let mut var = vec![0.0f64; dim];
+    for r in rows {
+        for ((s, &v), &m) in var.iter_mut().zip(r).zip(&mean) {
+            *s += (v as f64 - m).powi(2);
+        }
+    }
+    let sd = var.iter().map(|&v| (v / n as f64).sqrt()).collect();
+    (n, mean, sd)
 }
 
 /// Adam without weight decay on flat buffers (PyTorch's defaults: β = 0.9, 0.999; ε = 1e-8),
@@ -960,7 +991,7 @@ mod tests {
         let x: Vec<f32> = (0..n * od)
             .map(|_| rng.random_range(-2.0f32..2.0))
             .collect();
-        let (alpha, beta, zeta) = (3.0f32, 2.0f32, 0.01f32);
+        let (alpha, beta, zeta, slack) = (3.0f32, 2.0f32, 0.01f32, 0.3f32);
         let dev = Device::Cpu;
         let p = prox
             .forward(&Tensor::from_slice(&x, (n, od), &dev).unwrap())
@@ -972,9 +1003,7 @@ mod tests {
             &g(m, c),
             &g(m + c, c),
             &g(m + 2 * c, groups.expert),
-            alpha as f64,
-            beta as f64,
-            zeta as f64,
+            (alpha as f64, beta as f64, zeta as f64, slack as f64),
         )
         .unwrap();
         let want_grads = loss.backward().unwrap();
@@ -989,7 +1018,7 @@ mod tests {
             &params,
             &x,
             groups,
-            (alpha, beta, zeta),
+            (alpha, beta, zeta, slack),
             &mut Tape::default(),
             &mut Vec::new(),
             &mut grads,
@@ -1004,6 +1033,17 @@ mod tests {
                 assert!((a - b).abs() <= 2e-4 * scale, "buffer {i}: {a} vs {b}");
             }
         }
+    }
+
+    #[test]
+    fn column_stats_match_hand_values() {
+        let rows = [[1.0f32, 5.0], [3.0, 5.0], [5.0, 5.0]];
+        let (n, mean, sd) = column_stats(rows.iter().map(|r| &r[..]), 2);
+        assert_eq!(n, 3);
+        assert_eq!(mean, vec![3.0, 5.0]);
+        assert!((sd[0] - (8.0f64 / 3.0).sqrt()).abs() < 1e-12 && sd[1] == 0.0);
+        let (n, _, sd) = column_stats(std::iter::empty(), 2);
+        assert_eq!((n, sd), (0, vec![0.0, 0.0]));
     }
 
     #[test]

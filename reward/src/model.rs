@@ -501,6 +501,19 @@ impl RewardModel {
         Ok(model)
     }
 
+    /// Floating-point operations the scoring path spends on one transition (a multiply-add
+    /// counts 2; activations are not counted): what `mpg bench reward` divides by its time
+    /// to report GFLOP/s. `d` once, every proximity net on `s` and `s'`.
+    pub fn score_flops(&self) -> u64 {
+        let d = self.fast.disc.as_ref().map_or(0, FastDisc::flops);
+        let p = match (&self.fast.prox, self.config.method) {
+            (Some(p), _) => 2 * p.flops(),
+            (None, Method::GoalPro) => self.fast.goal.iter().map(|g| 2 * g.flops()).sum(),
+            _ => 0,
+        };
+        d + p
+    }
+
     /// The configuration.
     pub fn config(&self) -> &RewardConfig {
         &self.config
@@ -967,7 +980,7 @@ impl RewardModel {
                 pairs: b,
                 expert: b,
             },
-            (c.alpha, c.beta, c.zeta),
+            (c.alpha, c.beta, c.zeta, c.expert_slack * c.zeta),
             &mut pt.tape,
             &mut pt.d,
             &mut pt.flat.grads,
@@ -1340,9 +1353,7 @@ impl RewardModel {
                 &n(1)?,
                 &n(2)?,
                 &n(3)?,
-                100.0,
-                5.0,
-                1e-3,
+                (100.0, 5.0, 1e-3, 0.0),
             )?);
         }
         Ok(out)

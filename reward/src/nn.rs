@@ -286,23 +286,22 @@ pub fn bce_with_logits(z: &Tensor, y: &Tensor) -> Result<Tensor> {
 }
 
 /// Eq. 3 of the paper as a loss to minimise (the negated objective):
-/// `−mean p(a) + α·mean (p(s) − p(s') − ζ)^+ + β·mean |p(e)|`.
+/// `−mean p(a) + α·mean (p(s) − p(s') − ζ)^+ + β·mean (|p(e)| − slack)^+` (`slack = 0`: the
+/// paper's term; see [`crate::RewardConfig::expert_slack`]).
 ///
 /// `p_max`: `(n)` proximities of the non-expert states whose proximity is maximised;
 /// `p_s`, `p_next`: `(m)` proximities of both ends of the constrained transitions;
-/// `p_expert`: `(k)` proximities of expert states.
+/// `p_expert`: `(k)` proximities of expert states; then `(α, β, ζ, slack)`.
 pub fn proximity_loss(
     p_max: &Tensor,
     p_s: &Tensor,
     p_next: &Tensor,
     p_expert: &Tensor,
-    alpha: f64,
-    beta: f64,
-    zeta: f64,
+    (alpha, beta, zeta, slack): (f64, f64, f64, f64),
 ) -> Result<Tensor> {
     let gain = p_max.mean_all()?;
     let violation = ((p_s - p_next)? - zeta)?.relu()?.mean_all()?;
-    let anchor = p_expert.abs()?.mean_all()?;
+    let anchor = (p_expert.abs()? - slack)?.relu()?.mean_all()?;
     Ok(((violation * alpha)? + (anchor * beta)? - gain)?)
 }
 
@@ -357,14 +356,24 @@ mod tests {
             &t(&[0.9, 0.2]),
             &t(&[0.1, 0.3]),
             &t(&[0.2, 0.0]),
-            2.0,
-            3.0,
-            0.1,
+            (2.0, 3.0, 0.1, 0.0),
         )
         .unwrap()
         .to_scalar::<f32>()
         .unwrap();
         assert!((l - 0.5).abs() < 1e-6, "{l}");
+        // Slack 0.15: anchor mean (0.2 − 0.15, 0)^+ = 0.025 → 0.7 + 0.075 − 0.5 = 0.275.
+        let l = proximity_loss(
+            &t(&[0.4, 0.6]),
+            &t(&[0.9, 0.2]),
+            &t(&[0.1, 0.3]),
+            &t(&[0.2, 0.0]),
+            (2.0, 3.0, 0.1, 0.15),
+        )
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
+        assert!((l - 0.275).abs() < 1e-6, "{l}");
     }
 
     #[test]

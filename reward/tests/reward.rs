@@ -210,11 +210,10 @@ fn grid_proximity_matches_the_lp_oracle() {
     {
         eprintln!("  cell {c:?}: learned {l:.4} exact {o:.4}");
     }
-    // The goal is ρ ≥ 0.9; this setup measured 0.76 with bounds scaling and 0.83
-    // with the demos' z-scores (release, 2026-12): the learned p has the oracle's shape far
-    // from the demos but ranks the cells next to them poorly (the anchor pulls neighbours
-    // to ~0). The bound guards against regressions meanwhile.
-    assert!(rho >= 0.78, "Spearman {rho}");
+    // Measured (release, 2026-12): 0.76 with bounds scaling, 0.83 with the demos' z-scores,
+    // 0.91 once the expert anchor has its slack (0.906–0.928 over model seeds 1–5): the exact
+    // anchor pulled the cells next to the demos to ~0 and ranked them by noise.
+    assert!(rho >= 0.9, "Spearman {rho}");
     assert!(worst <= 0.05, "p on expert states up to {worst}");
 }
 

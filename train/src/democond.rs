@@ -370,30 +370,11 @@ impl Step {
 /// Per-dimension mean and inverse standard deviation of the observations of `sets`
 /// (dimensions with no spread keep scale 1).
 fn obs_stats(sets: &[&Dataset], od: usize) -> (Vec<f32>, Vec<f32>) {
-    let mut n = 0usize;
-    let mut mean = vec![0.0f64; od];
-    for d in sets {
-        for r in d.observations.chunks_exact(od) {
-            n += 1;
-            mean.iter_mut().zip(r).for_each(|(m, &v)| *m += v as f64);
-        }
-    }
-    let n = n.max(1) as f64;
-    mean.iter_mut().for_each(|m| *m /= n);
-    let mut var = vec![0.0f64; od];
-    for d in sets {
-        for r in d.observations.chunks_exact(od) {
-            for ((s, &v), &m) in var.iter_mut().zip(r).zip(&mean) {
-                *s += (v as f64 - m).powi(2);
-            }
-        }
-    }
-    let inv: Vec<f32> = var
+    let rows = sets.iter().flat_map(|d| d.observations.chunks_exact(od));
+    let (_, mean, sd) = mpg_reward::grad::column_stats(rows, od);
+    let inv = sd
         .iter()
-        .map(|&v| {
-            let sd = (v / n).sqrt();
-            if sd > 1e-6 { (1.0 / sd) as f32 } else { 1.0 }
-        })
+        .map(|&sd| if sd > 1e-6 { (1.0 / sd) as f32 } else { 1.0 })
         .collect();
     (mean.iter().map(|&m| m as f32).collect(), inv)
 }
