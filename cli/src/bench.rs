@@ -12,6 +12,34 @@ use crate::{CliError, CliResult};
 pub enum Command {
     /// Env stepping with uniformly random actions (resets included).
     Env(EnvArgs),
+    /// Batched reward scoring (`RewardModel::score`) on the family preset's demos.
+    Reward(RewardArgs),
+}
+
+/// Arguments of `mpg bench reward`.
+#[derive(clap::Args)]
+pub struct RewardArgs {
+    /// Target environment id: its family preset gives the demos and the reward defaults.
+    #[arg(long, default_value = "MPG-Maze2D-v0")]
+    env: String,
+    /// Reward method (`mpg`, `gail`, `goalpro`, ...).
+    #[arg(long, default_value = "mpg")]
+    method: String,
+    /// Transitions per `score` call.
+    #[arg(long, default_value_t = 4096)]
+    batch: usize,
+    /// Seconds to time (after one warm-up call).
+    #[arg(long, default_value_t = 3.0)]
+    seconds: f64,
+    /// Scoring threads (0: one per core, rayon's default).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+    /// Directory of the demos (generated there with the scripted experts if missing).
+    #[arg(long, default_value = "data")]
+    data: std::path::PathBuf,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 /// Arguments of `mpg bench env`.
@@ -40,7 +68,135 @@ pub struct EnvArgs {
 pub fn run(c: Command) -> CliResult {
     match c {
         Command::Env(a) => env(a),
+        Command::Reward(a) => reward(a),
     }
+}
+
+/// Peak resident set size of this process in MiB (Linux `VmHWM`; `None` elsewhere).
+fn peak_rss_mib() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let kb: f64 = s
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))?
+        .trim()
+        .trim_end_matches("kB")
+        .trim()
+        .parse()
+        .ok()?;
+    Some(kb / 1024.0)
+}
+
+fn reward(a: RewardArgs) -> CliResult {
+    use mpg_train::mpg_reward::{Method, RewardModel, Scores};
+    use mpg_train::run::{RunConfig, prepare_data};
+
+    if a.batch == 0 || a.batch > 1 << 22 {
+        return Err(CliError::Usage("--batch must lie in 1..=4194304".into()));
+    }
+    if !(a.seconds.is_finite() && a.seconds > 0.0 && a.seconds <= 3600.0) {
+        return Err(CliError::Usage("--seconds must lie in (0, 3600]".into()));
+    }
+    let entry = mpg_envs::registry::lookup(&a.env)?;
+    let method: Method = a
+        .method
+        .parse()
+        .map_err(|e: mpg_train::mpg_reward::RewardError| CliError::Usage(e.to_string()))?;
+    let data = prepare_data(&a.data, entry.id, &|_, _, _| {}).map_err(crate::train::train_err)?;
+    let mut config = RunConfig::defaults_for(entry.family).reward;
+    config.method = method;
+    let spec = mpg_envs::registry::spec(entry.id, &mpg_envs::EnvOptions::default())?;
+    let reward_err = |e: mpg_train::mpg_reward::RewardError| CliError::Usage(e.to_string());
+    let model = RewardModel::new(config.clone(), &spec, &data.target, &data.pool, 0)
+        .map_err(reward_err)?;
+    // Rows drawn from the demos (target and pool) with a fixed stride: real states, and no
+    // two neighbouring rows alike.
+    let (od, ad) = (spec.obs_dim(), spec.act_dim());
+    let src: Vec<&mpg_envs::dataset::Dataset> = [&data.target, &data.pool]
+        .into_iter()
+        .filter(|d| d.num_steps() > 0)
+        .collect();
+    let total: usize = src.iter().map(|d| d.num_steps()).sum();
+    let (mut obs, mut act, mut next) = (
+        Vec::with_capacity(a.batch * od),
+        Vec::with_capacity(a.batch * ad),
+        Vec::with_capacity(a.batch * od),
+    );
+    for i in 0..a.batch {
+        let mut j = (i * 7919) % total;
+        let d = src
+            .iter()
+            .find(|d| {
+                if j < d.num_steps() {
+                    true
+                } else {
+                    j -= d.num_steps();
+                    false
+                }
+            })
+            .ok_or_else(|| CliError::Usage("no demo steps to score".into()))?;
+        obs.extend_from_slice(&d.observations[j * od..(j + 1) * od]);
+        act.extend_from_slice(&d.actions[j * ad..(j + 1) * ad]);
+        next.extend_from_slice(&d.next_observations[j * od..(j + 1) * od]);
+    }
+    let dones = vec![0.0f32; a.batch];
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(a.threads)
+        .build()
+        .map_err(|e| CliError::Usage(format!("--threads: {e}")))?;
+    let threads = pool.current_num_threads();
+    let (calls, elapsed) = pool.install(|| -> CliResult<(u64, f64)> {
+        let mut out = Scores::new();
+        model
+            .score(&obs, &act, &next, &dones, &mut out)
+            .map_err(reward_err)?;
+        let t0 = Instant::now();
+        let mut calls = 0u64;
+        while t0.elapsed().as_secs_f64() < a.seconds {
+            model
+                .score(&obs, &act, &next, &dones, &mut out)
+                .map_err(reward_err)?;
+            calls += 1;
+        }
+        Ok((calls, t0.elapsed().as_secs_f64()))
+    })?;
+    let tps = (calls * a.batch as u64) as f64 / elapsed;
+    let flops = model.score_flops();
+    let gflops = tps * flops as f64 / 1e9;
+    let target_demos = data.target.num_episodes();
+    let scored_demos = if method.has_discriminator() {
+        target_demos.min(config.score_demos)
+    } else {
+        0
+    };
+    if a.json {
+        crate::print_json(&json!({
+            "env": entry.id,
+            "method": method.to_string(),
+            "batch": a.batch,
+            "threads": threads,
+            "calls": calls,
+            "seconds": elapsed,
+            "transitions_per_sec": tps,
+            "ns_per_transition": 1e9 / tps,
+            "flops_per_transition": flops,
+            "gflops": gflops,
+            "peak_rss_mib": peak_rss_mib(),
+            "shape": {
+                "obs_dim": od,
+                "act_dim": ad,
+                "hidden": config.hidden,
+                "scored_demos": scored_demos,
+                "lambda": config.lambda,
+            },
+        }));
+    } else {
+        println!(
+            "{}  {}  batch={}  threads={threads}  {calls} calls in {elapsed:.2}s  \
+             transitions_per_sec={tps:.0}  {gflops:.1} GFLOP/s ({flops} FLOP/transition)",
+            entry.id, method, a.batch
+        );
+    }
+    Ok(())
 }
 
 fn env(a: EnvArgs) -> CliResult {

@@ -24,7 +24,7 @@ use crate::nn::{LstmConfig, ParamStore, accuracy, mse, to_vec};
 /// Rows per block of the scoring path; blocks run in parallel for large batches.
 const BLOCK: usize = 256;
 /// Batches from this many rows up are scored on several threads.
-const PARALLEL_ROWS: usize = 1024;
+const PARALLEL_ROWS: usize = 128;
 /// One block of the output buffers with its index: reward, discriminator, proximity,
 /// proximity_next.
 type Block<'a> = (
@@ -1029,7 +1029,7 @@ impl RewardModel {
     /// Inputs are flat row-major like [`RewardModel::observe`]'s; `dones` are validated but
     /// do not change the reward.
     ///
-    /// Batches of 1024 rows and more run on rayon's threads. Never re-runs the LSTM: the
+    /// Batches of 128 rows and more run on rayon's threads. Never re-runs the LSTM: the
     /// target demos' encodings are cached at every weight change.
     pub fn score(
         &self,
@@ -1049,13 +1049,19 @@ impl RewardModel {
             v.clear();
             v.resize(n, 0.0);
         }
-        let blocks = n.div_ceil(BLOCK);
-        let threads = if n >= PARALLEL_ROWS { blocks } else { 1 };
+        // Mid-sized batches split across every worker (a 256-row batch on one of two cores
+        // ran at 0.58x PyTorch's two threads); large ones in blocks that fit the caches.
+        let workers = rayon::current_num_threads().max(1);
+        let chunk = if n >= PARALLEL_ROWS && workers > 1 {
+            n.div_ceil(workers).next_multiple_of(16).min(BLOCK)
+        } else {
+            n.max(1)
+        };
+        let threads = n.div_ceil(chunk).max(1);
         if out.scratch.len() < threads {
             out.scratch.resize_with(threads, Scratch::default);
         }
         let (od, ad) = (self.enc.obs_dim, self.enc.act_dim);
-        let chunk = if threads == 1 { n.max(1) } else { BLOCK };
         let Scores {
             reward,
             discriminator,
