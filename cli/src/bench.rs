@@ -106,8 +106,8 @@ fn reward(a: RewardArgs) -> CliResult {
     config.method = method;
     let spec = mpg_envs::registry::spec(entry.id, &mpg_envs::EnvOptions::default())?;
     let reward_err = |e: mpg_train::mpg_reward::RewardError| CliError::Usage(e.to_string());
-    let model = RewardModel::new(config.clone(), &spec, &data.target, &data.pool, 0)
-        .map_err(reward_err)?;
+    let model =
+        RewardModel::new(config.clone(), &spec, &data.target, &data.pool, 0).map_err(reward_err)?;
     // Rows drawn from the demos (target and pool) with a fixed stride: real states, and no
     // two neighbouring rows alike.
     let (od, ad) = (spec.obs_dim(), spec.act_dim());

@@ -187,3 +187,40 @@ fn bench_reports_steps_per_sec() {
     assert_eq!(code, 0);
     assert_eq!(json(&out)["num_envs"], 8);
 }
+
+#[test]
+fn bench_reward_reports_transitions_per_sec() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().to_str().unwrap();
+    let (code, out, err) = mpg(&[
+        "bench",
+        "reward",
+        "--env",
+        "MPG-GridCorners-BottomLeft-v0",
+        "--batch",
+        "300",
+        "--seconds",
+        "0.2",
+        "--data",
+        data,
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let v = json(&out);
+    assert_eq!(v["batch"], 300);
+    assert_eq!(v["method"], "mpg");
+    assert!(v["transitions_per_sec"].as_f64().unwrap() > 0.0);
+    assert!(v["calls"].as_u64().unwrap() >= 1);
+    // d's MLP, its head and p on s and s': at least the two 256x256 layers of each.
+    assert!(v["flops_per_transition"].as_u64().unwrap() > 4 * 2 * 256 * 256);
+    for args in [
+        vec!["bench", "reward", "--batch", "0", "--data", data],
+        vec!["bench", "reward", "--seconds", "nan", "--data", data],
+        vec!["bench", "reward", "--method", "telepathy", "--data", data],
+        vec!["bench", "reward", "--env", "MPG-Nope-v0", "--data", data],
+    ] {
+        let (code, _, err) = mpg(&args);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert!(err.starts_with("mpg: error: "), "{err}");
+    }
+}
