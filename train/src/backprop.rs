@@ -74,14 +74,23 @@ pub(crate) struct MinibatchStats {
     pub clip_fraction: f64,
 }
 
-/// Buffers reused across minibatches.
+/// Buffers reused across minibatches; one set per thread of [`ppo_grads`].
 #[derive(Debug, Default)]
 pub(crate) struct Workspace {
     actor: Tape,
     critic: Tape,
-    bc: Tape,
     d_head: Vec<f32>,
     d_value: Vec<f32>,
+    probs: Vec<f32>,
+    /// The BC term's two halves (one per thread), and the second half's actor gradient.
+    bc: [BcScratch; 2],
+    g_bc: Vec<Vec<f32>>,
+}
+
+#[derive(Debug, Default)]
+struct BcScratch {
+    tape: Tape,
+    d_head: Vec<f32>,
     probs: Vec<f32>,
 }
 
@@ -136,7 +145,6 @@ pub(crate) fn ppo_grads(
 ) -> Result<MinibatchStats> {
     let od = nets.actor_sizes[0];
     let m = batch.old_log_prob.len();
-    let hd = *nets.actor_sizes.last().unwrap_or(&0);
     let layers = nets.actor_sizes.len() - 1;
     let (actor_acts, critic_acts) = (relu_acts(nets.actor_sizes), relu_acts(nets.critic_sizes));
     let actor = relu_net(nets.actor_sizes, &actor_acts, nets.actor)?;
@@ -146,10 +154,102 @@ pub(crate) fn ppo_grads(
             "PPO minibatch arrays disagree".into(),
         ));
     }
-    actor.forward(batch.obs, m, &mut ws.actor);
-    critic.forward(batch.obs, m, &mut ws.critic);
-    ws.d_head.clear();
-    ws.d_head.resize(m * hd, 0.0);
+    // Two threads: the actor's PPO term and the first half of the BC rows on one, the
+    // critic and the second half of the BC rows on the other (about equal work; the
+    // halves' actor gradients are summed after). Each half reads only shared weights.
+    let layers_a = 2 * layers;
+    let Workspace {
+        actor: t_actor,
+        critic: t_critic,
+        d_head,
+        d_value,
+        probs,
+        bc: [bc_a, bc_b],
+        g_bc,
+    } = ws;
+    let halves = match bc {
+        Some(bc) => {
+            let nb = bc.obs.len() / od.max(1);
+            if nb == 0 || bc.obs.len() != nb * od || bc.actions.len() % nb != 0 {
+                return Err(TrainError::InvalidInput(
+                    "BC minibatch is empty or ragged".into(),
+                ));
+            }
+            let aw = bc.actions.len() / nb;
+            let cut = nb / 2;
+            let half = |lo: usize, hi: usize| BcRows {
+                obs: &bc.obs[lo * od..hi * od],
+                actions: &bc.actions[lo * aw..hi * aw],
+                weight: bc.weight,
+                total: nb,
+            };
+            Some((half(0, cut), half(cut, nb)))
+        }
+        None => None,
+    };
+    if halves.is_some() {
+        g_bc.resize_with(layers_a, Vec::new);
+        for (g, src) in g_bc.iter_mut().zip(g_actor.iter()) {
+            g.clear();
+            g.resize(src.len(), 0.0);
+        }
+    }
+    let (ra, rb) = rayon::join(
+        || -> Result<(MinibatchStats, f64)> {
+            let st = actor_term(nets, &actor, batch, w, t_actor, d_head, probs, g_actor)?;
+            let l = match &halves {
+                Some((h, _)) if !h.obs.is_empty() => {
+                    bc_grads(nets, &actor, h, bc_a, &mut g_actor[..layers_a])?
+                }
+                _ => 0.0,
+            };
+            Ok((st, l))
+        },
+        || -> Result<(f64, f64)> {
+            let v = critic_term(nets, &critic, batch, w, t_critic, d_value, g_critic);
+            let l = match &halves {
+                Some((_, h)) => bc_grads(nets, &actor, h, bc_b, g_bc)?,
+                None => 0.0,
+            };
+            Ok((v, l))
+        },
+    );
+    let (mut st, bc_1) = ra?;
+    let (value_loss, bc_2) = rb?;
+    st.value_loss = value_loss;
+    st.loss =
+        st.policy_loss + w.value_coef as f64 * st.value_loss - w.entropy_coef as f64 * st.entropy;
+    if let Some(bc) = bc {
+        for (g, h) in g_actor.iter_mut().zip(g_bc.iter()) {
+            for (a, b) in g.iter_mut().zip(h) {
+                *a += b;
+            }
+        }
+        st.bc_loss = bc_1 + bc_2;
+        st.loss += bc.weight * st.bc_loss;
+    }
+    Ok(st)
+}
+
+/// The clipped surrogate and entropy terms: forward the actor, write `∂/∂head`, backward
+/// into `g_actor` (the log-std's gradient too, for Box actions).
+#[allow(clippy::too_many_arguments)]
+fn actor_term(
+    nets: &Nets<'_>,
+    actor: &Dense<'_>,
+    batch: &PpoBatch<'_>,
+    w: LossWeights,
+    tape: &mut Tape,
+    d_head: &mut Vec<f32>,
+    probs: &mut Vec<f32>,
+    g_actor: &mut [Vec<f32>],
+) -> Result<MinibatchStats> {
+    let m = batch.old_log_prob.len();
+    let hd = *nets.actor_sizes.last().unwrap_or(&0);
+    let layers = nets.actor_sizes.len() - 1;
+    actor.forward(batch.obs, m, tape);
+    d_head.clear();
+    d_head.resize(m * hd, 0.0);
     let inv_m = 1.0 / m as f32;
     let mut st = MinibatchStats::default();
     let (mut pg_sum, mut kl_sum, mut clipped) = (0.0f64, 0.0f64, 0usize);
@@ -180,7 +280,7 @@ pub(crate) fn ppo_grads(
             d_log_std.resize(ad, 0.0);
             let inv_std: Vec<f32> = ls.iter().map(|&l| (-l).exp()).collect();
             let ls_sum: f32 = ls.iter().sum();
-            let head = ws.actor.output();
+            let head = tape.output();
             for i in 0..m {
                 let mu = &head[i * ad..(i + 1) * ad];
                 let act = &batch.actions[i * ad..(i + 1) * ad];
@@ -192,7 +292,7 @@ pub(crate) fn ppo_grads(
                 let g = surrogate(i, lp);
                 for j in 0..ad {
                     let z = (act[j] - mu[j]) * inv_std[j];
-                    ws.d_head[i * ad + j] = g * z * inv_std[j];
+                    d_head[i * ad + j] = g * z * inv_std[j];
                     d_log_std[j] += g * (z * z - 1.0);
                 }
             }
@@ -204,10 +304,10 @@ pub(crate) fn ppo_grads(
             }
         }
         ActionKind::Discrete { .. } => {
-            ws.probs.clear();
-            ws.probs.resize(2 * m * hd, 0.0);
-            let (logp, p) = ws.probs.split_at_mut(m * hd);
-            log_softmax_rows(ws.actor.output(), hd, logp, p);
+            probs.clear();
+            probs.resize(2 * m * hd, 0.0);
+            let (logp, p) = probs.split_at_mut(m * hd);
+            log_softmax_rows(tape.output(), hd, logp, p);
             let mut ent_sum = 0.0f64;
             for i in 0..m {
                 let k = check_action(nets.kind, batch.actions[i])?;
@@ -215,7 +315,7 @@ pub(crate) fn ppo_grads(
                 let h: f32 = -lrow.iter().zip(prow).map(|(&l, &q)| l * q).sum::<f32>();
                 ent_sum += h as f64;
                 let g = surrogate(i, lrow[k]);
-                let d = &mut ws.d_head[i * hd..(i + 1) * hd];
+                let d = &mut d_head[i * hd..(i + 1) * hd];
                 for c in 0..hd {
                     let onehot = if c == k { 1.0 } else { 0.0 };
                     // d lp/d logit = onehot − p; d H/d logit = −p (log p + H).
@@ -229,78 +329,90 @@ pub(crate) fn ppo_grads(
     st.policy_loss = -pg_sum / m as f64;
     st.approx_kl = kl_sum / m as f64;
     st.clip_fraction = clipped as f64 / m as f64;
-    actor.backward(&mut ws.actor, &ws.d_head, &mut g_actor[..2 * layers], None);
+    actor.backward(tape, d_head, &mut g_actor[..2 * layers], None);
     if !d_log_std.is_empty() {
         for (g, d) in g_actor[2 * layers].iter_mut().zip(&d_log_std) {
             *g += d;
         }
     }
-    // Value loss: c_v · mean((v − R)²).
-    ws.d_value.clear();
-    let mut vsum = 0.0f64;
-    for (&v, &ret) in ws.critic.output().iter().zip(batch.returns) {
-        let e = v - ret;
-        vsum += (e * e) as f64;
-        ws.d_value.push(2.0 * w.value_coef * e * inv_m);
-    }
-    st.value_loss = vsum / m as f64;
-    let critic_layers = nets.critic_sizes.len() - 1;
-    critic.backward(
-        &mut ws.critic,
-        &ws.d_value,
-        &mut g_critic[..2 * critic_layers],
-        None,
-    );
-    st.loss =
-        st.policy_loss + w.value_coef as f64 * st.value_loss - w.entropy_coef as f64 * st.entropy;
-    if let Some(bc) = bc {
-        st.bc_loss = bc_grads(nets, &actor, bc, ws, g_actor)?;
-        st.loss += bc.weight * st.bc_loss;
-    }
     Ok(st)
 }
 
-/// Eq. 4's auxiliary loss, `weight · mean ‖a − μ(s)‖²` for Box and `weight · mean −log π(a|s)`
-/// for Discrete, with its gradient added into `g_actor`. Returns the unweighted loss.
+/// The value loss `c_v · mean((v − R)²)`, its gradient into `g_critic`; returns the mean.
+fn critic_term(
+    nets: &Nets<'_>,
+    critic: &Dense<'_>,
+    batch: &PpoBatch<'_>,
+    w: LossWeights,
+    tape: &mut Tape,
+    d_value: &mut Vec<f32>,
+    g_critic: &mut [Vec<f32>],
+) -> f64 {
+    let m = batch.old_log_prob.len();
+    critic.forward(batch.obs, m, tape);
+    let inv_m = 1.0 / m as f32;
+    d_value.clear();
+    let mut vsum = 0.0f64;
+    for (&v, &ret) in tape.output().iter().zip(batch.returns) {
+        let e = v - ret;
+        vsum += (e * e) as f64;
+        d_value.push(2.0 * w.value_coef * e * inv_m);
+    }
+    let critic_layers = nets.critic_sizes.len() - 1;
+    critic.backward(tape, d_value, &mut g_critic[..2 * critic_layers], None);
+    vsum / m as f64
+}
+
+/// Some rows of the BC minibatch; `total` is the whole minibatch's row count (the mean's
+/// denominator).
+struct BcRows<'a> {
+    obs: &'a [f32],
+    actions: &'a [f32],
+    weight: f64,
+    total: usize,
+}
+
+/// Eq. 4's auxiliary loss over `rows`, `weight · mean ‖a − μ(s)‖²` for Box and
+/// `weight · mean −log π(a|s)` for Discrete (the mean over the whole minibatch), with its
+/// gradient added into `g_actor` (the layer buffers). Returns these rows' share of the
+/// unweighted loss.
 fn bc_grads(
     nets: &Nets<'_>,
     actor: &Dense<'_>,
-    bc: &BcBatch<'_>,
-    ws: &mut Workspace,
+    rows: &BcRows<'_>,
+    ws: &mut BcScratch,
     g_actor: &mut [Vec<f32>],
 ) -> Result<f64> {
     let od = nets.actor_sizes[0];
     let hd = *nets.actor_sizes.last().unwrap_or(&0);
-    let nb = bc.obs.len() / od.max(1);
-    if nb == 0 || bc.obs.len() != nb * od {
-        return Err(TrainError::InvalidInput(
-            "BC minibatch is empty or ragged".into(),
-        ));
-    }
-    actor.forward(bc.obs, nb, &mut ws.bc);
-    let head = ws.bc.output();
-    let scale = (bc.weight / nb as f64) as f32;
+    let nb = rows.obs.len() / od.max(1);
+    actor.forward(rows.obs, nb, &mut ws.tape);
+    let head = ws.tape.output();
+    let scale = (rows.weight / rows.total as f64) as f32;
     ws.d_head.clear();
     ws.d_head.resize(nb * hd, 0.0);
     let mut loss = 0.0f64;
     match nets.kind {
         ActionKind::Continuous { .. } => {
-            if bc.actions.len() != nb * hd {
+            if rows.actions.len() != nb * hd {
                 return Err(TrainError::InvalidInput("BC action widths disagree".into()));
             }
-            for ((d, &mu), &a) in ws.d_head.iter_mut().zip(head).zip(bc.actions) {
+            for ((d, &mu), &a) in ws.d_head.iter_mut().zip(head).zip(rows.actions) {
                 let e = a - mu;
                 loss += (e * e) as f64;
                 *d = -2.0 * scale * e;
             }
         }
         ActionKind::Discrete { .. } => {
+            if rows.actions.len() != nb {
+                return Err(TrainError::InvalidInput("BC action widths disagree".into()));
+            }
             ws.probs.clear();
             ws.probs.resize(2 * nb * hd, 0.0);
             let (logp, p) = ws.probs.split_at_mut(nb * hd);
             log_softmax_rows(head, hd, logp, p);
             for i in 0..nb {
-                let k = check_action(nets.kind, bc.actions[i])?;
+                let k = check_action(nets.kind, rows.actions[i])?;
                 loss -= logp[i * hd + k] as f64;
                 for c in 0..hd {
                     let onehot = if c == k { 1.0 } else { 0.0 };
@@ -310,8 +422,8 @@ fn bc_grads(
         }
     }
     let layers = nets.actor_sizes.len() - 1;
-    actor.backward(&mut ws.bc, &ws.d_head, &mut g_actor[..2 * layers], None);
-    Ok(loss / nb as f64)
+    actor.backward(&mut ws.tape, &ws.d_head, &mut g_actor[..2 * layers], None);
+    Ok(loss / rows.total as f64)
 }
 
 #[cfg(test)]

@@ -897,12 +897,14 @@ impl Trainer {
                 if !mbs.loss.is_finite() {
                     return Err(TrainError::Diverged(format!("PPO loss is {}", mbs.loss)));
                 }
-                st.grad_norm_policy +=
-                    self.opt_policy
-                        .step_buffers(&mut ap, &ga, cfg.max_grad_norm)?;
-                st.grad_norm_critic +=
-                    self.opt_critic
-                        .step_buffers(&mut cp, &gc, cfg.max_grad_norm)?;
+                // The two optimisers touch disjoint buffers: one thread each.
+                let (opt_p, opt_c) = (&mut self.opt_policy, &mut self.opt_critic);
+                let (np, nc) = rayon::join(
+                    || opt_p.step_buffers(&mut ap, &ga, cfg.max_grad_norm),
+                    || opt_c.step_buffers(&mut cp, &gc, cfg.max_grad_norm),
+                );
+                st.grad_norm_policy += np?;
+                st.grad_norm_critic += nc?;
                 st.policy_loss += mbs.policy_loss;
                 st.value_loss += mbs.value_loss;
                 st.entropy += mbs.entropy;
