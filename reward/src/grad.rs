@@ -569,6 +569,10 @@ pub struct DiscBatch<'a> {
 #[derive(Debug, Default)]
 pub struct DiscWorkspace {
     lstm: LstmTape,
+    /// The second half of the demos' LSTM pass (on the other thread).
+    lstm2: LstmTape,
+    emb: Vec<f32>,
+    g_lstm2: Vec<Vec<f32>>,
     sa: Tape,
     head: Tape,
     x: Vec<f32>,
@@ -610,67 +614,130 @@ pub fn disc_grads(
     let head_sizes = [emb_w + hd, hd, 1];
     let sa_net = Dense::new(&sa_sizes, &[Act::Tanh, Act::Tanh], sa_p)?;
     let head_net = Dense::new(&head_sizes, &[Act::Tanh, Act::Identity], head_p)?;
-    let emb: &[f32] = match &shape.lstm {
+    let DiscWorkspace {
+        lstm: t_lstm,
+        lstm2: t_lstm2,
+        emb,
+        g_lstm2,
+        sa: t_sa,
+        head: t_head,
+        x,
+        dz,
+        dx,
+        d_sa,
+        d_emb,
+        logits,
+    } = ws;
+    // The demos' LSTM pass is the costly part and sequential in time; its two halves of
+    // the demos are independent sequences, so they run on two threads (the (s, a) MLP
+    // beside the first half), each with its own tape.
+    let k = batch.num_demos;
+    let half = if shape.lstm.is_some() { k / 2 } else { 0 };
+    emb.clear();
+    match &shape.lstm {
         Some(l) => {
-            if batch.demo_idx.len() != n
-                || batch
-                    .demo_idx
-                    .iter()
-                    .any(|&i| i as usize >= batch.num_demos)
-            {
+            if batch.demo_idx.len() != n || batch.demo_idx.iter().any(|&i| i as usize >= k) {
                 return Err(RewardError::InvalidConfig(
                     "demo indices do not fit the batch".into(),
                 ));
             }
-            lstm_forward(
-                l,
-                lstm_p,
-                batch.demos,
-                batch.num_demos,
-                batch.demo_len,
-                &mut ws.lstm,
-            )?
+            if half == 0 {
+                emb.extend_from_slice(lstm_forward(
+                    l,
+                    lstm_p,
+                    batch.demos,
+                    k,
+                    batch.demo_len,
+                    t_lstm,
+                )?);
+                sa_net.forward(batch.sa, n, t_sa);
+            } else {
+                let per = batch.demo_len * l.input;
+                if batch.demos.len() != k * per {
+                    return Err(RewardError::InvalidConfig(format!(
+                        "demos have {} values, not {k}×{}×{}",
+                        batch.demos.len(),
+                        batch.demo_len,
+                        l.input
+                    )));
+                }
+                let (da, db) = batch.demos.split_at(half * per);
+                let (ra, rb) = rayon::join(
+                    || {
+                        let e = lstm_forward(l, lstm_p, da, half, batch.demo_len, t_lstm);
+                        sa_net.forward(batch.sa, n, t_sa);
+                        e
+                    },
+                    || lstm_forward(l, lstm_p, db, k - half, batch.demo_len, t_lstm2),
+                );
+                emb.extend_from_slice(ra?);
+                emb.extend_from_slice(rb?);
+            }
         }
-        None => &[],
-    };
-    sa_net.forward(batch.sa, n, &mut ws.sa);
-    let xw = emb_w + hd;
-    ws.x.clear();
-    for (r, h) in ws.sa.output().chunks_exact(hd).enumerate() {
-        if emb_w > 0 {
-            let k = batch.demo_idx[r] as usize;
-            ws.x.extend_from_slice(&emb[k * emb_w..(k + 1) * emb_w]);
-        }
-        ws.x.extend_from_slice(h);
+        None => sa_net.forward(batch.sa, n, t_sa),
     }
-    head_net.forward(&ws.x, n, &mut ws.head);
-    ws.logits.clear();
-    ws.logits.extend_from_slice(ws.head.output());
+    let xw = emb_w + hd;
+    x.clear();
+    for (r, h) in t_sa.output().chunks_exact(hd).enumerate() {
+        if emb_w > 0 {
+            let j = batch.demo_idx[r] as usize;
+            x.extend_from_slice(&emb[j * emb_w..(j + 1) * emb_w]);
+        }
+        x.extend_from_slice(h);
+    }
+    head_net.forward(x, n, t_head);
+    logits.clear();
+    logits.extend_from_slice(t_head.output());
     // Mean of relu(z) − z·y + ln(1 + e^−|z|); its derivative is σ(z) − y.
     let mut loss = 0.0f64;
-    ws.dz.clear();
-    for (&z, &y) in ws.logits.iter().zip(batch.labels) {
+    dz.clear();
+    for (&z, &y) in logits.iter().zip(batch.labels) {
         loss += (z.max(0.0) - z * y + (-z.abs()).exp().ln_1p()) as f64;
-        ws.dz.push((sigmoid(z) - y) / n as f32);
+        dz.push((sigmoid(z) - y) / n as f32);
     }
     loss /= n as f64;
     let (g_lstm, g_rest) = grads.split_at_mut(nl);
     let (g_sa, g_head) = g_rest.split_at_mut(4);
-    head_net.backward(&mut ws.head, &ws.dz, g_head, Some(&mut ws.dx));
-    ws.d_sa.clear();
-    ws.d_emb.clear();
-    ws.d_emb.resize(batch.num_demos * emb_w, 0.0);
-    for (r, row) in ws.dx.chunks_exact(xw).enumerate() {
+    head_net.backward(t_head, dz, g_head, Some(dx));
+    d_sa.clear();
+    d_emb.clear();
+    d_emb.resize(k * emb_w, 0.0);
+    for (r, row) in dx.chunks_exact(xw).enumerate() {
         if emb_w > 0 {
-            let k = batch.demo_idx[r] as usize;
-            let de = &mut ws.d_emb[k * emb_w..(k + 1) * emb_w];
+            let j = batch.demo_idx[r] as usize;
+            let de = &mut d_emb[j * emb_w..(j + 1) * emb_w];
             de.iter_mut().zip(&row[..emb_w]).for_each(|(a, &b)| *a += b);
         }
-        ws.d_sa.extend_from_slice(&row[emb_w..]);
+        d_sa.extend_from_slice(&row[emb_w..]);
     }
-    sa_net.backward(&mut ws.sa, &ws.d_sa, g_sa, None);
-    if let Some(l) = &shape.lstm {
-        lstm_backward(l, lstm_p, &mut ws.lstm, &ws.d_emb, g_lstm)?;
+    match &shape.lstm {
+        Some(l) if half > 0 => {
+            g_lstm2.resize_with(g_lstm.len(), Vec::new);
+            for (g, src) in g_lstm2.iter_mut().zip(g_lstm.iter()) {
+                g.clear();
+                g.resize(src.len(), 0.0);
+            }
+            let (dea, deb) = d_emb.split_at(half * emb_w);
+            let (ra, rb) = rayon::join(
+                || {
+                    sa_net.backward(t_sa, d_sa, g_sa, None);
+                    lstm_backward(l, lstm_p, t_lstm, dea, g_lstm)
+                },
+                || lstm_backward(l, lstm_p, t_lstm2, deb, g_lstm2),
+            );
+            ra?;
+            rb?;
+            for (g, h) in g_lstm.iter_mut().zip(g_lstm2.iter()) {
+                for (a, b) in g.iter_mut().zip(h) {
+                    *a += b;
+                }
+            }
+        }
+        Some(l) => {
+            sa_net.backward(t_sa, d_sa, g_sa, None);
+            lstm_backward(l, lstm_p, t_lstm, d_emb, g_lstm)?;
+        }
+        None => sa_net.backward(t_sa, d_sa, g_sa, None),
     }
     Ok(loss)
 }

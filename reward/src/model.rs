@@ -542,33 +542,42 @@ impl RewardModel {
     /// Rebuild the scoring copies after the weights changed; re-encodes the target demos
     /// (the only LSTM run scoring depends on).
     pub(crate) fn refresh_fast(&mut self) -> Result<()> {
-        let disc = match &self.disc {
-            Some(d) => {
-                let k = self.demos.task_demos[0].len().min(self.config.score_demos);
-                let (emb, k) = if d.encoder.is_some() {
-                    let idx: Vec<usize> = self.demos.task_demos[0][..k].to_vec();
-                    let e = d.encode(&self.demo_tensor(&idx)?)?;
-                    match e {
-                        Some(e) => (to_vec(&e)?, k),
-                        None => (Vec::new(), 1),
-                    }
-                } else {
-                    (Vec::new(), 1)
-                };
-                Some(FastDisc::new(d, &emb, k)?)
-            }
-            None => None,
-        };
-        let prox = match &self.prox {
-            Some(p) => Some(FastMlp::from_mlp(&p.mlp)?),
-            None => None,
-        };
-        let goal = self
-            .goal
-            .iter()
-            .map(|g| FastMlp::from_mlp(&g.mlp))
-            .collect::<Result<_>>()?;
-        self.fast = FastNets { disc, prox, goal };
+        self.refresh_fast_parts(true, true)
+    }
+
+    /// Refresh the scoring copy of the discriminator (which re-encodes the target demos
+    /// with the LSTM) and/or of the proximity nets: after a phase that trained only one.
+    fn refresh_fast_parts(&mut self, disc: bool, prox: bool) -> Result<()> {
+        if disc {
+            self.fast.disc = match &self.disc {
+                Some(d) => {
+                    let k = self.demos.task_demos[0].len().min(self.config.score_demos);
+                    let (emb, k) = if d.encoder.is_some() {
+                        let idx: Vec<usize> = self.demos.task_demos[0][..k].to_vec();
+                        let e = d.encode(&self.demo_tensor(&idx)?)?;
+                        match e {
+                            Some(e) => (to_vec(&e)?, k),
+                            None => (Vec::new(), 1),
+                        }
+                    } else {
+                        (Vec::new(), 1)
+                    };
+                    Some(FastDisc::new(d, &emb, k)?)
+                }
+                None => None,
+            };
+        }
+        if prox {
+            self.fast.prox = match &self.prox {
+                Some(p) => Some(FastMlp::from_mlp(&p.mlp)?),
+                None => None,
+            };
+            self.fast.goal = self
+                .goal
+                .iter()
+                .map(|g| FastMlp::from_mlp(&g.mlp))
+                .collect::<Result<_>>()?;
+        }
         Ok(())
     }
 
@@ -715,7 +724,7 @@ impl RewardModel {
                 Ok(())
             })?;
             st.disc_steps = n;
-            self.refresh_fast()?;
+            self.refresh_fast_parts(true, false)?;
         }
         st.relabelled = self.route_pending()?;
         if m.trains_online() {
@@ -729,7 +738,7 @@ impl RewardModel {
                 Ok(())
             })?;
             st.prox_steps = n;
-            self.refresh_fast()?;
+            self.refresh_fast_parts(false, true)?;
         }
         self.updates += 1;
         self.finish(st, acc, t0)
