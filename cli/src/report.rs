@@ -73,6 +73,23 @@ fn curve_of(run_dir: &Path) -> Vec<(f64, f64)> {
     eval_points(&rows)
 }
 
+/// Evaluations averaged at the end of a run: the mean of the last [`TAIL_EVALS`] evaluation
+/// points of its curve, or `final_success` for a run without a learning curve (BC).
+///
+/// Why: a single final evaluation of 10 episodes swings between 0 and 100% from one
+/// evaluation to the next on Maze2D (the deterministic policy reaches the goal from every
+/// start or from none), so the last few evaluations say more about where a run ended up.
+fn tail_mean(curve: &[(f64, f64)], final_success: f64) -> f64 {
+    if curve.len() < 2 {
+        return final_success;
+    }
+    let tail = &curve[curve.len().saturating_sub(TAIL_EVALS)..];
+    tail.iter().map(|p| p.1).sum::<f64>() / tail.len() as f64
+}
+
+/// Evaluation points averaged by [`tail_mean`].
+pub const TAIL_EVALS: usize = 5;
+
 /// Collect every run under `dir`, write report.json, report.md and curves PNGs there, and
 /// return the report.
 pub fn build(dir: &Path) -> CliResult<Value> {
@@ -123,6 +140,8 @@ pub fn build(dir: &Path) -> CliResult<Value> {
     for ((env, method), runs) in &groups {
         let succ: Vec<f64> = runs.iter().map(|r| r.1).collect();
         let (mean, ci) = mean_ci(&succ);
+        let tail: Vec<f64> = runs.iter().map(|r| tail_mean(&r.4, r.1)).collect();
+        let (tail_m, tail_ci) = mean_ci(&tail);
         let (wall, _) = mean_ci(&runs.iter().map(|r| r.3).collect::<Vec<_>>());
         // Mean curve over the seeds at the evaluation points they share.
         let mut at: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
@@ -151,6 +170,9 @@ pub fn build(dir: &Path) -> CliResult<Value> {
             "success": succ,
             "mean": mean,
             "ci95": ci,
+            "tail_success": tail,
+            "tail_mean": tail_m,
+            "tail_ci95": tail_ci,
             "env_steps": runs.iter().map(|r| r.2).max().unwrap_or(0),
             "wall_clock_s_mean": wall,
             "colour": colour,
@@ -174,26 +196,33 @@ pub fn build(dir: &Path) -> CliResult<Value> {
 /// The report as a markdown table (success in %, mean ± 95% CI half-width).
 pub fn markdown(report: &Value) -> String {
     let mut s = String::from(
-        "| env | method | success (%) | seeds | env steps | wall clock / run (s) | curve colour |\n\
-         |---|---|---|---|---|---|---|\n",
+        "| env | method | success (%) | last 5 evals (%) | seeds | env steps | wall clock / run (s) | curve colour |\n\
+         |---|---|---|---|---|---|---|---|\n",
     );
     for r in report["rows"].as_array().into_iter().flatten() {
         let seeds = r["seeds"].as_array().map_or(0, |v| v.len());
-        let mean = 100.0 * r["mean"].as_f64().unwrap_or(f64::NAN);
         // One seed has no interval; "± 0.0" would read as a certain result.
-        let success = if seeds < 2 {
-            format!("{mean:.1} (one seed)")
+        let cell = |mean: &str, ci: &str| {
+            let m = 100.0 * r[mean].as_f64().unwrap_or(f64::NAN);
+            if seeds < 2 {
+                format!("{m:.1} (one seed)")
+            } else {
+                format!("{m:.1} ± {:.1}", 100.0 * r[ci].as_f64().unwrap_or(f64::NAN))
+            }
+        };
+        let success = cell("mean", "ci95");
+        // Reports written before the column existed have no tail: say so, do not invent it.
+        let tail = if r["tail_mean"].is_f64() {
+            cell("tail_mean", "tail_ci95")
         } else {
-            format!(
-                "{mean:.1} ± {:.1}",
-                100.0 * r["ci95"].as_f64().unwrap_or(f64::NAN)
-            )
+            "–".to_string()
         };
         s.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {:.0} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} | {:.0} | {} |\n",
             r["env"].as_str().unwrap_or(""),
             r["method"].as_str().unwrap_or(""),
             success,
+            tail,
             seeds,
             r["env_steps"],
             r["wall_clock_s_mean"].as_f64().unwrap_or(0.0),
@@ -201,8 +230,10 @@ pub fn markdown(report: &Value) -> String {
         ));
     }
     s.push_str(
-        "\nSuccess: final evaluation on held-out seeds; ± is the 95% confidence interval over \
-         seeds (Student's t). Curves: mean success vs env steps, shaded 95% CI.\n",
+        "\nSuccess: final evaluation on held-out seeds; last 5 evals: the mean of each run's last \
+         five evaluations (the final one included; the final one alone for runs without a \
+         curve, such as BC); ± is the 95% confidence interval over seeds (Student's t). \
+         Curves: mean success vs env steps, shaded 95% CI.\n",
     );
     for p in report["plots"].as_array().into_iter().flatten() {
         s.push_str(&format!(
@@ -248,7 +279,18 @@ mod tests {
             serde_json::json!({"rows": [{"env": "E", "method": "m", "mean": 0.5, "ci95": 0.0,
                 "seeds": seeds, "env_steps": 10, "wall_clock_s_mean": 1.0, "colour": "red"}]})
         };
-        assert!(markdown(&row(vec![0])).contains("| 50.0 (one seed) | 1 |"));
-        assert!(markdown(&row(vec![0, 1])).contains("| 50.0 ± 0.0 | 2 |"));
+        assert!(markdown(&row(vec![0])).contains("| 50.0 (one seed) | – | 1 |"));
+        assert!(markdown(&row(vec![0, 1])).contains("| 50.0 ± 0.0 | – | 2 |"));
+    }
+
+    #[test]
+    fn tail_is_the_mean_of_the_last_evaluations() {
+        let curve: Vec<(f64, f64)> = (0..8).map(|i| (i as f64, (i % 2) as f64)).collect();
+        // Points 3..8: 1, 0, 1, 0, 1.
+        assert!((tail_mean(&curve, 0.0) - 0.6).abs() < 1e-12);
+        assert_eq!(tail_mean(&curve[..3], 0.7), (0.0 + 1.0 + 0.0) / 3.0);
+        // No curve (BC): the final evaluation.
+        assert_eq!(tail_mean(&[(0.0, 0.0)], 0.3), 0.3);
+        assert_eq!(tail_mean(&[], 0.3), 0.3);
     }
 }
