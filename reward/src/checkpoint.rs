@@ -12,7 +12,7 @@
 //! the saved one, and training resumes with fresh Adam state and empty buffers.
 
 use std::collections::HashMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use mpg_envs::EnvSpec;
 use mpg_envs::dataset::{self, Dataset, write_atomic};
@@ -66,6 +66,48 @@ fn read_manifest(dir: &Path) -> Result<Manifest> {
     Ok(m)
 }
 
+/// A dataset file pair a checkpoint wrote, with what identifies the bytes written.
+#[derive(Debug, Clone)]
+pub(crate) struct SavedDemo {
+    role: String,
+    files: [(PathBuf, u64, std::time::SystemTime); 2],
+}
+
+impl SavedDemo {
+    fn record(role: &str, json: &Path, npz: &Path) -> Option<Self> {
+        let stat = |p: &Path| -> Option<(PathBuf, u64, std::time::SystemTime)> {
+            let m = std::fs::metadata(p).ok()?;
+            Some((p.to_path_buf(), m.len(), m.modified().ok()?))
+        };
+        Some(SavedDemo {
+            role: role.to_string(),
+            files: [stat(json)?, stat(npz)?],
+        })
+    }
+
+    /// Hard-link both files to `json` and `npz`; `false` (nothing left behind) when a
+    /// source is gone or changed, or the file system cannot link.
+    fn link_to(&self, json: &Path, npz: &Path) -> bool {
+        let unchanged = self.files.iter().all(|(p, len, t)| {
+            std::fs::metadata(p)
+                .ok()
+                .is_some_and(|m| m.len() == *len && m.modified().ok().as_ref() == Some(t))
+        });
+        if !unchanged {
+            return false;
+        }
+        for (src, dst) in [(&self.files[0].0, json), (&self.files[1].0, npz)] {
+            let _ = std::fs::remove_file(dst);
+            if std::fs::hard_link(src, dst).is_err() {
+                let _ = std::fs::remove_file(json);
+                let _ = std::fs::remove_file(npz);
+                return false;
+            }
+        }
+        true
+    }
+}
+
 /// Save `model` into `dir` (created if missing); see the module docs for the guarantees.
 pub fn save(model: &RewardModel, dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|e| RewardError::Io {
@@ -91,8 +133,25 @@ pub fn save(model: &RewardModel, dir: &Path) -> Result<()> {
         .map_err(|e| RewardError::ckpt(dir, format!("safetensors: {e}")))?;
     let weights_file = format!("weights.g{generation}.safetensors");
     write_atomic(&dir.join(&weights_file), &weights)?;
-    let save_data = |d: &Dataset, role: &str| -> Result<String> {
+    // The demos are the bulk of a checkpoint (16 MB compressed for the FactorWorld pool)
+    // and never change: after the first save they are hard-linked from where the last
+    // checkpoint put them, when those files are still exactly what was written.
+    let mut saved = model
+        .saved_demos
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    let mut save_data = |d: &Dataset, role: &str| -> Result<String> {
         let stem = format!("{role}.g{generation}");
+        let (json, npz) = dataset::paths(&dir.join(&stem));
+        if let Some(prev) = saved.iter_mut().find(|p| p.role == role)
+            && prev.link_to(&json, &npz)
+        {
+            // The new names carry the same inode: the next save links from here, whatever
+            // happens to this checkpoint's predecessor.
+            prev.files[0].0 = json;
+            prev.files[1].0 = npz;
+            return Ok(stem);
+        }
         dataset::save(
             d,
             &dir.join(&stem),
@@ -101,6 +160,10 @@ pub fn save(model: &RewardModel, dir: &Path) -> Result<()> {
             model.seed,
             false,
         )?;
+        saved.retain(|p| p.role != role);
+        if let Some(rec) = SavedDemo::record(role, &json, &npz) {
+            saved.push(rec);
+        }
         Ok(stem)
     };
     let target_stem = save_data(&model.target, "target")?;

@@ -188,6 +188,9 @@ pub struct RewardModel {
     sqil_rows: Vec<f32>,
     fast: FastNets,
     pub(crate) updates: u64,
+    /// Where the last checkpoint wrote the demos (they never change after `new`), so that
+    /// the next one can link them instead of compressing them again.
+    pub(crate) saved_demos: std::sync::Mutex<Vec<crate::checkpoint::SavedDemo>>,
 }
 
 impl std::fmt::Debug for RewardModel {
@@ -496,6 +499,7 @@ impl RewardModel {
             sqil_rows,
             fast: FastNets::default(),
             updates: 0,
+            saved_demos: Default::default(),
         };
         model.refresh_fast()?;
         Ok(model)
@@ -552,15 +556,31 @@ impl RewardModel {
             self.fast.disc = match &self.disc {
                 Some(d) => {
                     let k = self.demos.task_demos[0].len().min(self.config.score_demos);
-                    let (emb, k) = if d.encoder.is_some() {
-                        let idx: Vec<usize> = self.demos.task_demos[0][..k].to_vec();
-                        let e = d.encode(&self.demo_tensor(&idx)?)?;
-                        match e {
-                            Some(e) => (to_vec(&e)?, k),
-                            None => (Vec::new(), 1),
+                    // The hand-written LSTM forward (held equal to candle's by the gradient
+                    // tests) rather than candle's: this runs after every update.
+                    let (emb, k) = match &d.encoder {
+                        Some(e) => {
+                            let (l, w) = (self.config.demo_len, self.enc.sa_in());
+                            let mut x = Vec::with_capacity(k * l * w);
+                            for &i in &self.demos.task_demos[0][..k] {
+                                x.extend_from_slice(&self.demos.seqs[i * l * w..(i + 1) * l * w]);
+                            }
+                            let mut params = Vec::with_capacity(3 * e.layers.len());
+                            for layer in &e.layers {
+                                for t in [&layer.w_ih, &layer.w_hh, &layer.b] {
+                                    params.push(to_vec(t)?);
+                                }
+                            }
+                            let shape = grad::LstmShape {
+                                input: w,
+                                hidden: self.config.lstm_hidden,
+                                layers: e.layers.len(),
+                            };
+                            let mut tape = grad::LstmTape::default();
+                            let emb = grad::lstm_forward(&shape, &params, &x, k, l, &mut tape)?;
+                            (emb.to_vec(), k)
                         }
-                    } else {
-                        (Vec::new(), 1)
+                        None => (Vec::new(), 1),
                     };
                     Some(FastDisc::new(d, &emb, k)?)
                 }

@@ -393,3 +393,40 @@ fn pool_with_the_target_task_is_rejected() {
     .unwrap();
     assert!(e.to_string().contains("lengths"), "{e}");
 }
+
+#[test]
+fn later_checkpoints_link_the_unchanged_demos() {
+    use std::os::unix::fs::MetadataExt;
+    let spec = registry::spec(GRID, &EnvOptions::default()).unwrap();
+    let target = demos(GRID, 2, 0);
+    let pool = pool_of(&GRID_POOL, 3, 100);
+    let mut model = RewardModel::new(RewardConfig::default(), &spec, &target, &pool, 0).unwrap();
+    let (a, b, c) = (
+        tempfile::tempdir().unwrap(),
+        tempfile::tempdir().unwrap(),
+        tempfile::tempdir().unwrap(),
+    );
+    model.save(a.path()).unwrap();
+    model.pretrain(2, &mut |_, _| {}).unwrap();
+    model.save(b.path()).unwrap();
+    let ino = |d: &std::path::Path, f: &str| std::fs::metadata(d.join(f)).unwrap().ino();
+    // The pool and target files are the same inodes: linked, not rewritten.
+    for f in ["pool.g0.npz", "pool.g0.json", "target.g0.npz"] {
+        assert_eq!(ino(a.path(), f), ino(b.path(), f), "{f}");
+    }
+    // Deleting the first checkpoint leaves the second whole and loadable, with the new
+    // weights.
+    drop(a);
+    let loaded = RewardModel::load(b.path()).unwrap();
+    let held = demos(GRID, 3, 9);
+    let (s1, s2) = (score_all(&model, &held), score_all(&loaded, &held));
+    assert_eq!(s1.reward, s2.reward);
+    // A source file replaced since (another inode, other bytes) is not linked: written anew.
+    let p = b.path().join("pool.g0.npz");
+    let bytes = std::fs::read(&p).unwrap();
+    std::fs::remove_file(&p).unwrap();
+    std::fs::write(&p, &bytes[..bytes.len() / 2]).unwrap();
+    model.save(c.path()).unwrap();
+    assert_ne!(ino(b.path(), "pool.g0.npz"), ino(c.path(), "pool.g0.npz"));
+    RewardModel::load(c.path()).unwrap();
+}
