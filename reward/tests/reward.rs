@@ -395,6 +395,7 @@ fn pool_with_the_target_task_is_rejected() {
 }
 
 #[test]
+#[cfg(unix)] // Inode numbers show the link.
 fn later_checkpoints_link_the_unchanged_demos() {
     use std::os::unix::fs::MetadataExt;
     let spec = registry::spec(GRID, &EnvOptions::default()).unwrap();
