@@ -101,7 +101,16 @@ fn reward(a: RewardArgs) -> CliResult {
         .method
         .parse()
         .map_err(|e: mpg_train::mpg_reward::RewardError| CliError::Usage(e.to_string()))?;
-    let data = prepare_data(&a.data, entry.id, &|_, _, _| {}).map_err(crate::train::train_err)?;
+    // Generating a preset (the FactorWorld pool is 2 000 demos) takes minutes: show it,
+    // on stderr, so that `--json` output stays clean.
+    let data_bar = crate::progress::bar(1, "demos", false);
+    let data = prepare_data(&a.data, entry.id, &|ds, k, n| {
+        data_bar.set_length(n as u64);
+        data_bar.set_message(ds.to_string());
+        data_bar.set_position(k as u64);
+    })
+    .map_err(crate::train::train_err)?;
+    data_bar.finish_and_clear();
     let mut config = RunConfig::defaults_for(entry.family).reward;
     config.method = method;
     let spec = mpg_envs::registry::spec(entry.id, &mpg_envs::EnvOptions::default())?;
