@@ -88,7 +88,7 @@ fn peak_rss_mib() -> Option<f64> {
 
 fn reward(a: RewardArgs) -> CliResult {
     use mpg_train::mpg_reward::{Method, RewardModel, Scores};
-    use mpg_train::run::{RunConfig, prepare_data};
+    use mpg_train::run::RunConfig;
 
     if a.batch == 0 || a.batch > 1 << 22 {
         return Err(CliError::Usage("--batch must lie in 1..=4194304".into()));
@@ -97,24 +97,14 @@ fn reward(a: RewardArgs) -> CliResult {
         return Err(CliError::Usage("--seconds must lie in (0, 3600]".into()));
     }
     let entry = mpg_envs::registry::lookup(&a.env)?;
-    let method: Method = a
-        .method
-        .parse()
-        .map_err(|e: mpg_train::mpg_reward::RewardError| CliError::Usage(e.to_string()))?;
-    // Generating a preset (the FactorWorld pool is 2 000 demos) takes minutes: show it,
-    // on stderr, so that `--json` output stays clean.
-    let data_bar = crate::progress::bar(1, "demos", false);
-    let data = prepare_data(&a.data, entry.id, &|ds, k, n| {
-        data_bar.set_length(n as u64);
-        data_bar.set_message(ds.to_string());
-        data_bar.set_position(k as u64);
-    })
-    .map_err(crate::train::train_err)?;
-    data_bar.finish_and_clear();
+    let reward_err = |e: mpg_train::mpg_reward::RewardError| CliError::Usage(e.to_string());
+    let method: Method = a.method.parse().map_err(reward_err)?;
+    // Generating a preset (the FactorWorld pool is 2 000 demos) takes minutes: the bar
+    // shows it on stderr, so `--json` output stays clean.
+    let data = crate::train::prepare_data_with_bar(&a.data, entry.id, false)?;
     let mut config = RunConfig::defaults_for(entry.family).reward;
     config.method = method;
     let spec = mpg_envs::registry::spec(entry.id, &mpg_envs::EnvOptions::default())?;
-    let reward_err = |e: mpg_train::mpg_reward::RewardError| CliError::Usage(e.to_string());
     let model =
         RewardModel::new(config.clone(), &spec, &data.target, &data.pool, 0).map_err(reward_err)?;
     // Rows drawn from the demos (target and pool) with a fixed stride: real states, and no
@@ -171,12 +161,7 @@ fn reward(a: RewardArgs) -> CliResult {
     let tps = (calls * a.batch as u64) as f64 / elapsed;
     let flops = model.score_flops();
     let gflops = tps * flops as f64 / 1e9;
-    let target_demos = data.target.num_episodes();
-    let scored_demos = if method.has_discriminator() {
-        target_demos.min(config.score_demos)
-    } else {
-        0
-    };
+    let scored_demos = model.scored_demos();
     if a.json {
         crate::print_json(&json!({
             "env": entry.id,

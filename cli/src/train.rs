@@ -45,6 +45,24 @@ pub struct Args {
     pub json: bool,
 }
 
+/// The preset's demos for `id` from `dir`, generated there if missing, with a progress bar
+/// on stderr unless `quiet`.
+pub fn prepare_data_with_bar(
+    dir: &std::path::Path,
+    id: &str,
+    quiet: bool,
+) -> CliResult<run::RunData> {
+    let data_bar = crate::progress::bar(1, "demos", quiet);
+    let data = run::prepare_data(dir, id, &|ds, k, n| {
+        data_bar.set_length(n as u64);
+        data_bar.set_message(ds.to_string());
+        data_bar.set_position(k as u64);
+    })
+    .map_err(train_err)?;
+    data_bar.finish_and_clear();
+    Ok(data)
+}
+
 /// Map the trainer's errors onto the CLI's (the message is what the user needs).
 pub fn train_err(e: TrainError) -> CliError {
     match e {
@@ -154,14 +172,7 @@ pub fn train_one(a: &Args) -> CliResult<(RunResult, PathBuf)> {
     });
     let quiet = a.json;
 
-    let data_bar = crate::progress::bar(1, "demos", quiet);
-    let data = run::prepare_data(&a.data, id, &|ds, k, n| {
-        data_bar.set_length(n as u64);
-        data_bar.set_message(ds.to_string());
-        data_bar.set_position(k as u64);
-    })
-    .map_err(train_err)?;
-    data_bar.finish_and_clear();
+    let data = prepare_data_with_bar(&a.data, id, quiet)?;
     if !quiet && !data.generated.is_empty() {
         eprintln!(
             "generated {} dataset(s) into {} in {:.1}s",

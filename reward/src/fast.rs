@@ -199,6 +199,11 @@ impl FastDisc {
         self.sa.flops() + 2 * h * h + self.k as u64 * 3 * h
     }
 
+    /// Demo embeddings each row's `d` is averaged over (1 for a plain discriminator).
+    pub fn demos(&self) -> usize {
+        self.k
+    }
+
     /// `d` for `n` encoded rows `sa (n × sa_in)` into `out (n)`.
     pub fn forward(&self, sa: &[f32], n: usize, s: &mut Scratch, out: &mut [f32]) {
         let h = self.hidden;

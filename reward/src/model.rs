@@ -518,6 +518,12 @@ impl RewardModel {
         d + p
     }
 
+    /// How many demo embeddings scoring averages `d` over: the target demos up to
+    /// `score_demos` for a demo-conditioned discriminator, 1 for a plain one, 0 without one.
+    pub fn scored_demos(&self) -> usize {
+        self.fast.disc.as_ref().map_or(0, FastDisc::demos)
+    }
+
     /// The configuration.
     pub fn config(&self) -> &RewardConfig {
         &self.config
