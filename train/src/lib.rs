@@ -49,6 +49,6 @@ pub use learned::{LearnedReward, LoopConfig, NoRl, TrainMethod};
 /// The reward crate, re-exported for front ends that drive both.
 pub use mpg_reward;
 pub use normalize::ObsNormalizer;
-pub use policy::{ActionKind, ActorCritic, PolicySnapshot};
+pub use policy::{ActOutput, ActionKind, ActorCritic, PolicySnapshot};
 pub use reward::{EnvReward, RewardSource, RewardStats, Transitions};
 pub use trainer::{CurveRow, TrainResult, Trainer};

@@ -542,8 +542,11 @@ impl Trainer {
             self.iteration += 1;
             train_s += (t3 - t0).as_secs_f64();
             let bc_weight = self.bc_weight;
-            self.bc_weight = (self.bc_weight * self.config.bc.aux_decay)
-                .max(self.config.bc.aux_min_weight.min(self.bc_weight));
+            // The auxiliary weight's schedule starts with the policy's first update.
+            if self.iteration > self.config.ppo.critic_warmup_iterations as u64 {
+                self.bc_weight = (self.bc_weight * self.config.bc.aux_decay)
+                    .max(self.config.bc.aux_min_weight.min(self.bc_weight));
+            }
             let eval = if self
                 .iteration
                 .is_multiple_of(self.config.eval.every_iterations as u64)
@@ -814,7 +817,9 @@ impl Trainer {
         let (mut o_b, mut a_b, mut lp_b, mut adv_b, mut ret_b) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let (mut bc_o, mut bc_a) = (Vec::new(), Vec::new());
-        let use_bc = self.bc_weight > 0.0 && self.demos.is_some();
+        // While the critic warms up the policy keeps its weights (and its Adam state).
+        let warmup = self.iteration < cfg.critic_warmup_iterations as u64;
+        let use_bc = !warmup && self.bc_weight > 0.0 && self.demos.is_some();
         // The update runs on plain buffers (see `backprop`); the candle variables get the
         // new weights once, at the end.
         let (actor_sizes, critic_sizes) = (self.ac.actor_sizes(), self.ac.critic_sizes());
@@ -900,7 +905,13 @@ impl Trainer {
                 // The two optimisers touch disjoint buffers: one thread each.
                 let (opt_p, opt_c) = (&mut self.opt_policy, &mut self.opt_critic);
                 let (np, nc) = rayon::join(
-                    || opt_p.step_buffers(&mut ap, &ga, cfg.max_grad_norm),
+                    || {
+                        if warmup {
+                            Ok(0.0)
+                        } else {
+                            opt_p.step_buffers(&mut ap, &ga, cfg.max_grad_norm)
+                        }
+                    },
                     || opt_c.step_buffers(&mut cp, &gc, cfg.max_grad_norm),
                 );
                 st.grad_norm_policy += np?;

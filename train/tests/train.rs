@@ -4,7 +4,8 @@
 
 use mpg_envs::EnvOptions;
 use mpg_envs::dataset::{GenerateConfig, generate};
-use mpg_train::{EnvReward, TrainConfig, Trainer};
+use mpg_train::{ActOutput, EnvReward, TrainConfig, Trainer};
+use rand::SeedableRng;
 
 const GRID: &str = "MPG-GridCorners-BottomLeft-v0";
 
@@ -65,6 +66,49 @@ fn ppo_with_the_env_reward_improves_on_the_grid() {
     );
     let last = t.curve().last().unwrap();
     assert!(last.env_steps_per_s > 0.0 && last.update_s > 0.0);
+}
+
+#[test]
+fn critic_warmup_leaves_the_bc_policy_alone() {
+    let config = TrainConfig::from_json(
+        r#"{"total_env_steps": 128, "num_envs": 4, "rollout_steps": 16,
+            "bc": {"pretrain_steps": 50},
+            "ppo": {"critic_warmup_iterations": 2},
+            "eval": {"episodes": 2, "every_iterations": 1}}"#,
+    )
+    .unwrap();
+    let d = demos(4);
+    let mut t = Trainer::new(
+        config,
+        GRID,
+        &EnvOptions::default(),
+        Some(&d),
+        Box::new(EnvReward::new()),
+    )
+    .unwrap();
+    t.pretrain().unwrap();
+    let obs: Vec<f32> = (0..12).map(|i| 1.0 + (i % 6) as f32 * 0.5).collect();
+    let probe = |t: &Trainer| {
+        let mut p = t.policy().unwrap();
+        let mut out = ActOutput::default();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        p.act(&obs, 4, true, false, &mut rng, &mut out).unwrap();
+        let mut v = vec![0.0; 4];
+        p.values(&obs, 4, &mut v).unwrap();
+        (out.log_prob, v)
+    };
+    let (lp0, v0) = probe(&t);
+    let r = t.run(&mut |_| {}).unwrap();
+    assert_eq!(r.iterations, 2);
+    let (lp1, v1) = probe(&t);
+    assert_eq!(lp0, lp1, "the policy moved during the critic warm-up");
+    assert_ne!(v0, v1, "the critic did not train");
+    // The auxiliary BC weight waits for the policy's first update.
+    assert!(
+        t.curve()
+            .iter()
+            .all(|row| row.bc_weight == t.curve()[0].bc_weight)
+    );
 }
 
 #[test]
