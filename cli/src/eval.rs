@@ -3,14 +3,15 @@
 use rayon::prelude::*;
 use serde_json::json;
 
-use crate::{CliError, CliResult};
+use crate::{CliError, CliResult, PolicyChoice};
 
 /// Arguments of `mpg eval`.
 #[derive(clap::Args)]
 pub struct Args {
     /// Environment id.
     id: String,
-    /// `expert` (the scripted expert) or `random`.
+    /// `expert` (the scripted expert), `random`, or a saved policy (a run's
+    /// `policy.safetensors`).
     #[arg(long, default_value = "expert")]
     policy: String,
     /// Episodes to run.
@@ -38,20 +39,12 @@ struct EpisodeResult {
 fn episode(
     id: &str,
     o: &mpg_envs::EnvOptions,
-    policy: &str,
+    policy: &PolicyChoice,
     seed: u64,
 ) -> CliResult<EpisodeResult> {
     let mut env = mpg_envs::make(id, o)?;
     let spec = env.spec().clone();
-    let mut pol: Box<dyn mpg_envs::Policy> = match policy {
-        "expert" => env.expert()?,
-        "random" => Box::new(mpg_envs::RandomPolicy::new(&spec)),
-        other => {
-            return Err(CliError::Usage(format!(
-                "unknown policy `{other}` (expert or random)"
-            )));
-        }
-    };
+    let mut pol = policy.make(env.as_ref())?;
     let mut obs = vec![0.0; spec.obs_dim()];
     let mut act = vec![0.0; spec.act_dim()];
     env.reset(Some(seed), &mut obs)?;
@@ -80,13 +73,14 @@ pub fn run(a: Args) -> CliResult {
     }
     let o = crate::parse_options(&a.options)?;
     let id = mpg_envs::registry::lookup(&a.id)?.id;
-    // Fail fast on a bad policy name or options before starting the workers.
-    episode_check(id, &o, &a.policy)?;
+    // Fail fast on a bad policy or options before starting the workers.
+    let policy = PolicyChoice::parse(&a.policy)?;
+    policy.make(mpg_envs::make(id, &o)?.as_ref())?;
     let pb = crate::progress::bar(a.episodes as u64, "episodes", a.json);
     let results: Vec<CliResult<EpisodeResult>> = (0..a.episodes)
         .into_par_iter()
         .map(|i| {
-            let r = episode(id, &o, &a.policy, a.seed.wrapping_add(i as u64));
+            let r = episode(id, &o, &policy, a.seed.wrapping_add(i as u64));
             pb.inc(1);
             r
         })
@@ -114,15 +108,4 @@ pub fn run(a: Args) -> CliResult {
         );
     }
     Ok(())
-}
-
-fn episode_check(id: &str, o: &mpg_envs::EnvOptions, policy: &str) -> CliResult {
-    let env = mpg_envs::make(id, o)?;
-    match policy {
-        "expert" => env.expert().map(|_| ()).map_err(CliError::from),
-        "random" => Ok(()),
-        other => Err(CliError::Usage(format!(
-            "unknown policy `{other}` (expert or random)"
-        ))),
-    }
 }

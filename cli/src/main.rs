@@ -105,6 +105,60 @@ pub fn print_json(v: &serde_json::Value) {
     println!("{v}");
 }
 
+/// What `--policy` names: the scripted expert, uniform random actions, or a policy saved by
+/// `mpg train` (its `policy.safetensors`, with the `policy.json` beside it).
+#[derive(Clone)]
+pub enum PolicyChoice {
+    /// The env's scripted expert.
+    Expert,
+    /// Uniform random actions.
+    Random,
+    /// A trained policy (deterministic, as in the trainer's evaluation).
+    Saved(Box<mpg_train::SavedPolicy>),
+}
+
+impl PolicyChoice {
+    /// Parse `--policy`: `expert`, `random`, or a path to a saved policy.
+    pub fn parse(s: &str) -> CliResult<PolicyChoice> {
+        match s {
+            "expert" => Ok(PolicyChoice::Expert),
+            "random" => Ok(PolicyChoice::Random),
+            path => {
+                let p = std::path::Path::new(path);
+                if !p.with_extension("safetensors").exists() {
+                    return Err(CliError::Usage(format!(
+                        "--policy `{path}`: neither `expert`, `random` nor a saved policy (`policy.safetensors` of a run)"
+                    )));
+                }
+                let saved = mpg_train::SavedPolicy::load(p).map_err(train::train_err)?;
+                Ok(PolicyChoice::Saved(Box::new(saved)))
+            }
+        }
+    }
+
+    /// An instance for one episode of `env`. A saved policy must observe and act in the
+    /// env's spaces (it may come from another variant of the same family).
+    pub fn make(&self, env: &dyn mpg_envs::Env) -> CliResult<Box<dyn mpg_envs::Policy>> {
+        let spec = env.spec();
+        match self {
+            PolicyChoice::Expert => Ok(env.expert()?),
+            PolicyChoice::Random => Ok(Box::new(mpg_envs::RandomPolicy::new(spec))),
+            PolicyChoice::Saved(p) => {
+                let theirs = mpg_envs::make(p.env(), p.options())?;
+                let theirs = theirs.spec();
+                if theirs.obs_dim() != spec.obs_dim() || theirs.action_space != spec.action_space {
+                    return Err(CliError::Usage(format!(
+                        "the policy was trained on `{}`, whose spaces differ from `{}`'s",
+                        p.env(),
+                        spec.id
+                    )));
+                }
+                Ok(Box::new((**p).clone()))
+            }
+        }
+    }
+}
+
 /// Parse `--options` JSON.
 pub fn parse_options(s: &Option<String>) -> CliResult<mpg_envs::EnvOptions> {
     Ok(mpg_envs::EnvOptions::from_json(s.as_deref().unwrap_or(""))?)

@@ -2,14 +2,14 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::{CliError, CliResult};
+use crate::{CliError, CliResult, PolicyChoice};
 
 /// Arguments of `mpg render`.
 #[derive(clap::Args)]
 pub struct Args {
     /// Environment id.
     id: String,
-    /// `expert` or `random`.
+    /// `expert`, `random`, or a saved policy (a run's `policy.safetensors`).
     #[arg(long, default_value = "expert")]
     policy: String,
     /// Reset seed of the env and the policy.
@@ -73,15 +73,7 @@ pub fn run(a: Args) -> CliResult {
     let o = crate::parse_options(&a.options)?;
     let mut env = mpg_envs::make(&a.id, &o)?;
     let spec = env.spec().clone();
-    let mut pol: Box<dyn mpg_envs::Policy> = match a.policy.as_str() {
-        "expert" => env.expert()?,
-        "random" => Box::new(mpg_envs::RandomPolicy::new(&spec)),
-        other => {
-            return Err(CliError::Usage(format!(
-                "unknown policy `{other}` (expert or random)"
-            )));
-        }
-    };
+    let mut pol = PolicyChoice::parse(&a.policy)?.make(env.as_ref())?;
     let (w, h) = (a.width, a.height);
     let mut obs = vec![0.0; spec.obs_dim()];
     let mut act = vec![0.0; spec.act_dim()];

@@ -148,6 +148,43 @@ fn bc_trains_no_rl() {
     let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
     assert_eq!(v["method"], "bc");
     assert_eq!(v["env_steps"], 0);
+
+    // `mpg eval --policy` on the trainer's held-out seeds repeats its final evaluation.
+    let policy = out.join("policy.safetensors");
+    let (code, stdout, stderr) = mpg(&[
+        "eval",
+        "MPG-GridCorners-BottomLeft-v0",
+        "--policy",
+        policy.to_str().unwrap(),
+        "--episodes",
+        "4",
+        "--seed",
+        "1000000000",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    let e: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(e["success_rate"], v["success_rate"]);
+    // A policy of another family's spaces is refused with one line.
+    let (code, _, stderr) = mpg(&[
+        "eval",
+        "MPG-Maze2D-v0",
+        "--policy",
+        policy.to_str().unwrap(),
+    ]);
+    assert_ne!(code, 0);
+    assert!(stderr.contains("spaces differ"), "{stderr}");
+    let png = dir.path().join("bc.png");
+    let (code, _, stderr) = mpg(&[
+        "render",
+        "MPG-GridCorners-BottomLeft-v0",
+        "--policy",
+        policy.to_str().unwrap(),
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(std::fs::read(&png).unwrap().starts_with(b"\x89PNG"));
 }
 
 #[test]

@@ -37,6 +37,7 @@ pub mod plot;
 pub mod policy;
 pub mod reward;
 pub mod run;
+pub mod saved;
 pub mod trainer;
 
 pub use bc::{BcStats, Demos};
@@ -51,4 +52,5 @@ pub use mpg_reward;
 pub use normalize::ObsNormalizer;
 pub use policy::{ActOutput, ActionKind, ActorCritic, PolicySnapshot};
 pub use reward::{EnvReward, RewardSource, RewardStats, Transitions};
+pub use saved::SavedPolicy;
 pub use trainer::{CurveRow, TrainResult, Trainer};

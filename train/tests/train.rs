@@ -4,7 +4,7 @@
 
 use mpg_envs::EnvOptions;
 use mpg_envs::dataset::{GenerateConfig, generate};
-use mpg_train::{ActOutput, EnvReward, TrainConfig, Trainer};
+use mpg_train::{ActOutput, EnvReward, SavedPolicy, TrainConfig, Trainer};
 use rand::SeedableRng;
 
 const GRID: &str = "MPG-GridCorners-BottomLeft-v0";
@@ -168,6 +168,48 @@ fn checkpoints_resume_where_they_stopped() {
     .unwrap()
     .with_output_dir(dir.path());
     assert!(c.resume().is_err());
+}
+
+#[test]
+fn a_saved_policy_acts_as_the_trainer_did() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = TrainConfig::from_json(
+        r#"{"total_env_steps": 0, "bc": {"pretrain_steps": 50}, "eval": {"episodes": 2}}"#,
+    )
+    .unwrap();
+    let d = demos(4);
+    let mut t = Trainer::new(
+        config,
+        GRID,
+        &EnvOptions::default(),
+        Some(&d),
+        Box::new(EnvReward::new()),
+    )
+    .unwrap()
+    .with_output_dir(dir.path());
+    t.run(&mut |_| {}).unwrap();
+    let path = dir.path().join("policy.safetensors");
+    let mut saved = SavedPolicy::load(&path).unwrap();
+    assert_eq!(saved.env(), GRID);
+    let mut live = t.policy().unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let mut out = ActOutput::default();
+    let mut act = [0.0f32; 1];
+    for i in 0..12 {
+        let obs = [i as f32 * 0.5, (11 - i) as f32 * 0.5, 1.0];
+        let obs = &obs[..live.obs_dim()];
+        live.act(obs, 1, true, false, &mut rng, &mut out).unwrap();
+        mpg_envs::Policy::act(&mut saved, obs, &mut act[..out.env.len()]).unwrap();
+        assert_eq!(&act[..out.env.len()], &out.env[..], "obs {obs:?}");
+    }
+    // A truncated weights file, or a missing metadata file, is an error naming the file.
+    let bytes = std::fs::read(&path).unwrap();
+    std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
+    let e = SavedPolicy::load(&path).unwrap_err().to_string();
+    assert!(e.contains("policy.safetensors"), "{e}");
+    std::fs::remove_file(dir.path().join("policy.json")).unwrap();
+    let e = SavedPolicy::load(&path).unwrap_err().to_string();
+    assert!(e.contains("policy.json"), "{e}");
 }
 
 #[test]
