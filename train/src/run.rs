@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::TrainConfig;
+use crate::config::{ObsNorm, TrainConfig};
 use crate::democond::{self, DemoCondConfig};
 use crate::error::{Result, TrainError};
 use crate::eval::Evaluator;
@@ -64,6 +64,12 @@ impl RunConfig {
                 train.eval.every_iterations = 5;
             }
             Family::Maze2D => {
+                // Two target demos of ~760 steps through a 42×42 maze: with the map's bounds
+                // as input scale the positions occupy a sliver of [-1, 1] and 2 000 BC steps
+                // leave the policy at 0% (MSE 0.064); z-scored by the demos and fitted for
+                // 10 000 steps it reaches 40–70% (MSE 0.026), as the paper's BC (53.6%).
+                train.obs_norm = ObsNorm::Demos;
+                train.bc.pretrain_steps = 10_000;
                 train.total_env_steps = 300_000;
                 train.num_envs = 8;
                 train.rollout_steps = 256;
