@@ -179,6 +179,12 @@ pub struct RewardConfig {
     /// Fraction of the discriminator's negatives taken from policy samples once there are
     /// some (0.5); the rest are other-task demos.
     pub policy_negative_fraction: f32,
+    /// Condition the demo-conditioned discriminator's policy negatives on target-task demos
+    /// only (false: on any task's demo, as Eq. 2's `τ ∼ D`). The policy acts in the target
+    /// task, so a policy row beside another task's demo is told apart by the scene alone and
+    /// teaches `d(τ_target, ·)` nothing; with this on, every policy negative trains the
+    /// target-conditioned output that the reward reads.
+    pub policy_negatives_on_target: bool,
     /// GoalPro: ensemble size (5).
     pub goalpro_ensemble: usize,
     /// GoalPro: discount γ of the proximity labels `γ^(T−t)` (0.95).
@@ -230,6 +236,7 @@ impl Default for RewardConfig {
             score_demos: 16,
             buffer_capacity: 100_000,
             policy_negative_fraction: 0.5,
+            policy_negatives_on_target: false,
             goalpro_ensemble: 5,
             goalpro_gamma: 0.95,
             goalpro_std_coef: 0.01,

@@ -846,7 +846,13 @@ impl RewardModel {
                 .demos_per_step
                 .min(self.demos.demo_task.len())
                 .max(1);
-            let off = self.rng.random_range(0..nt);
+            let on_target = use_policy && self.config.policy_negatives_on_target;
+            // With policy negatives on the target, slot 0 is always a target demo (task 0).
+            let off = if on_target {
+                0
+            } else {
+                self.rng.random_range(0..nt)
+            };
             for j in 0..k {
                 // Balanced over tasks: demo j conditions on task (off + j) mod nt.
                 let t = (off + j) % nt;
@@ -856,8 +862,9 @@ impl RewardModel {
             for r in 0..b {
                 let j = r % k;
                 let t = self.demos.demo_task[idx[j]];
-                demo_rows.push(j as u32);
                 self.fill_row(t, r, b, pf, &mut sa, &mut labels, &mut kinds);
+                let policy_row = kinds.last() == Some(&1);
+                demo_rows.push(if on_target && policy_row { 0 } else { j as u32 });
             }
         } else {
             for r in 0..b {

@@ -324,6 +324,56 @@ fn checkpoints_round_trip_and_reject_damage() {
 }
 
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "trains a discriminator: run with --release"
+)]
+fn policy_negatives_on_the_target_train_the_target_output() {
+    let spec = registry::spec(GRID, &EnvOptions::default()).unwrap();
+    let target = demos(GRID, 10, 0);
+    let pool = pool_of(&GRID_POOL, 50, 100);
+    let policy = random_rollouts(GRID, 40, 3);
+    let dones = vec![0.0; policy.num_steps()];
+    let held_target = demos(GRID, 20, 50_000);
+    // d(τ_target, ·) on the policy's own rows, and on held-out target demos.
+    let train = |on: bool| {
+        let config = RewardConfig {
+            method: Method::DiscOnly,
+            demo_len: 10,
+            policy_negatives_on_target: on,
+            ..Default::default()
+        };
+        let mut model = RewardModel::new(config, &spec, &target, &pool, 1).unwrap();
+        model.pretrain(200, &mut |_, _| {}).unwrap();
+        model
+            .observe(
+                &policy.observations,
+                &policy.actions,
+                &policy.next_observations,
+                &dones,
+            )
+            .unwrap();
+        model.update(200).unwrap();
+        let mean = |v: &[f32]| v.iter().map(|&x| x as f64).sum::<f64>() / v.len() as f64;
+        (
+            mean(&score_all(&model, &policy).discriminator),
+            mean(&score_all(&model, &held_target).discriminator),
+        )
+    };
+    let (off, off_expert) = train(false);
+    let (on, on_expert) = train(true);
+    eprintln!(
+        "d on policy rows: {off:.3} (any task) vs {on:.3} (target); on expert: {off_expert:.3} vs {on_expert:.3}"
+    );
+    assert!(
+        on < off,
+        "target-conditioned policy negatives: {on} vs {off}"
+    );
+    // What it learns is the policy, not "everything is a negative".
+    assert!(on_expert > 0.5, "held-out target demos at {on_expert}");
+}
+
+#[test]
 fn every_method_trains_and_scores() {
     let spec = registry::spec(GRID, &EnvOptions::default()).unwrap();
     let target = demos(GRID, 3, 0);
