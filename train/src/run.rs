@@ -79,6 +79,11 @@ impl RunConfig {
             Family::FactorWorld | Family::BlockStacking => {
                 // Appendix D: c_thresh 0.8 on FactorWorld.
                 reward.c_thresh = 0.8;
+                // FactorWorld's tasks differ by scene (other objects), so a policy row beside
+                // another task's demo is told apart by its objects alone. Measured on
+                // DoorLock (3 seeds, docs/RESULTS.md): MPG 16.7% → 50.0%. Maze2D's and Block
+                // Stacking's tasks share one scene, where such rows are real negatives.
+                reward.policy_negatives_on_target = family == Family::FactorWorld;
                 train.total_env_steps = 300_000;
                 train.num_envs = 8;
                 train.rollout_steps = 256;
