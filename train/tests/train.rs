@@ -18,21 +18,25 @@ fn demos(n: usize) -> mpg_envs::dataset::Dataset {
     generate(GRID, &EnvOptions::default(), &cfg, &|_| {}).unwrap()
 }
 
-#[test]
-fn bc_on_twenty_expert_demos_solves_the_grid() {
-    let config = TrainConfig::from_json(
-        r#"{"total_env_steps": 0, "bc": {"pretrain_steps": 400}, "eval": {"episodes": 50}}"#,
-    )
-    .unwrap();
-    let d = demos(20);
-    let mut t = Trainer::new(
-        config,
+/// A trainer on the grid with the env's own reward, configured by `json`.
+fn grid_trainer(json: &str, demos: Option<&mpg_envs::dataset::Dataset>) -> Trainer {
+    Trainer::new(
+        TrainConfig::from_json(json).unwrap(),
         GRID,
         &EnvOptions::default(),
-        Some(&d),
+        demos,
         Box::new(EnvReward::new()),
     )
-    .unwrap();
+    .unwrap()
+}
+
+#[test]
+fn bc_on_twenty_expert_demos_solves_the_grid() {
+    let d = demos(20);
+    let mut t = grid_trainer(
+        r#"{"total_env_steps": 0, "bc": {"pretrain_steps": 400}, "eval": {"episodes": 50}}"#,
+        Some(&d),
+    );
     let r = t.run(&mut |_| {}).unwrap();
     let bc = r.bc.unwrap();
     assert!(bc.final_loss < bc.initial_loss, "{bc:?}");
@@ -43,20 +47,12 @@ fn bc_on_twenty_expert_demos_solves_the_grid() {
 #[test]
 #[cfg_attr(debug_assertions, ignore = "run with --release")]
 fn ppo_with_the_env_reward_improves_on_the_grid() {
-    let config = TrainConfig::from_json(
+    let mut t = grid_trainer(
         r#"{"total_env_steps": 40960, "num_envs": 8, "rollout_steps": 128,
             "ppo": {"entropy_coef": 0.01},
             "eval": {"episodes": 50, "every_iterations": 10}}"#,
-    )
-    .unwrap();
-    let mut t = Trainer::new(
-        config,
-        GRID,
-        &EnvOptions::default(),
         None,
-        Box::new(EnvReward::new()),
-    )
-    .unwrap();
+    );
     let r = t.run(&mut |_| {}).unwrap();
     let start = t.curve()[0].eval.clone().unwrap().success_rate;
     assert!(
@@ -70,22 +66,14 @@ fn ppo_with_the_env_reward_improves_on_the_grid() {
 
 #[test]
 fn critic_warmup_leaves_the_bc_policy_alone() {
-    let config = TrainConfig::from_json(
+    let d = demos(4);
+    let mut t = grid_trainer(
         r#"{"total_env_steps": 128, "num_envs": 4, "rollout_steps": 16,
             "bc": {"pretrain_steps": 50},
             "ppo": {"critic_warmup_iterations": 2},
             "eval": {"episodes": 2, "every_iterations": 1}}"#,
-    )
-    .unwrap();
-    let d = demos(4);
-    let mut t = Trainer::new(
-        config,
-        GRID,
-        &EnvOptions::default(),
         Some(&d),
-        Box::new(EnvReward::new()),
-    )
-    .unwrap();
+    );
     t.pretrain().unwrap();
     let obs: Vec<f32> = (0..12).map(|i| 1.0 + (i % 6) as f32 * 0.5).collect();
     let probe = |t: &Trainer| {
@@ -122,17 +110,7 @@ fn checkpoints_resume_where_they_stopped() {
         )
     };
     let d = demos(4);
-    let make = |steps| {
-        Trainer::new(
-            TrainConfig::from_json(&json(steps)).unwrap(),
-            GRID,
-            &EnvOptions::default(),
-            Some(&d),
-            Box::new(EnvReward::new()),
-        )
-        .unwrap()
-        .with_output_dir(dir.path())
-    };
+    let make = |steps| grid_trainer(&json(steps), Some(&d)).with_output_dir(dir.path());
     let mut a = make(128);
     assert!(!a.resume().unwrap());
     let ra = a.run(&mut |_| {}).unwrap();
@@ -157,35 +135,18 @@ fn checkpoints_resume_where_they_stopped() {
     assert_eq!(b.curve().len(), 5);
 
     // A different config is refused.
-    let other = TrainConfig::from_json(r#"{"num_envs": 2}"#).unwrap();
-    let mut c = Trainer::new(
-        other,
-        GRID,
-        &EnvOptions::default(),
-        None,
-        Box::new(EnvReward::new()),
-    )
-    .unwrap()
-    .with_output_dir(dir.path());
+    let mut c = grid_trainer(r#"{"num_envs": 2}"#, None).with_output_dir(dir.path());
     assert!(c.resume().is_err());
 }
 
 #[test]
 fn a_saved_policy_acts_as_the_trainer_did() {
     let dir = tempfile::tempdir().unwrap();
-    let config = TrainConfig::from_json(
-        r#"{"total_env_steps": 0, "bc": {"pretrain_steps": 50}, "eval": {"episodes": 2}}"#,
-    )
-    .unwrap();
     let d = demos(4);
-    let mut t = Trainer::new(
-        config,
-        GRID,
-        &EnvOptions::default(),
+    let mut t = grid_trainer(
+        r#"{"total_env_steps": 0, "bc": {"pretrain_steps": 50}, "eval": {"episodes": 2}}"#,
         Some(&d),
-        Box::new(EnvReward::new()),
     )
-    .unwrap()
     .with_output_dir(dir.path());
     t.run(&mut |_| {}).unwrap();
     let path = dir.path().join("policy.safetensors");
