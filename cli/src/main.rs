@@ -144,8 +144,7 @@ impl PolicyChoice {
             PolicyChoice::Expert => Ok(env.expert()?),
             PolicyChoice::Random => Ok(Box::new(mpg_envs::RandomPolicy::new(spec))),
             PolicyChoice::Saved(p) => {
-                let theirs = mpg_envs::make(p.env(), p.options())?;
-                let theirs = theirs.spec();
+                let theirs = p.spec();
                 if theirs.obs_dim() != spec.obs_dim() || theirs.action_space != spec.action_space {
                     return Err(CliError::Usage(format!(
                         "the policy was trained on `{}`, whose spaces differ from `{}`'s",

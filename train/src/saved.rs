@@ -12,7 +12,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
 
-use mpg_envs::{EnvOptions, Space};
+use mpg_envs::{EnvOptions, EnvSpec, Space};
 
 use crate::normalize::ObsNormalizer;
 use crate::policy::{ActOutput, ActorCritic, PolicySnapshot};
@@ -38,6 +38,7 @@ struct Meta {
 pub struct SavedPolicy {
     env: String,
     options: EnvOptions,
+    spec: EnvSpec,
     snapshot: PolicySnapshot,
     deterministic: bool,
     rng: ChaCha8Rng,
@@ -90,6 +91,7 @@ impl SavedPolicy {
         Ok(SavedPolicy {
             env: meta.env,
             options: meta.options,
+            spec,
             snapshot: ac.snapshot(&meta.norm)?,
             deterministic: true,
             rng: ChaCha8Rng::seed_from_u64(0),
@@ -105,6 +107,11 @@ impl SavedPolicy {
     /// The env options it was trained with.
     pub fn options(&self) -> &EnvOptions {
         &self.options
+    }
+
+    /// The spec of the env it was trained on (spaces, horizon).
+    pub fn spec(&self) -> &EnvSpec {
+        &self.spec
     }
 
     /// The inference copy (for batched use).
