@@ -83,8 +83,9 @@ pub struct PpoConfig {
     pub target_kl: Option<f64>,
     /// Initial standard deviation of the Gaussian policy (Box actions), in action units.
     pub init_std: f64,
-    /// The first PPO iterations of a run, which fit only the critic and leave the policy as BC left it: a fresh critic's advantages are noise, and
-    /// normalised noise moves a good BC start as far as a real signal would.
+    /// The first PPO iterations of a run, which fit only the critic and leave the policy as
+    /// BC left it (0): a fresh critic's advantages are noise, and normalised noise moves a
+    /// good BC start as far as a real signal would.
     pub critic_warmup_iterations: usize,
 }
 

@@ -83,9 +83,7 @@ impl SavedPolicy {
         };
         // The initial weights are overwritten by the file's; the seed only fills them first.
         let ac = ActorCritic::new(&spec, &config, &mut ChaCha8Rng::seed_from_u64(0))?;
-        let bytes = std::fs::read(&weights).map_err(|e| TrainError::io(&weights, e))?;
-        let tensors = candle_core::safetensors::load_buffer(&bytes, ac.device())
-            .map_err(|e| TrainError::format(&weights, e.to_string()))?;
+        let tensors = crate::trainer::read_safetensors(&weights, ac.device())?;
         ac.load(&tensors)
             .map_err(|e| TrainError::format(&weights, e.to_string()))?;
         Ok(SavedPolicy {

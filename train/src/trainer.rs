@@ -386,9 +386,7 @@ impl Trainer {
             ));
         }
         let wpath = dir.join(&st.weights);
-        let bytes = std::fs::read(&wpath).map_err(|e| TrainError::io(&wpath, e))?;
-        let tensors = candle_core::safetensors::load_buffer(&bytes, self.ac.device())
-            .map_err(|e| TrainError::format(&wpath, e.to_string()))?;
+        let tensors = read_safetensors(&wpath, self.ac.device())?;
         self.ac.load(&tensors)?;
         self.opt_policy
             .load("opt_policy", &tensors, st.opt_policy_t)?;
@@ -981,6 +979,17 @@ fn relabel_with(
     let stats = reward.update()?;
     reward.relabel(&tr, out)?;
     Ok(stats)
+}
+
+/// The tensors of a safetensors file (as written by [`safetensors_bytes`]); a missing or
+/// malformed file is an error naming it.
+pub(crate) fn read_safetensors(
+    path: &Path,
+    device: &candle_core::Device,
+) -> Result<std::collections::HashMap<String, Tensor>> {
+    let bytes = std::fs::read(path).map_err(|e| TrainError::io(path, e))?;
+    candle_core::safetensors::load_buffer(&bytes, device)
+        .map_err(|e| TrainError::format(path, e.to_string()))
 }
 
 fn safetensors_bytes(named: &[(String, Tensor)]) -> Result<Vec<u8>> {
