@@ -1,12 +1,14 @@
-//! `mpg heatmap`: the grid-corners reward maps of the paper's ablations — the
-//! discriminator `d(s, a)` and the proximity `p(s)` of a reward model on every cell, as PNG
-//! heatmaps and JSON.
+//! `mpg heatmap`: reward maps — the discriminator `d(s, a)` and the proximity `p(s)` of a
+//! reward model on every cell of a grid-corners env (the paper's ablation heatmaps) or of the
+//! Maze2D map — as PNG heatmaps and JSON. The model is pretrained here on the demos, or
+//! loaded from a training run's checkpoint (`--checkpoint`), which shows what the proximity
+//! learned online.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use serde_json::json;
 
-use mpg_train::mpg_reward::{Method, RewardConfig, RewardModel, oracle};
+use mpg_train::mpg_reward::{Method, RewardConfig, RewardModel, Stats, checkpoint, oracle};
 use mpg_train::plot::heatmap;
 use mpg_train::run::prepare_data;
 
@@ -16,13 +18,17 @@ use crate::{CliError, CliResult};
 /// Arguments of `mpg heatmap`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// A grid-corners target id (e.g. `MPG-GridCorners-BottomLeft-v0`).
-    #[arg(default_value = "MPG-GridCorners-BottomLeft-v0")]
-    id: String,
-    /// Reward method (mpg, gail, disc-only, prox-only, ...).
+    /// A grid-corners or Maze2D target id [default: MPG-GridCorners-BottomLeft-v0, or the
+    /// checkpoint's env].
+    id: Option<String>,
+    /// A reward checkpoint to draw instead of pretraining one: a run's `checkpoint/` folder
+    /// (its latest reward) or a reward model folder (with `checkpoint.json`).
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
+    /// Reward method (mpg, gail, disc-only, prox-only, ...); not with `--checkpoint`.
     #[arg(long, default_value = "mpg")]
     method: String,
-    /// Reward pretraining steps on the demos.
+    /// Reward pretraining steps on the demos; not with `--checkpoint`.
     #[arg(long, default_value_t = 1000)]
     steps: usize,
     /// Seed of the reward networks.
@@ -31,7 +37,8 @@ pub struct Args {
     /// Demo directory (generated with the experts when missing).
     #[arg(long, default_value = "data")]
     data: PathBuf,
-    /// Output directory: `discriminator.png`, `proximity.png`, `maps.json`.
+    /// Output directory: `discriminator.png`, `proximity.png`, `proximity_log10.png`,
+    /// `maps.json`.
     #[arg(long, default_value = "runs/heatmap")]
     out: PathBuf,
     /// Print JSON.
@@ -39,53 +46,130 @@ pub struct Args {
     json: bool,
 }
 
+/// The reward model folder a `--checkpoint` path names: a run's checkpoint folder points to
+/// its latest reward through `state.json`.
+pub(crate) fn reward_model_dir(path: &Path) -> Result<PathBuf, CliError> {
+    if path.join(checkpoint::MANIFEST).exists() {
+        return Ok(path.to_path_buf());
+    }
+    let state = path.join("state.json");
+    let bytes = std::fs::read(&state).map_err(|e| {
+        CliError::Usage(format!(
+            "{} is neither a reward checkpoint (no {}) nor a run's checkpoint folder ({}: {e})",
+            path.display(),
+            checkpoint::MANIFEST,
+            state.display()
+        ))
+    })?;
+    let v: serde_json::Value = serde_json::from_slice(&bytes)
+        .map_err(|e| CliError::Usage(format!("{}: {e}", state.display())))?;
+    let Some(dir) = v["reward_dir"].as_str() else {
+        return Err(CliError::Usage(format!(
+            "{} names no `reward_dir`",
+            state.display()
+        )));
+    };
+    Ok(path.join(dir).join("model"))
+}
+
 /// Run `mpg heatmap`.
 pub fn run(a: Args) -> CliResult {
     crate::train::single_threaded_tensors();
-    let method: Method = a
-        .method
-        .parse()
-        .map_err(|e: mpg_train::mpg_reward::RewardError| CliError::Usage(e.to_string()))?;
-    let id = mpg_envs::registry::lookup(&a.id)?.id;
-    let spec = mpg_envs::registry::spec(id, &Default::default())?;
-    if spec.family != mpg_envs::Family::GridCorners {
-        return Err(CliError::Usage(format!(
-            "{id} is not a grid-corners env; heatmaps are drawn over the grid's cells"
-        )));
-    }
-    let data = prepare_data(&a.data, id, &|_, _, _| {}).map_err(train_err)?;
-    let config = RewardConfig {
-        method,
-        ..Default::default()
-    };
     let reward_err = |e: mpg_train::mpg_reward::RewardError| CliError::Usage(e.to_string());
-    let mut model =
-        RewardModel::new(config, &spec, &data.target, &data.pool, a.seed).map_err(reward_err)?;
-    let stats = model
-        .pretrain(a.steps, &mut |_, _| {})
-        .map_err(reward_err)?;
-    let maps = oracle::grid_maps(&model).map_err(reward_err)?;
+    let (model, stats): (RewardModel, Option<Stats>) = match &a.checkpoint {
+        Some(path) => {
+            let model = checkpoint::load(&reward_model_dir(path)?).map_err(reward_err)?;
+            if let Some(id) = &a.id {
+                let id = mpg_envs::registry::lookup(id)?.id;
+                if id != model.spec().id {
+                    return Err(CliError::Usage(format!(
+                        "the checkpoint is of {}, not {id}",
+                        model.spec().id
+                    )));
+                }
+            }
+            (model, None)
+        }
+        None => {
+            let method: Method = a.method.parse().map_err(reward_err)?;
+            let id = a.id.as_deref().unwrap_or("MPG-GridCorners-BottomLeft-v0");
+            let id = mpg_envs::registry::lookup(id)?.id;
+            let spec = mpg_envs::registry::spec(id, &Default::default())?;
+            if !matches!(
+                spec.family,
+                mpg_envs::Family::GridCorners | mpg_envs::Family::Maze2D
+            ) {
+                return Err(CliError::Usage(format!(
+                    "{id} is neither a grid-corners nor a Maze2D env; heatmaps are drawn over \
+                     their cells"
+                )));
+            }
+            let data = prepare_data(&a.data, id, &|_, _, _| {}).map_err(train_err)?;
+            let config = RewardConfig {
+                method,
+                ..Default::default()
+            };
+            let mut model = RewardModel::new(config, &spec, &data.target, &data.pool, a.seed)
+                .map_err(reward_err)?;
+            let stats = model
+                .pretrain(a.steps, &mut |_, _| {})
+                .map_err(reward_err)?;
+            (model, Some(stats))
+        }
+    };
+    let (id, method) = (model.spec().id.clone(), model.method());
+    let maps = match model.spec().family {
+        mpg_envs::Family::GridCorners => oracle::grid_maps(&model),
+        mpg_envs::Family::Maze2D => oracle::maze_maps(&model),
+        _ => {
+            return Err(CliError::Usage(format!(
+                "{id} is neither a grid-corners nor a Maze2D env; heatmaps are drawn over \
+                 their cells"
+            )));
+        }
+    }
+    .map_err(reward_err)?;
     std::fs::create_dir_all(&a.out)?;
     let (d_png, p_png) = (a.out.join("discriminator.png"), a.out.join("proximity.png"));
-    // Rows top to bottom are y = 1..; each value is a cell's mean over headings (and
-    // actions for d).
-    heatmap(&d_png, &maps.discriminator, 0.0, 1.0, 40).map_err(train_err)?;
-    let p_hi = maps
+    let p_log_png = a.out.join("proximity_log10.png");
+    // Grid corners: rows top to bottom are y = 1.., each value a cell's mean over headings
+    // (and actions for d). Maze2D: rows are the map's rows; walls are grey.
+    let cell = if maps.proximity.len() > 10 { 12 } else { 40 };
+    heatmap(&d_png, &maps.discriminator, 0.0, 1.0, cell).map_err(train_err)?;
+    let finite = || {
+        maps.proximity
+            .iter()
+            .flatten()
+            .copied()
+            .filter(|v| v.is_finite())
+    };
+    let p_hi = finite().fold(0.0f32, f32::max).max(1e-6);
+    heatmap(&p_png, &maps.proximity, 0.0, p_hi, cell).map_err(train_err)?;
+    // Correct proximities near the demos are ζ per step (1e-3 …), so a log scale shows
+    // what a linear one flattens; 1e-6 is the floor.
+    let log10: Vec<Vec<f32>> = maps
         .proximity
         .iter()
-        .flatten()
-        .copied()
-        .fold(0.0f32, f32::max)
-        .max(1e-6);
-    heatmap(&p_png, &maps.proximity, 0.0, p_hi, 40).map_err(train_err)?;
+        // `f32::max` drops a NaN, so walls stay NaN (grey) only by testing first.
+        .map(|r| {
+            r.iter()
+                .map(|v| if v.is_nan() { *v } else { v.max(1e-6).log10() })
+                .collect()
+        })
+        .collect();
+    heatmap(&p_log_png, &log10, -6.0, 0.0, cell).map_err(train_err)?;
+    let source = match &a.checkpoint {
+        Some(p) => json!({ "checkpoint": p }),
+        None => json!({ "pretrain_steps": a.steps, "seed": a.seed }),
+    };
     let doc = json!({
         "env": id,
         "method": method.to_string(),
-        "pretrain_steps": a.steps,
-        "seed": a.seed,
+        "source": source,
         "discriminator": maps.discriminator,
         "proximity": maps.proximity,
         "proximity_scale_max": p_hi,
+        "proximity_min": finite().fold(f32::INFINITY, f32::min),
         "stats": stats,
     });
     let bytes = serde_json::to_vec_pretty(&doc).map_err(|e| CliError::Usage(e.to_string()))?;
@@ -94,16 +178,21 @@ pub fn run(a: Args) -> CliResult {
         crate::print_json(&json!({
             "discriminator_png": d_png,
             "proximity_png": p_png,
+            "proximity_log10_png": p_log_png,
             "maps": a.out.join("maps.json"),
         }));
     } else {
+        let from = match &a.checkpoint {
+            Some(p) => format!("from {}", p.display()),
+            None => format!("after {} pretraining steps", a.steps),
+        };
         println!(
-            "{method} on {id} after {} pretraining steps:\n  {}\n  {}\n  {}",
-            a.steps,
-            d_png.display(),
-            p_png.display(),
-            a.out.join("maps.json").display()
+            "{method} on {id} {from} (p in [{:.2e}, {p_hi:.2e}]):",
+            finite().fold(f32::INFINITY, f32::min)
         );
+        for f in [&d_png, &p_png, &p_log_png, &a.out.join("maps.json")] {
+            println!("  {}", f.display());
+        }
     }
     Ok(())
 }

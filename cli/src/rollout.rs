@@ -13,7 +13,7 @@ pub struct Args {
     /// Steps to take (stops early when the episode ends).
     #[arg(long, default_value_t = 100)]
     steps: usize,
-    /// `expert` or `random`.
+    /// `expert`, `random`, or a saved policy (a run's `policy.safetensors`).
     #[arg(long, default_value = "expert")]
     policy: String,
     /// Env options as JSON.
@@ -23,6 +23,10 @@ pub struct Args {
     /// `json` (one JSON object with the observations).
     #[arg(long, default_value = "bits")]
     format: String,
+    /// Score every step with a reward checkpoint (a run's `checkpoint/` folder or a reward
+    /// model folder): `json` output gains the per-step discriminator, proximity and reward.
+    #[arg(long)]
+    reward: Option<std::path::PathBuf>,
 }
 
 /// Print the rollout.
@@ -30,15 +34,7 @@ pub fn run(a: Args) -> CliResult {
     let o = crate::parse_options(&a.options)?;
     let mut env = mpg_envs::make(&a.id, &o)?;
     let spec = env.spec().clone();
-    let mut pol: Box<dyn mpg_envs::Policy> = match a.policy.as_str() {
-        "expert" => env.expert()?,
-        "random" => Box::new(mpg_envs::RandomPolicy::new(&spec)),
-        other => {
-            return Err(CliError::Usage(format!(
-                "unknown policy `{other}` (expert or random)"
-            )));
-        }
-    };
+    let mut pol = crate::PolicyChoice::parse(&a.policy)?.make(env.as_ref())?;
     if a.format != "bits" && a.format != "json" {
         return Err(CliError::Usage(format!(
             "unknown format `{}` (bits or json)",
@@ -50,14 +46,43 @@ pub fn run(a: Args) -> CliResult {
     env.reset(Some(a.seed), &mut obs)?;
     pol.reset(a.seed);
     let mut rows = vec![obs.clone()];
+    let (mut actions, mut dones) = (Vec::new(), Vec::new());
     for _ in 0..a.steps {
         pol.act(&obs, &mut act)?;
         let out = env.step(&act, &mut obs)?;
         rows.push(obs.clone());
-        if out.terminated || out.truncated {
+        actions.extend_from_slice(&act);
+        let end = out.terminated || out.truncated;
+        dones.push(if end { 1.0 } else { 0.0 });
+        if end {
             break;
         }
     }
+    let scores = match &a.reward {
+        None => None,
+        Some(path) => {
+            if a.format != "json" {
+                return Err(CliError::Usage("--reward needs --format json".into()));
+            }
+            let reward_err = |e: mpg_train::mpg_reward::RewardError| CliError::Usage(e.to_string());
+            let dir = crate::heatmap::reward_model_dir(path)?;
+            let model =
+                mpg_train::mpg_reward::checkpoint::load_for(&dir, &spec).map_err(reward_err)?;
+            let n = dones.len();
+            let od = spec.obs_dim();
+            let flat: Vec<f32> = rows.iter().flatten().copied().collect();
+            let mut s = mpg_train::mpg_reward::Scores::new();
+            model
+                .score(&flat[..n * od], &actions, &flat[od..], &dones, &mut s)
+                .map_err(reward_err)?;
+            Some(serde_json::json!({
+                "reward": s.reward,
+                "discriminator": s.discriminator,
+                "proximity": s.proximity,
+                "proximity_next": s.proximity_next,
+            }))
+        }
+    };
     if a.format == "bits" {
         use std::io::Write;
         let mut w = std::io::BufWriter::new(std::io::stdout().lock());
@@ -66,9 +91,11 @@ pub fn run(a: Args) -> CliResult {
             writeln!(w, "{}", line.join(" "))?;
         }
     } else {
-        crate::print_json(
-            &serde_json::json!({"id": spec.id, "seed": a.seed, "observations": rows}),
-        );
+        let mut doc = serde_json::json!({"id": spec.id, "seed": a.seed, "observations": rows});
+        if let Some(sc) = scores {
+            doc["scores"] = sc;
+        }
+        crate::print_json(&doc);
     }
     Ok(())
 }

@@ -206,7 +206,79 @@ fn heatmap_draws_the_grid_maps_and_refuses_other_families() {
     let rows = maps["discriminator"].as_array().unwrap();
     assert_eq!(rows.len(), 6);
     assert!(rows.iter().all(|r| r.as_array().unwrap().len() == 6));
-    let (code, _, stderr) = mpg(&["heatmap", "MPG-Maze2D-v0", "--data", d, "--out", o]);
+    let (code, _, stderr) = mpg(&["heatmap", "MPG-DoorLock-v0", "--data", d, "--out", o]);
     assert_eq!(code, 2);
-    assert!(stderr.contains("not a grid-corners env"), "{stderr}");
+    assert!(
+        stderr.contains("neither a grid-corners nor a Maze2D env"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn a_trained_run_is_drawn_and_scored_from_its_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, out) = (dir.path().join("data"), dir.path().join("run"));
+    let (code, _, stderr) = train(&data, &out, "mpg", &[]);
+    assert_eq!(code, 0, "{stderr}");
+    let ckpt = out.join("checkpoint");
+    let maps = dir.path().join("maps");
+    let (c, m) = (ckpt.to_str().unwrap(), maps.to_str().unwrap());
+    let (code, stdout, stderr) = mpg(&["heatmap", "--checkpoint", c, "--out", m, "--json"]);
+    assert_eq!(code, 0, "{stderr}");
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert!(v["proximity_log10_png"].is_string(), "{v}");
+    let doc: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(maps.join("maps.json")).unwrap()).unwrap();
+    assert_eq!(doc["env"], "MPG-GridCorners-BottomLeft-v0");
+    assert_eq!(doc["source"]["checkpoint"], c);
+    let p = doc["proximity"].as_array().unwrap();
+    assert_eq!(p.len(), 6);
+    assert!(
+        p.iter()
+            .flat_map(|r| r.as_array().unwrap())
+            .all(|x| (0.0..=1.0).contains(&x.as_f64().unwrap()))
+    );
+    // The checkpoint is of one env: naming another is refused.
+    let (code, _, stderr) = mpg(&[
+        "heatmap",
+        "MPG-GridCorners-TopRight-v0",
+        "--checkpoint",
+        c,
+        "--out",
+        m,
+    ]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("the checkpoint is of"), "{stderr}");
+    let (code, _, stderr) = mpg(&["heatmap", "--checkpoint", m, "--out", m]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("neither a reward checkpoint"), "{stderr}");
+
+    // `mpg rollout` with the trained policy and its reward: one score per step, the
+    // reward as the model scores it, and the same bits twice.
+    let policy = out.join("policy.safetensors");
+    let args = [
+        "rollout",
+        "MPG-GridCorners-BottomLeft-v0",
+        "--policy",
+        policy.to_str().unwrap(),
+        "--reward",
+        c,
+        "--steps",
+        "30",
+        "--format",
+        "json",
+    ];
+    let (code, stdout, stderr) = mpg(&args);
+    assert_eq!(code, 0, "{stderr}");
+    let r: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    let steps = r["observations"].as_array().unwrap().len() - 1;
+    assert!(steps >= 1);
+    for k in ["reward", "discriminator", "proximity", "proximity_next"] {
+        assert_eq!(r["scores"][k].as_array().unwrap().len(), steps, "{k}");
+    }
+    let (_, again, _) = mpg(&args);
+    assert_eq!(stdout, again);
+    let (code, _, stderr) = mpg(&[&args[..6], &["--format", "bits"]].concat());
+    assert_eq!(code, 2);
+    assert!(stderr.contains("--reward needs --format json"), "{stderr}");
 }

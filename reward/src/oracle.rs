@@ -14,6 +14,7 @@ use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus, ZeroConeT,
 };
 use mpg_envs::grid::{GridCorners, SIZE};
+use mpg_envs::maze::{MazeMap, TARGETS as MAZE_TARGETS};
 
 use crate::error::{Result, RewardError};
 
@@ -273,6 +274,67 @@ pub fn grid_maps(model: &crate::RewardModel) -> Result<GridMaps> {
     Ok(GridMaps {
         discriminator: cell_mean(&s.discriminator),
         proximity: cell_mean(&s.proximity),
+    })
+}
+
+const H: f32 = std::f32::consts::FRAC_1_SQRT_2;
+
+/// Directions the Maze2D discriminator map averages over: the eight unit pushes.
+const MAZE_PUSHES: [[f32; 2]; 8] = [
+    [1.0, 0.0],
+    [-1.0, 0.0],
+    [0.0, 1.0],
+    [0.0, -1.0],
+    [H, H],
+    [H, -H],
+    [-H, H],
+    [-H, -H],
+];
+
+/// The learned reward over every Maze2D cell, `[row][column]` of the map (the world's
+/// `(x, y)`), the agent at rest at the cell's centre; wall cells are NaN. `d` is the mean
+/// over the eight unit pushes. The proximity of a policy stuck far from the demos should
+/// rise towards 1 there; a map that is ≈ 0 everywhere is a proximity that has collapsed.
+pub fn maze_maps(model: &crate::RewardModel) -> Result<GridMaps> {
+    let spec = model.spec();
+    if spec.family != mpg_envs::Family::Maze2D || spec.obs_dim() != 12 || spec.act_dim() != 2 {
+        return Err(RewardError::InvalidConfig(format!(
+            "{} is not a Maze2D env",
+            spec.id
+        )));
+    }
+    let map = MazeMap::get();
+    let mut balls = [0.0f32; 8];
+    for (k, (_, (r, c), _)) in MAZE_TARGETS.iter().enumerate() {
+        balls[2 * k] = *r as f32;
+        balls[2 * k + 1] = *c as f32;
+    }
+    let cells: Vec<(usize, usize)> = (0..map.rows)
+        .flat_map(|r| (0..map.cols).map(move |c| (r, c)))
+        .filter(|&(r, c)| !map.is_wall(r as i64, c as i64))
+        .collect();
+    let k = MAZE_PUSHES.len();
+    let (mut obs, mut act) = (Vec::new(), Vec::new());
+    for &(r, c) in &cells {
+        for push in MAZE_PUSHES {
+            obs.extend([r as f32, c as f32, 0.0, 0.0]);
+            obs.extend(balls);
+            act.extend(push);
+        }
+    }
+    let n = cells.len() * k;
+    let mut s = crate::Scores::new();
+    model.score(&obs, &act, &obs, &vec![0.0; n], &mut s)?;
+    let mut d = vec![vec![f32::NAN; map.cols]; map.rows];
+    let mut p = d.clone();
+    for (i, &(r, c)) in cells.iter().enumerate() {
+        let block = i * k..(i + 1) * k;
+        d[r][c] = s.discriminator[block.clone()].iter().sum::<f32>() / k as f32;
+        p[r][c] = s.proximity[block.start];
+    }
+    Ok(GridMaps {
+        discriminator: d,
+        proximity: p,
     })
 }
 

@@ -259,6 +259,46 @@ fn maze_score_ranks_target_above_other_tasks() {
     let ad = auc(&p.discriminator, &n.discriminator);
     eprintln!("maze AUC reward {a:.3}, discriminator {ad:.3}");
     assert!(a >= 0.9, "AUC {a}");
+
+    // The map over the maze: walls NaN, p in [0, 1] elsewhere, and lower on the cells the
+    // target demos cross than on those only the other tasks' demos reach (pretraining's
+    // non-expert states).
+    let maps = mpg_reward::oracle::maze_maps(&model).unwrap();
+    let map = mpg_envs::maze::MazeMap::get();
+    assert_eq!((maps.proximity.len(), maps.proximity[0].len()), (42, 42));
+    let cells = |d: &Dataset| -> std::collections::HashSet<(i64, i64)> {
+        d.observations
+            .chunks_exact(12)
+            .map(|o| mpg_envs::maze::cell_of([o[0], o[1]]))
+            .collect()
+    };
+    let (on_target, on_pool) = (cells(&target), cells(&pool));
+    let (mut t, mut o) = (Vec::new(), Vec::new());
+    for r in 0..42 {
+        for c in 0..42 {
+            let p = maps.proximity[r][c];
+            if map.is_wall(r as i64, c as i64) {
+                assert!(p.is_nan() && maps.discriminator[r][c].is_nan());
+                continue;
+            }
+            assert!((0.0..=1.0).contains(&p), "p({r}, {c}) = {p}");
+            let cell = (r as i64, c as i64);
+            if on_target.contains(&cell) {
+                t.push(p);
+            } else if on_pool.contains(&cell) {
+                o.push(p);
+            }
+        }
+    }
+    let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
+    eprintln!(
+        "maze map: mean p {:.3} on {} target-demo cells, {:.3} on {} pool-only cells",
+        mean(&t),
+        t.len(),
+        mean(&o),
+        o.len()
+    );
+    assert!(mean(&t) < mean(&o));
 }
 
 #[test]
