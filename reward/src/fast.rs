@@ -1,5 +1,6 @@
 //! The scoring hot path: the reward networks' forward passes on plain `f32` buffers, with
-//! `matrixmultiply`'s SGEMM and a vectorised `tanh`.
+//! [`crate::grad::gemm`] (matrixmultiply, or a register-tiled kernel for a few rows) and a
+//! vectorised `tanh`.
 //!
 //! Tests hold every output equal to the candle forward within 1e-5. Weights are copied out
 //! of the candle parameters after every training step that changes them
@@ -45,26 +46,7 @@ impl FastLinear {
         if n == 0 {
             return;
         }
-        // SAFETY: the slices hold n×k, k×m and n×m values (checked above in debug builds,
-        // guaranteed by every caller's buffer sizing), with the strides given.
-        unsafe {
-            matrixmultiply::sgemm(
-                n,
-                k,
-                m,
-                1.0,
-                x.as_ptr(),
-                k as isize,
-                1,
-                self.w.as_ptr(),
-                m as isize,
-                1,
-                1.0,
-                y.as_mut_ptr(),
-                m as isize,
-                1,
-            );
-        }
+        crate::grad::gemm(n, k, m, x, (k, 1), &self.w, (m, 1), 1.0, y, m);
     }
 }
 
@@ -212,26 +194,7 @@ impl FastDisc {
         grow(&mut s.row, h);
         self.sa
             .forward(sa, n, &mut s.a, &mut s.b, &mut s.h[..n * h]);
-        s.z[..n * h].fill(0.0);
-        // SAFETY: h holds n×h, w_sa h×h, z n×h values.
-        unsafe {
-            matrixmultiply::sgemm(
-                n,
-                h,
-                h,
-                1.0,
-                s.h.as_ptr(),
-                h as isize,
-                1,
-                self.w_sa.as_ptr(),
-                h as isize,
-                1,
-                0.0,
-                s.z.as_mut_ptr(),
-                h as isize,
-                1,
-            );
-        }
+        crate::grad::gemm(n, h, h, &s.h, (h, 1), &self.w_sa, (h, 1), 0.0, &mut s.z, h);
         let inv_k = 1.0 / self.k as f32;
         for (i, o) in out[..n].iter_mut().enumerate() {
             let z = &s.z[i * h..(i + 1) * h];

@@ -49,6 +49,10 @@ pub fn gemm(
     }
     assert!(last(m, k, sa) < a.len() && last(k, n, sb) < b.len());
     assert!(rsc >= n && (m - 1) * rsc + n <= c.len());
+    if m <= SMALL_M && sb.1 == 1 && n >= SMALL_W {
+        small_m(m, k, n, a, sa, b, sb.0, beta, c, rsc);
+        return;
+    }
     // SAFETY: the asserts bound every index the kernel reads in `a` and `b` and writes in
     // `c`; `c` is borrowed mutably, so it aliases neither input.
     unsafe {
@@ -68,6 +72,141 @@ pub fn gemm(
             rsc as isize,
             1,
         );
+    }
+}
+
+/// Most rows [`gemm`] multiplies without packing.
+pub const SMALL_M: usize = 8;
+/// Columns per register tile of the small-`m` kernel (two AVX2 vectors).
+const SMALL_W: usize = 16;
+
+/// `c = a·b + beta·c` for few rows of `a` and a row-major `b`: the LSTM's recurrent
+/// products (a handful of sequences × 4H) and a policy's forward over a few envs.
+/// matrixmultiply packs all of `b` on every call, and at `m ≤ 8` that copy costs more than
+/// the product (perf: packing was half of the kernel's time in a training run); here `b`
+/// streams through once and each 4×16 tile of `c` stays in registers.
+#[allow(clippy::too_many_arguments)]
+fn small_m(
+    m: usize,
+    k: usize,
+    n: usize,
+    a: &[f32],
+    sa: (usize, usize),
+    b: &[f32],
+    rsb: usize,
+    beta: f32,
+    c: &mut [f32],
+    rsc: usize,
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU supports the features the function was compiled for.
+            unsafe { small_m_fma(m, k, n, a, sa, b, rsb, beta, c, rsc) };
+            return;
+        }
+    }
+    small_m_body::<false>(m, k, n, a, sa, b, rsb, beta, c, rsc)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+fn small_m_fma(
+    m: usize,
+    k: usize,
+    n: usize,
+    a: &[f32],
+    sa: (usize, usize),
+    b: &[f32],
+    rsb: usize,
+    beta: f32,
+    c: &mut [f32],
+    rsc: usize,
+) {
+    small_m_body::<true>(m, k, n, a, sa, b, rsb, beta, c, rsc)
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn small_m_body<const FMA: bool>(
+    m: usize,
+    k: usize,
+    n: usize,
+    a: &[f32],
+    sa: (usize, usize),
+    b: &[f32],
+    rsb: usize,
+    beta: f32,
+    c: &mut [f32],
+    rsc: usize,
+) {
+    for i in 0..m {
+        let row = &mut c[i * rsc..i * rsc + n];
+        if beta == 0.0 {
+            // As BLAS: beta = 0 overwrites, so NaN in `c` does not survive.
+            row.fill(0.0);
+        } else if beta != 1.0 {
+            row.iter_mut().for_each(|v| *v *= beta);
+        }
+    }
+    let mut i0 = 0;
+    while i0 < m {
+        match m - i0 {
+            1 => small_rows::<1, FMA>(i0, k, n, a, sa, b, rsb, c, rsc),
+            2 => small_rows::<2, FMA>(i0, k, n, a, sa, b, rsb, c, rsc),
+            3 => small_rows::<3, FMA>(i0, k, n, a, sa, b, rsb, c, rsc),
+            _ => small_rows::<4, FMA>(i0, k, n, a, sa, b, rsb, c, rsc),
+        }
+        i0 += 4;
+    }
+}
+
+/// Rows `i0..i0 + R` of the small-`m` product, added into `c`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn small_rows<const R: usize, const FMA: bool>(
+    i0: usize,
+    k: usize,
+    n: usize,
+    a: &[f32],
+    sa: (usize, usize),
+    b: &[f32],
+    rsb: usize,
+    c: &mut [f32],
+    rsc: usize,
+) {
+    let madd = |acc: f32, x: f32, y: f32| if FMA { x.mul_add(y, acc) } else { acc + x * y };
+    let mut j0 = 0;
+    while j0 + SMALL_W <= n {
+        let mut acc = [[0.0f32; SMALL_W]; R];
+        for kk in 0..k {
+            let bt: &[f32; SMALL_W] = b[kk * rsb + j0..kk * rsb + j0 + SMALL_W]
+                .try_into()
+                .unwrap_or(&[0.0; SMALL_W]);
+            for (r, acc_r) in acc.iter_mut().enumerate() {
+                let x = a[(i0 + r) * sa.0 + kk * sa.1];
+                for (v, &y) in acc_r.iter_mut().zip(bt) {
+                    *v = madd(*v, x, y);
+                }
+            }
+        }
+        for (r, acc_r) in acc.iter().enumerate() {
+            let out = &mut c[(i0 + r) * rsc + j0..(i0 + r) * rsc + j0 + SMALL_W];
+            out.iter_mut().zip(acc_r).for_each(|(o, &v)| *o += v);
+        }
+        j0 += SMALL_W;
+    }
+    // The last columns, one at a time.
+    for j in j0..n {
+        for r in 0..R {
+            let mut v = 0.0f32;
+            for kk in 0..k {
+                v = madd(v, a[(i0 + r) * sa.0 + kk * sa.1], b[kk * rsb + j]);
+            }
+            c[(i0 + r) * rsc + j] += v;
+        }
     }
 }
 
@@ -303,6 +442,8 @@ pub struct LstmTape {
     d_seq_lower: Vec<f32>,
     carry: Vec<f32>,
     dc: Vec<f32>,
+    /// `w_hh` transposed, `(4H, H)`: the backward recurrence reads it row-major.
+    w_hh_t: Vec<f32>,
     batch: usize,
     steps: usize,
 }
@@ -433,6 +574,14 @@ pub fn lstm_backward(
         tape.carry.resize(batch * hd, 0.0);
         tape.dc.clear();
         tape.dc.resize(batch * hd, 0.0);
+        // One transpose per layer, so the per-step products below take the small-m path.
+        tape.w_hh_t.clear();
+        tape.w_hh_t.resize(h4 * hd, 0.0);
+        for (j, row) in w_hh.chunks_exact(h4).enumerate() {
+            for (kk, &v) in row.iter().enumerate() {
+                tape.w_hh_t[kk * hd + j] = v;
+            }
+        }
         for t in (0..steps).rev() {
             for b in 0..batch {
                 let r = t * batch + b;
@@ -463,8 +612,8 @@ pub fn lstm_backward(
                     hd,
                     dg,
                     (h4, 1),
-                    w_hh,
-                    (1, h4),
+                    &tape.w_hh_t,
+                    (hd, 1),
                     0.0,
                     &mut tape.carry,
                     hd,
@@ -941,6 +1090,59 @@ mod tests {
     use candle_core::{Device, Tensor};
     use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn gemm_matches_the_definition_on_both_paths() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        // m ≤ 8 with a row-major b takes the small-m kernel (tails at n = 17, 37); the rest
+        // matrixmultiply; a transposed `a` and every beta on both.
+        for &(m, k, n) in &[
+            (1, 5, 16),
+            (3, 7, 17),
+            (4, 128, 512),
+            (8, 3, 37),
+            (9, 6, 20),
+        ] {
+            for a_t in [false, true] {
+                for beta in [0.0f32, 1.0, 0.5] {
+                    let a: Vec<f32> = (0..m * k).map(|_| rng.random_range(-1.0..1.0)).collect();
+                    let b: Vec<f32> = (0..k * n).map(|_| rng.random_range(-1.0..1.0)).collect();
+                    let rsc = n + 3;
+                    let c0: Vec<f32> = (0..m * rsc).map(|_| rng.random_range(-1.0..1.0)).collect();
+                    let mut c = c0.clone();
+                    if beta == 0.0 {
+                        c.iter_mut().for_each(|v| *v = f32::NAN);
+                    }
+                    let sa = if a_t { (1, m) } else { (k, 1) };
+                    gemm(m, k, n, &a, sa, &b, (n, 1), beta, &mut c, rsc);
+                    for i in 0..m {
+                        for j in 0..n {
+                            let mut want = if beta == 0.0 {
+                                0.0
+                            } else {
+                                beta as f64 * c0[i * rsc + j] as f64
+                            };
+                            for kk in 0..k {
+                                want += a[i * sa.0 + kk * sa.1] as f64 * b[kk * n + j] as f64;
+                            }
+                            let got = c[i * rsc + j] as f64;
+                            assert!(
+                                (got - want).abs() < 1e-4,
+                                "({m}, {k}, {n}) a_t {a_t} beta {beta}: c[{i}][{j}] = {got}, want {want}"
+                            );
+                        }
+                        // Padding between rows is left alone.
+                        if beta != 0.0 {
+                            assert_eq!(
+                                c[i * rsc + n..(i + 1) * rsc],
+                                c0[i * rsc + n..(i + 1) * rsc]
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
 
     fn check_disc(with_lstm: bool) {
         let mut rng = ChaCha8Rng::seed_from_u64(3);

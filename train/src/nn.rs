@@ -220,32 +220,15 @@ fn layer_forward(layer: &FastLayer, x: &[f32], batch: usize, y: &mut [f32], relu
     }
 }
 
-/// `c += a · b` with row-major `a [m, k]`, `b [k, n]`, `c [m, n]`.
+/// `c += a · b` with row-major `a [m, k]`, `b [k, n]`, `c [m, n]` (the reward crate's
+/// [`gemm`](mpg_reward::grad::gemm): a policy's forward over a few envs takes its small-m
+/// path).
 pub(crate) fn sgemm(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &mut [f32]) {
     assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n);
     if m == 0 || n == 0 || k == 0 {
         return;
     }
-    // SAFETY: the assert above keeps every index the kernel touches inside the three
-    // slices (row-major strides `k`, `n`, `n`), and `c` is borrowed mutably, so no alias.
-    unsafe {
-        matrixmultiply::sgemm(
-            m,
-            k,
-            n,
-            1.0,
-            a.as_ptr(),
-            k as isize,
-            1,
-            b.as_ptr(),
-            n as isize,
-            1,
-            1.0,
-            c.as_mut_ptr(),
-            n as isize,
-            1,
-        );
-    }
+    mpg_reward::grad::gemm(m, k, n, a, (k, 1), b, (n, 1), 1.0, c, n);
 }
 
 /// Adam (no weight decay) whose moment estimates can be saved and restored, so a resumed run
