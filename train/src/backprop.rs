@@ -372,6 +372,34 @@ struct BcRows<'a> {
     total: usize,
 }
 
+/// One BC pretraining minibatch: Eq. 4's unweighted loss over `obs`/`actions` (MSE on the
+/// mean for Box, cross-entropy for Discrete) and its gradient added into `g_actor` (the
+/// actor's layer buffers; a Box log-std gets none).
+pub(crate) fn bc_pretrain_grads(
+    nets: &Nets<'_>,
+    obs: &[f32],
+    actions: &[f32],
+    ws: &mut Workspace,
+    g_actor: &mut [Vec<f32>],
+) -> Result<f64> {
+    let od = nets.actor_sizes[0];
+    let nb = obs.len() / od.max(1);
+    if nb == 0 || obs.len() != nb * od {
+        return Err(TrainError::InvalidInput(
+            "BC minibatch is empty or ragged".into(),
+        ));
+    }
+    let acts = relu_acts(nets.actor_sizes);
+    let actor = relu_net(nets.actor_sizes, &acts, nets.actor)?;
+    let rows = BcRows {
+        obs,
+        actions,
+        weight: 1.0,
+        total: nb,
+    };
+    bc_grads(nets, &actor, &rows, &mut ws.bc[0], g_actor)
+}
+
 /// Eq. 4's auxiliary loss over `rows`, `weight · mean ‖a − μ(s)‖²` for Box and
 /// `weight · mean −log π(a|s)` for Discrete (the mean over the whole minibatch), with its
 /// gradient added into `g_actor` (the layer buffers). Returns these rows' share of the

@@ -135,8 +135,67 @@ pub struct BcStats {
     pub final_loss: f64,
 }
 
-/// Pretrain the policy on the demos with its own Adam (learning rate `config.lr`).
+/// Pretrain the policy on the demos with its own Adam (learning rate `config.lr`). The MSE
+/// (Box) and cross-entropy (Discrete) losses run on the hand-written passes of
+/// [`crate::backprop`] (Maze2D's 10 000 steps took ~20 s through candle's graph); the
+/// Gaussian NLL runs on candle.
 pub fn pretrain(
+    ac: &ActorCritic,
+    demos: &Demos,
+    norm: &ObsNormalizer,
+    config: &BcConfig,
+    rng: &mut impl rand::Rng,
+) -> Result<BcStats> {
+    let by_hand = matches!(
+        (ac.kind(), config.loss),
+        (ActionKind::Continuous { .. }, BcLoss::Mse) | (ActionKind::Discrete { .. }, _)
+    );
+    if by_hand {
+        pretrain_by_hand(ac, demos, norm, config, rng)
+    } else {
+        pretrain_candle(ac, demos, norm, config, rng)
+    }
+}
+
+fn pretrain_by_hand(
+    ac: &ActorCritic,
+    demos: &Demos,
+    norm: &ObsNormalizer,
+    config: &BcConfig,
+    rng: &mut impl rand::Rng,
+) -> Result<BcStats> {
+    let steps = config.pretrain_steps;
+    let mut opt = Adam::new(ac.actor_vars(), config.lr)?;
+    let mut params = opt.values()?;
+    let mut grads: Vec<Vec<f32>> = params.iter().map(|p| vec![0.0; p.len()]).collect();
+    let (actor_sizes, critic_sizes) = (ac.actor_sizes(), ac.critic_sizes());
+    let layers = 2 * (actor_sizes.len() - 1);
+    let mut ws = crate::backprop::Workspace::default();
+    let (mut obs, mut act) = (Vec::new(), Vec::new());
+    let mut losses = Vec::with_capacity(steps);
+    for _ in 0..steps {
+        demos.sample_into(config.batch_size, rng, norm, &mut obs, &mut act);
+        grads.iter_mut().for_each(|g| g.fill(0.0));
+        let nets = crate::backprop::Nets {
+            kind: ac.kind(),
+            actor_sizes: &actor_sizes,
+            actor: &params,
+            critic_sizes: &critic_sizes,
+            critic: &[],
+        };
+        let l =
+            crate::backprop::bc_pretrain_grads(&nets, &obs, &act, &mut ws, &mut grads[..layers])?;
+        if !l.is_finite() {
+            return Err(TrainError::Diverged(format!("BC loss is {l}")));
+        }
+        losses.push(l);
+        opt.step_buffers(&mut params, &grads, None)?;
+    }
+    opt.store(&params)?;
+    Ok(stats(steps, &losses))
+}
+
+fn pretrain_candle(
     ac: &ActorCritic,
     demos: &Demos,
     norm: &ObsNormalizer,
@@ -156,6 +215,11 @@ pub fn pretrain(
         losses.push(l);
         opt.step(&loss.backward()?, None)?;
     }
+    Ok(stats(steps, &losses))
+}
+
+/// Mean losses over the first and the last 10% of the steps.
+fn stats(steps: usize, losses: &[f64]) -> BcStats {
     let k = (steps / 10).max(1).min(steps.max(1));
     let mean = |s: &[f64]| {
         if s.is_empty() {
@@ -164,15 +228,87 @@ pub fn pretrain(
             s.iter().sum::<f64>() / s.len() as f64
         }
     };
-    Ok(BcStats {
+    BcStats {
         steps,
         initial_loss: mean(&losses[..k.min(losses.len())]),
         final_loss: mean(&losses[losses.len().saturating_sub(k)..]),
-    })
+    }
 }
 
 /// The auxiliary loss of Eq. 4 for one minibatch: MSE on the mean for Box, cross-entropy
 /// for Discrete (whatever `config.loss` says, since the paper's loss is the MSE).
 pub fn aux_loss(ac: &ActorCritic, obs: &Tensor, act: &Tensor) -> Result<Tensor> {
     ac.bc_loss(obs, act, BcLoss::Mse)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{ObsNorm, TrainConfig};
+    use mpg_envs::dataset::{GenerateConfig, generate};
+    use rand::SeedableRng;
+
+    /// The hand-written pretraining against candle's graph from the same start and the same
+    /// minibatches: the losses agree step for step and the weights end where candle's do.
+    fn hand_matches_candle(id: &str) {
+        let spec = mpg_envs::registry::spec(id, &Default::default()).unwrap();
+        let gen_cfg = GenerateConfig {
+            episodes: 2,
+            ..Default::default()
+        };
+        let data = generate(id, &Default::default(), &gen_cfg, &|_| {}).unwrap();
+        let demos = Demos::from_dataset(&data, &spec).unwrap();
+        let config = TrainConfig {
+            policy_hidden: vec![32, 32],
+            critic_hidden: vec![8],
+            ..Default::default()
+        };
+        let norm = ObsNormalizer::new(ObsNorm::Bounds, &spec.observation_space).unwrap();
+        let bc = BcConfig {
+            pretrain_steps: 200,
+            ..config.bc.clone()
+        };
+        let run = |hand: bool| {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+            let ac = ActorCritic::new(&spec, &config, &mut rng).unwrap();
+            let st = if hand {
+                pretrain_by_hand(&ac, &demos, &norm, &bc, &mut rng).unwrap()
+            } else {
+                pretrain_candle(&ac, &demos, &norm, &bc, &mut rng).unwrap()
+            };
+            let w: Vec<f32> = ac
+                .actor_vars()
+                .iter()
+                .flat_map(|v| v.flatten_all().unwrap().to_vec1::<f32>().unwrap())
+                .collect();
+            (st, w)
+        };
+        let ((sh, wh), (sc, wc)) = (run(true), run(false));
+        assert!(sh.final_loss < sh.initial_loss, "{id}: {sh:?}");
+        for (a, b) in [
+            (sh.initial_loss, sc.initial_loss),
+            (sh.final_loss, sc.final_loss),
+        ] {
+            assert!(
+                (a - b).abs() <= 1e-3 * b.abs().max(1e-3),
+                "{id}: {a} vs {b}"
+            );
+        }
+        let worst = wh
+            .iter()
+            .zip(&wc)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        assert!(worst < 1e-3, "{id}: weights differ by {worst}");
+    }
+
+    #[test]
+    fn hand_written_pretraining_matches_candle_for_box_actions() {
+        hand_matches_candle("MPG-Maze2D-v0");
+    }
+
+    #[test]
+    fn hand_written_pretraining_matches_candle_for_discrete_actions() {
+        hand_matches_candle("MPG-GridCorners-BottomLeft-v0");
+    }
 }
