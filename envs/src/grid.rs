@@ -189,6 +189,7 @@ impl Policy for GridExpert {
 
 fn spec(id: &str, corner: usize, options: &EnvOptions) -> Result<EnvSpec> {
     options.reject_factorworld_fields("GridCorners")?;
+    options.reject_maze_fields("GridCorners")?;
     Ok(EnvSpec {
         id: id.to_string(),
         family: Family::GridCorners,

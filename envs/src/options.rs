@@ -23,6 +23,10 @@ pub struct EnvOptions {
     pub observe_goal: Option<bool>,
     /// FactorWorld only: the factors of variation.
     pub factors: Option<FactorOptions>,
+    /// Maze2D only: the distance to the target ball within which a step succeeds. Unset is
+    /// the suite's 0.5 (Farama's D4RL); the SPiRL/SkiLD maze the paper's Maze2D comes from
+    /// counts 2.0.
+    pub success_radius: Option<f32>,
 }
 
 /// FactorWorld's factors of variation. Each is on by default for the target tasks and can be
@@ -102,6 +106,27 @@ impl EnvOptions {
             ))),
             Some(h) => Ok(h),
         }
+    }
+
+    /// The success radius to use (Maze2D), checking a user-given one is sensible.
+    pub(crate) fn success_radius_or(&self, default: f32) -> Result<f32> {
+        match self.success_radius {
+            None => Ok(default),
+            Some(r) if r.is_finite() && r > 0.0 && r <= 64.0 => Ok(r),
+            Some(r) => Err(EnvError::InvalidOptions(format!(
+                "success_radius must be in (0, 64], got {r}"
+            ))),
+        }
+    }
+
+    /// Reject the Maze2D-only options for a family that has none of them.
+    pub(crate) fn reject_maze_fields(&self, family: &str) -> Result<()> {
+        if self.success_radius.is_some() {
+            return Err(EnvError::InvalidOptions(format!(
+                "option `success_radius` does not apply to {family} environments"
+            )));
+        }
+        Ok(())
     }
 
     /// Reject the FactorWorld-only options for a family that has none of them.

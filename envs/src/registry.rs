@@ -120,5 +120,16 @@ mod tests {
             .unwrap();
         assert!(e.to_string().contains("observe_goal"), "{e}");
         assert!(make_json("MPG-Maze2D-v0", r#"{"horizon": 0}"#).is_err());
+        for bad in ["0", "-1", "1e9"] {
+            let json = format!(r#"{{"success_radius": {bad}}}"#);
+            let e = make_json("MPG-Maze2D-v0", &json).err().unwrap();
+            assert!(e.to_string().contains("success_radius"), "{e}");
+        }
+        for other in ["MPG-DoorLock-v0", "MPG-GridCorners-BottomLeft-v0"] {
+            let e = make_json(other, r#"{"success_radius": 2.0}"#)
+                .err()
+                .unwrap();
+            assert!(e.to_string().contains("does not apply"), "{other}: {e}");
+        }
     }
 }

@@ -47,6 +47,8 @@ def test_unknown_and_bad_options():
         gym.make("MPG-Maze2D-v0", horizon=0)
     with pytest.raises(mpg.InvalidOptionsError, match="observe_goal"):
         gym.make("MPG-Maze2D-v0", observe_goal=True)
+    with pytest.raises(mpg.InvalidOptionsError, match="success_radius"):
+        gym.make("MPG-DoorLock-v0", success_radius=2.0)
     with pytest.raises(mpg.InvalidOptionsError, match="bogus"):
         gym.make_vec("MPG-Maze2D-v0", num_envs=2, bogus=1)
     with pytest.raises(mpg.InvalidOptionsError):

@@ -380,6 +380,7 @@ impl Task for FactorWorld {
 }
 
 fn spec(kind: TaskKind, options: &EnvOptions, factors: &Factors) -> Result<EnvSpec> {
+    options.reject_maze_fields("FactorWorld")?;
     let (low, high) = obs_bounds();
     let (hlo, hhi) = kind.hand_bounds();
     Ok(EnvSpec {

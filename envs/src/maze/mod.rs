@@ -29,7 +29,7 @@
 //! Force direction in `[-1, 1]²`; values outside are clipped.
 //!
 //! ## Rewards
-//! Sparse: 1 in every step that ends within 0.5 of the target ball, else 0.
+//! Sparse: 1 in every step that ends within 0.5 of the target ball (`success_radius`), else 0.
 //!
 //! ## Starting state
 //! The SkiLD start `(10, 24)` plus uniform noise in `±2` per axis, resampled until the ball does
@@ -39,7 +39,7 @@
 //! Truncated at the horizon (1500). Terminated on success only with `terminate_on_success`.
 //!
 //! ## Arguments
-//! `horizon`, `terminate_on_success` (see [`crate::EnvOptions`]).
+//! `horizon`, `terminate_on_success`, `success_radius` (see [`crate::EnvOptions`]).
 
 mod expert;
 mod render;
@@ -198,6 +198,7 @@ pub struct Maze2D {
     target: usize,
     pos: [f32; 2],
     vel: [f32; 2],
+    success_radius: f32,
 }
 
 impl Maze2D {
@@ -207,7 +208,14 @@ impl Maze2D {
             target,
             pos: [START.0 as f32, START.1 as f32],
             vel: [0.0; 2],
+            success_radius: SUCCESS_RADIUS,
         }
+    }
+
+    /// The same task with another success radius.
+    pub fn with_success_radius(mut self, r: f32) -> Self {
+        self.success_radius = r;
+        self
     }
 
     /// The agent's position.
@@ -234,7 +242,7 @@ impl Maze2D {
     fn success(&self) -> bool {
         let t = self.target_pos();
         let (dx, dy) = (self.pos[0] - t[0], self.pos[1] - t[1]);
-        (dx * dx + dy * dy).sqrt() <= SUCCESS_RADIUS
+        (dx * dx + dy * dy).sqrt() <= self.success_radius
     }
 
     fn write_obs(&self, obs: &mut [f32]) {
@@ -383,6 +391,7 @@ impl Task for Maze2D {
 
 fn spec(id: &str, target: usize, options: &EnvOptions) -> Result<EnvSpec> {
     options.reject_factorworld_fields("Maze2D")?;
+    let success_radius = options.success_radius_or(SUCCESS_RADIUS)?;
     let map = MazeMap::get();
     let hi = (map.rows.max(map.cols) - 1) as f32;
     let mut low = vec![0.0; 12];
@@ -412,6 +421,7 @@ fn spec(id: &str, target: usize, options: &EnvOptions) -> Result<EnvSpec> {
             "target": TARGETS[target].0,
             "target_cell": [TARGETS[target].1.0, TARGETS[target].1.1],
             "balls": balls,
+            "success_radius": success_radius,
             "coordinates": "x = row, y = column; cell (i, j) is the unit square centred at (i, j)",
         }),
         options: options.clone(),
@@ -428,7 +438,11 @@ impl Maze2D {
 /// Make the Maze2D task with target index `k` under the id `id`.
 pub fn make(id: &str, k: usize, options: &EnvOptions) -> Result<Box<dyn Env>> {
     let spec = crate::spec::shared_spec(id, options, || spec(id, k, options))?;
-    Ok(Box::new(TaskEnv::new(spec, Maze2D::new(k))))
+    let r = options.success_radius_or(SUCCESS_RADIUS)?;
+    Ok(Box::new(TaskEnv::new(
+        spec,
+        Maze2D::new(k).with_success_radius(r),
+    )))
 }
 
 pub(crate) fn entries() -> Vec<Entry> {
@@ -475,6 +489,34 @@ mod tests {
             .map(|k| m.distance(k, START.0 as i64, START.1 as i64))
             .collect();
         assert_eq!(d, vec![34, 40, 40, 40]);
+    }
+
+    #[test]
+    fn the_success_radius_option_sets_what_counts_as_reached() {
+        let o = EnvOptions {
+            success_radius: Some(2.0),
+            ..Default::default()
+        };
+        let mut env = make("MPG-Maze2D-v0", 0, &o).unwrap();
+        assert_eq!(env.spec().metadata["success_radius"], 2.0);
+        let default = make("MPG-Maze2D-v0", 0, &EnvOptions::default()).unwrap();
+        assert_eq!(
+            default.spec().metadata["success_radius"],
+            SUCCESS_RADIUS as f64
+        );
+        // 1.5 from the red ball, at rest: inside 2.0, outside 0.5.
+        let (r, c) = TARGETS[0].1;
+        let near = [r as f32 - 1.5, c as f32];
+        for (radius, want) in [(2.0, true), (SUCCESS_RADIUS, false)] {
+            let mut t = Maze2D::new(0).with_success_radius(radius);
+            t.set_state(near, [0.0, 0.0]);
+            let mut obs = [0.0; 12];
+            let (reward, success) = t.step(&[0.0, 0.0], &mut obs);
+            assert_eq!(success, want, "radius {radius}");
+            assert_eq!(reward, if want { 1.0 } else { 0.0 });
+        }
+        let mut obs = vec![0.0; 12];
+        env.reset(Some(0), &mut obs).unwrap();
     }
 
     #[test]

@@ -63,7 +63,8 @@ class MPGEnv(gym.Env[np.ndarray, Union[np.ndarray, int]]):
     """One MPG environment. Build it with ``gymnasium.make("MPG-Maze2D-v0", **options)``.
 
     Options are those of the Rust ``EnvOptions`` (``horizon``, ``terminate_on_success``,
-    ``observe_goal``, ``factors``); an unknown one raises :class:`mpg.InvalidOptionsError`.
+    ``observe_goal``, ``factors``, ``success_radius``); an unknown one raises
+    :class:`mpg.InvalidOptionsError`.
     ``render_mode="rgb_array"`` works for envs that render; ``render_width`` and
     ``render_height`` set the frame size.
 
