@@ -27,6 +27,10 @@ pub struct Args {
     /// Env options as JSON.
     #[arg(long)]
     options: Option<String>,
+    /// Record each episode to the horizon instead of ending it at the first success (the
+    /// expert then holds the goal): demos of the non-terminating task.
+    #[arg(long)]
+    until_horizon: bool,
     /// Print JSON.
     #[arg(long)]
     json: bool,
@@ -38,14 +42,15 @@ pub const PRESET_SEED_STRIDE: u64 = 1_000_000;
 fn one(
     id: &str,
     o: &mpg_envs::EnvOptions,
-    episodes: usize,
-    seed: u64,
+    (episodes, seed): (usize, u64),
+    until_horizon: bool,
     stem: &std::path::Path,
     quiet: bool,
 ) -> CliResult<serde_json::Value> {
     let cfg = GenerateConfig {
         episodes,
         seed,
+        stop_on_success: !until_horizon,
         ..Default::default()
     };
     let pb = crate::progress::bar(episodes as u64, id, quiet);
@@ -80,7 +85,7 @@ pub fn run(a: Args) -> CliResult {
         (Some(id), None) => {
             let id = mpg_envs::registry::lookup(id)?.id;
             let stem = a.out.join(id);
-            one(id, &o, a.episodes, a.seed, &stem, a.json)?
+            one(id, &o, (a.episodes, a.seed), a.until_horizon, &stem, a.json)?
         }
         (None, Some(name)) => {
             let p = dataset::preset(name)?;
@@ -93,7 +98,7 @@ pub fn run(a: Args) -> CliResult {
                 for (id, n) in list.iter() {
                     let stem = dataset::preset_stem(&a.out, id, role);
                     let seed = a.seed + k * PRESET_SEED_STRIDE;
-                    files.push(one(id, &o, *n, seed, &stem, a.json)?);
+                    files.push(one(id, &o, (*n, seed), a.until_horizon, &stem, a.json)?);
                     listed[slot].push(json!({"id": id, "episodes": n, "stem": stem}));
                     k += 1;
                 }

@@ -125,6 +125,36 @@ fn demos_are_byte_identical_and_truncation_is_caught() {
 }
 
 #[test]
+fn demos_until_the_horizon_keep_the_expert_after_success() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut lengths = vec![];
+    for (run, flag) in [("stop", None), ("hold", Some("--until-horizon"))] {
+        let out = dir.path().join(run);
+        let mut args = vec![
+            "demos",
+            "MPG-GridCorners-BottomLeft-v0",
+            "--episodes",
+            "2",
+            "--out",
+            out.to_str().unwrap(),
+            "--json",
+        ];
+        args.extend(flag);
+        let (code, _, err) = mpg(&args);
+        assert_eq!(code, 0, "{err}");
+        let stem = out.join("MPG-GridCorners-BottomLeft-v0");
+        let (code, o, _) = mpg(&["inspect", stem.to_str().unwrap(), "--json"]);
+        assert_eq!(code, 0);
+        let v = json(&o);
+        assert_eq!(v["success_rate"], 1.0);
+        lengths.push(v["mean_length"].as_f64().unwrap());
+    }
+    // The grid's horizon is 50; its expert reaches a corner in fewer steps.
+    assert!(lengths[0] < 50.0, "{lengths:?}");
+    assert_eq!(lengths[1], 50.0);
+}
+
+#[test]
 fn preset_builds_target_and_pool() {
     let dir = tempfile::tempdir().unwrap();
     let (code, _, err) = mpg(&[

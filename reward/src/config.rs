@@ -185,6 +185,11 @@ pub struct RewardConfig {
     /// teaches `d(τ_target, ·)` nothing; with this on, every policy negative trains the
     /// target-conditioned output that the reward reads.
     pub policy_negatives_on_target: bool,
+    /// Weight of a gradient penalty on the discriminator, `(‖∇ₓ logit‖ − 1)²` at
+    /// interpolates of each positive row and its paired negative (0: off, the default). The
+    /// robot-learning GAIL the paper's implementation builds on has it on at 10; it keeps
+    /// the discriminator smooth in (s, a), so its reward varies gradually off the demos.
+    pub grad_penalty: f32,
     /// GoalPro: ensemble size (5).
     pub goalpro_ensemble: usize,
     /// GoalPro: discount γ of the proximity labels `γ^(T−t)` (0.95).
@@ -237,6 +242,7 @@ impl Default for RewardConfig {
             buffer_capacity: 100_000,
             policy_negative_fraction: 0.5,
             policy_negatives_on_target: false,
+            grad_penalty: 0.0,
             goalpro_ensemble: 5,
             goalpro_gamma: 0.95,
             goalpro_std_coef: 0.01,
@@ -268,6 +274,7 @@ impl RewardConfig {
             ("beta", self.beta),
             ("zeta", self.zeta),
             ("expert_slack", self.expert_slack),
+            ("grad_penalty", self.grad_penalty),
             ("c_thresh", self.c_thresh),
             ("policy_negative_fraction", self.policy_negative_fraction),
             ("goalpro_gamma", self.goalpro_gamma),
@@ -281,8 +288,15 @@ impl RewardConfig {
         if !(self.lr.is_finite() && self.lr > 0.0) {
             return bad(format!("lr must be positive, got {}", self.lr));
         }
-        if self.alpha < 0.0 || self.beta < 0.0 || self.zeta < 0.0 || self.expert_slack < 0.0 {
-            return bad("alpha, beta, zeta and expert_slack must be non-negative".into());
+        if self.alpha < 0.0
+            || self.beta < 0.0
+            || self.zeta < 0.0
+            || self.expert_slack < 0.0
+            || self.grad_penalty < 0.0
+        {
+            return bad(
+                "alpha, beta, zeta, expert_slack and grad_penalty must be non-negative".into(),
+            );
         }
         if !(0.0..=1.0).contains(&self.c_thresh)
             || !(0.0..=1.0).contains(&self.policy_negative_fraction)

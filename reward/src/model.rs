@@ -83,6 +83,9 @@ pub struct Stats {
     pub prox_steps: usize,
     /// Mean discriminator loss over the steps taken.
     pub disc_loss: Option<f32>,
+    /// Mean gradient penalty (weighted) over the steps taken; `None` when it is off.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub disc_penalty: Option<f32>,
     /// Mean discriminator accuracy on its training batches (positives and negatives alike).
     pub disc_accuracy: Option<f32>,
     /// Mean accuracy on the batches' negatives that came from other tasks.
@@ -125,6 +128,7 @@ impl Acc {
 #[derive(Default)]
 struct StepAcc {
     disc_loss: Acc,
+    disc_penalty: Acc,
     disc_acc: Acc,
     acc_other: Acc,
     acc_policy: Acc,
@@ -270,6 +274,7 @@ struct DiscTrain {
     flat: Flat,
     shape: grad::DiscShape,
     ws: grad::DiscWorkspace,
+    penalty: grad::PenaltyWorkspace,
 }
 
 impl DiscTrain {
@@ -285,6 +290,7 @@ impl DiscTrain {
             flat: Flat::new(vars, lr),
             shape,
             ws: grad::DiscWorkspace::default(),
+            penalty: grad::PenaltyWorkspace::default(),
         })
     }
 }
@@ -680,6 +686,7 @@ impl RewardModel {
 
     fn finish(&self, mut st: Stats, acc: StepAcc, t0: Instant) -> Result<Stats> {
         st.disc_loss = acc.disc_loss.mean();
+        st.disc_penalty = acc.disc_penalty.mean();
         st.disc_accuracy = acc.disc_acc.mean();
         st.disc_accuracy_other_task = acc.acc_other.mean();
         st.disc_accuracy_policy = acc.acc_policy.mean();
@@ -897,6 +904,42 @@ impl RewardModel {
             return Err(RewardError::InvalidValue(format!(
                 "discriminator loss is {lv}: training diverged"
             )));
+        }
+        let coef = self.config.grad_penalty;
+        if coef > 0.0 && b >= 2 {
+            // Row r < b/2 is a positive and row r + b/2 its negative (`fill_row`); each
+            // interpolate keeps the positive's conditioning demo.
+            let half = b / 2;
+            let e_w = dt.shape.lstm.map_or(0, |l| l.hidden);
+            let emb = dt.ws.demo_embeddings();
+            let (mut x_hat, mut e_hat) = (Vec::with_capacity(half * w), Vec::new());
+            for r in 0..half {
+                let t: f32 = self.rng.random();
+                let (pos, neg) = (
+                    &sa[r * w..(r + 1) * w],
+                    &sa[(r + half) * w..(r + half + 1) * w],
+                );
+                x_hat.extend(pos.iter().zip(neg).map(|(&p, &q)| t * p + (1.0 - t) * q));
+                if e_w > 0 {
+                    let j = demo_rows[r] as usize;
+                    e_hat.extend_from_slice(&emb[j * e_w..(j + 1) * e_w]);
+                }
+            }
+            let gp = grad::disc_grad_penalty(
+                &dt.shape,
+                &dt.flat.params,
+                &x_hat,
+                &e_hat,
+                coef,
+                &mut dt.penalty,
+                &mut dt.flat.grads,
+            )?;
+            if !gp.is_finite() {
+                return Err(RewardError::InvalidValue(format!(
+                    "discriminator gradient penalty is {gp}: training diverged"
+                )));
+            }
+            acc.disc_penalty.add(gp as f32);
         }
         dt.flat.step()?;
         let lv = lv as f32;
@@ -1446,6 +1489,29 @@ mod tests {
             ..Default::default()
         };
         RewardModel::new(config, &spec, &target, &pool, 3).unwrap()
+    }
+
+    #[test]
+    fn the_gradient_penalty_is_trained_down_and_reported() {
+        for method in [Method::Mpg, Method::Gail] {
+            let mut off = grid_model(method);
+            assert_eq!(off.pretrain(5, &mut |_, _| {}).unwrap().disc_penalty, None);
+            let mut m = grid_model(method);
+            m.config.grad_penalty = 10.0;
+            let first = m
+                .pretrain(20, &mut |_, _| {})
+                .unwrap()
+                .disc_penalty
+                .unwrap();
+            m.pretrain(400, &mut |_, _| {}).unwrap();
+            let last = m
+                .pretrain(20, &mut |_, _| {})
+                .unwrap()
+                .disc_penalty
+                .unwrap();
+            assert!(first.is_finite() && last.is_finite() && last >= 0.0);
+            assert!(last < first, "{method}: penalty {first} -> {last}");
+        }
     }
 
     fn random_batch(n: usize, seed: u64) -> (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>) {
