@@ -988,25 +988,25 @@ pub fn disc_grad_penalty(
     }
     let w3g = &w3[e_w * hd..];
     let [u1, u2, u3] = u;
-    let mut s3 = Vec::new();
-    sq(a3, &mut s3);
-    u3.clear();
-    u3.extend(g3.iter().zip(&s3).map(|(&gv, &sv)| gv * sv));
-    // g2 = u3 · W3gᵀ: W3g is (hd × hd) row-major, so its transpose has strides (1, hd).
-    g2.resize(n * hd, 0.0);
-    gemm(n, hd, hd, u3, (hd, 1), w3g, (1, hd), 0.0, g2, hd);
-    let mut s2 = Vec::new();
-    sq(a2, &mut s2);
-    u2.clear();
-    u2.extend(g2.iter().zip(&s2).map(|(&gv, &sv)| gv * sv));
-    g1.resize(n * hd, 0.0);
-    gemm(n, hd, hd, u2, (hd, 1), w2, (1, hd), 0.0, g1, hd);
-    let mut s1 = Vec::new();
-    sq(a1, &mut s1);
-    u1.clear();
-    u1.extend(g1.iter().zip(&s1).map(|(&gv, &sv)| gv * sv));
-    g0.resize(n * w, 0.0);
-    gemm(n, hd, w, u1, (hd, 1), w1, (1, hd), 0.0, g0, w);
+    // One layer of the input gradient: s = 1 − a², u = g ⊙ s, then g_prev = u·Wᵀ for a
+    // row-major W of `k × hd` (its transpose has strides (1, hd)).
+    let step = |g: &[f32],
+                a_l: &[f32],
+                wt: &[f32],
+                k: usize,
+                s: &mut Vec<f32>,
+                u: &mut Vec<f32>,
+                prev: &mut Vec<f32>| {
+        sq(a_l, s);
+        u.clear();
+        u.extend(g.iter().zip(s.iter()).map(|(&gv, &sv)| gv * sv));
+        prev.resize(n * k, 0.0);
+        gemm(n, hd, k, u, (hd, 1), wt, (1, hd), 0.0, prev, k);
+    };
+    let (mut s1, mut s2, mut s3) = (Vec::new(), Vec::new(), Vec::new());
+    step(g3, a3, w3g, hd, &mut s3, u3, g2);
+    step(g2, a2, w2, hd, &mut s2, u2, g1);
+    step(g1, a1, w1, w, &mut s1, u1, g0);
     // The penalty and its gradient with respect to g0.
     let mut loss = 0.0f64;
     r.clear();
