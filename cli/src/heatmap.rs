@@ -26,10 +26,10 @@ pub struct Args {
     #[arg(long)]
     checkpoint: Option<PathBuf>,
     /// Reward method (mpg, gail, disc-only, prox-only, ...); not with `--checkpoint`.
-    #[arg(long, default_value = "mpg")]
+    #[arg(long, default_value = "mpg", conflicts_with = "checkpoint")]
     method: String,
     /// Reward pretraining steps on the demos; not with `--checkpoint`.
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = 1000, conflicts_with = "checkpoint")]
     steps: usize,
     /// Seed of the reward networks.
     #[arg(long, default_value_t = 0)]

@@ -252,6 +252,9 @@ fn a_trained_run_is_drawn_and_scored_from_its_checkpoint() {
     let (code, _, stderr) = mpg(&["heatmap", "--checkpoint", m, "--out", m]);
     assert_eq!(code, 2);
     assert!(stderr.contains("neither a reward checkpoint"), "{stderr}");
+    // What a checkpoint fixes cannot be asked for beside it.
+    let (code, _, _) = mpg(&["heatmap", "--checkpoint", c, "--method", "gail", "--out", m]);
+    assert_ne!(code, 0);
 
     // `mpg rollout` with the trained policy and its reward: one score per step, the
     // reward as the model scores it, and the same bits twice.
