@@ -136,8 +136,8 @@ pub struct BcStats {
 }
 
 /// Pretrain the policy on the demos with its own Adam (learning rate `config.lr`). The MSE
-/// (Box) and cross-entropy (Discrete) losses run on the hand-written passes of
-/// [`crate::backprop`] (Maze2D's 10 000 steps took ~20 s through candle's graph); the
+/// (Box) and cross-entropy (Discrete) losses run on the hand-written passes of the
+/// `backprop` module (Maze2D's 10 000 steps took ~20 s through candle's graph); the
 /// Gaussian NLL runs on candle.
 pub fn pretrain(
     ac: &ActorCritic,
