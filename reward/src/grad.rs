@@ -50,7 +50,16 @@ pub fn gemm(
     assert!(last(m, k, sa) < a.len() && last(k, n, sb) < b.len());
     assert!(rsc >= n && (m - 1) * rsc + n <= c.len());
     if m <= SMALL_M && sb.1 == 1 && n >= SMALL_W {
-        small_m(m, k, n, a, sa, b, sb.0, beta, c, rsc);
+        let op = SmallOperands {
+            m,
+            k,
+            n,
+            a,
+            sa,
+            b,
+            rsb: sb.0,
+        };
+        small_m(op, beta, c, rsc);
         return;
     }
     // SAFETY: the asserts bound every index the kernel reads in `a` and `b` and writes in
@@ -80,70 +89,47 @@ pub const SMALL_M: usize = 8;
 /// Columns per register tile of the small-`m` kernel (two AVX2 vectors).
 const SMALL_W: usize = 16;
 
+/// The inputs of the small-`m` kernel: `a` is `m × k` with strides `sa`, `b` is `k × n`
+/// row-major with row stride `rsb`.
+#[derive(Clone, Copy)]
+struct SmallOperands<'a> {
+    m: usize,
+    k: usize,
+    n: usize,
+    a: &'a [f32],
+    sa: (usize, usize),
+    b: &'a [f32],
+    rsb: usize,
+}
+
 /// `c = a·b + beta·c` for few rows of `a` and a row-major `b`: the LSTM's recurrent
 /// products (a handful of sequences × 4H) and a policy's forward over a few envs.
 /// matrixmultiply packs all of `b` on every call, and at `m ≤ 8` that copy costs more than
 /// the product (perf: packing was half of the kernel's time in a training run); here `b`
 /// streams through once and each 4×16 tile of `c` stays in registers.
-#[allow(clippy::too_many_arguments)]
-fn small_m(
-    m: usize,
-    k: usize,
-    n: usize,
-    a: &[f32],
-    sa: (usize, usize),
-    b: &[f32],
-    rsb: usize,
-    beta: f32,
-    c: &mut [f32],
-    rsc: usize,
-) {
+fn small_m(op: SmallOperands<'_>, beta: f32, c: &mut [f32], rsc: usize) {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
             // SAFETY: the CPU supports the features the function was compiled for.
-            unsafe { small_m_fma(m, k, n, a, sa, b, rsb, beta, c, rsc) };
+            unsafe { small_m_fma(op, beta, c, rsc) };
             return;
         }
     }
-    small_m_body::<false>(m, k, n, a, sa, b, rsb, beta, c, rsc)
+    small_m_body::<false>(op, beta, c, rsc)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-#[allow(clippy::too_many_arguments)]
-fn small_m_fma(
-    m: usize,
-    k: usize,
-    n: usize,
-    a: &[f32],
-    sa: (usize, usize),
-    b: &[f32],
-    rsb: usize,
-    beta: f32,
-    c: &mut [f32],
-    rsc: usize,
-) {
-    small_m_body::<true>(m, k, n, a, sa, b, rsb, beta, c, rsc)
+fn small_m_fma(op: SmallOperands<'_>, beta: f32, c: &mut [f32], rsc: usize) {
+    small_m_body::<true>(op, beta, c, rsc)
 }
 
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn small_m_body<const FMA: bool>(
-    m: usize,
-    k: usize,
-    n: usize,
-    a: &[f32],
-    sa: (usize, usize),
-    b: &[f32],
-    rsb: usize,
-    beta: f32,
-    c: &mut [f32],
-    rsc: usize,
-) {
-    for i in 0..m {
-        let row = &mut c[i * rsc..i * rsc + n];
+fn small_m_body<const FMA: bool>(op: SmallOperands<'_>, beta: f32, c: &mut [f32], rsc: usize) {
+    for i in 0..op.m {
+        let row = &mut c[i * rsc..i * rsc + op.n];
         if beta == 0.0 {
             // As BLAS: beta = 0 overwrites, so NaN in `c` does not survive.
             row.fill(0.0);
@@ -151,40 +137,39 @@ fn small_m_body<const FMA: bool>(
             row.iter_mut().for_each(|v| *v *= beta);
         }
     }
-    let mut i0 = 0;
-    while i0 < m {
-        match m - i0 {
-            1 => small_rows::<1, FMA>(i0, k, n, a, sa, b, rsb, c, rsc),
-            2 => small_rows::<2, FMA>(i0, k, n, a, sa, b, rsb, c, rsc),
-            3 => small_rows::<3, FMA>(i0, k, n, a, sa, b, rsb, c, rsc),
-            _ => small_rows::<4, FMA>(i0, k, n, a, sa, b, rsb, c, rsc),
+    for i0 in (0..op.m).step_by(4) {
+        match op.m - i0 {
+            1 => small_rows::<1, FMA>(i0, op, c, rsc),
+            2 => small_rows::<2, FMA>(i0, op, c, rsc),
+            3 => small_rows::<3, FMA>(i0, op, c, rsc),
+            _ => small_rows::<4, FMA>(i0, op, c, rsc),
         }
-        i0 += 4;
     }
 }
 
 /// Rows `i0..i0 + R` of the small-`m` product, added into `c`.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn small_rows<const R: usize, const FMA: bool>(
     i0: usize,
-    k: usize,
-    n: usize,
-    a: &[f32],
-    sa: (usize, usize),
-    b: &[f32],
-    rsb: usize,
+    op: SmallOperands<'_>,
     c: &mut [f32],
     rsc: usize,
 ) {
+    let SmallOperands {
+        k,
+        n,
+        a,
+        sa,
+        b,
+        rsb,
+        ..
+    } = op;
     let madd = |acc: f32, x: f32, y: f32| if FMA { x.mul_add(y, acc) } else { acc + x * y };
     let mut j0 = 0;
     while j0 + SMALL_W <= n {
         let mut acc = [[0.0f32; SMALL_W]; R];
         for kk in 0..k {
-            let bt: &[f32; SMALL_W] = b[kk * rsb + j0..kk * rsb + j0 + SMALL_W]
-                .try_into()
-                .unwrap_or(&[0.0; SMALL_W]);
+            let bt = &b[kk * rsb + j0..kk * rsb + j0 + SMALL_W];
             for (r, acc_r) in acc.iter_mut().enumerate() {
                 let x = a[(i0 + r) * sa.0 + kk * sa.1];
                 for (v, &y) in acc_r.iter_mut().zip(bt) {
