@@ -198,6 +198,28 @@ pub struct RewardConfig {
     pub goalpro_std_coef: f32,
     /// How the reward networks scale observations (`data`).
     pub obs_norm: ObsScaling,
+    /// The proximity's output bound (`sigmoid`, the paper's).
+    pub prox_head: ProxHead,
+}
+
+/// How the proximity network's output `z` is bounded to `p ∈ [0, 1]`.
+///
+/// The paper bounds `p` with a sigmoid. Every gradient of Eq. 3 then reaches the network
+/// scaled by `σ'(z) = p(1 − p)`, which is ≈ `p` on the many states the objective wants
+/// near 0: measured on Maze2D, the proximity falls to `p` ≈ 1e-6 on every policy state
+/// within ten online iterations and cannot climb back (docs/RESULTS.md). The exact
+/// solution of Eq. 3 (the LP of [`crate::oracle`]) is piecewise linear, with whole regions
+/// at exactly 0 and 1, which a sigmoid reaches only at infinite logits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ProxHead {
+    /// `p = σ(z)` (the paper).
+    #[default]
+    Sigmoid,
+    /// `p = clamp(z, 0, 1)`, with Eq. 3's gradient passed straight through below 0 (and cut
+    /// above 1, where `p` is at its bound): a state the objective pushes up rises at the
+    /// same rate wherever it starts, so no region of the map can fall asleep at `p` ≈ 0.
+    Clamp,
 }
 
 /// How the reward networks scale observations before they read them.
@@ -247,6 +269,7 @@ impl Default for RewardConfig {
             goalpro_gamma: 0.95,
             goalpro_std_coef: 0.01,
             obs_norm: ObsScaling::Data,
+            prox_head: ProxHead::Sigmoid,
         }
     }
 }
@@ -357,6 +380,10 @@ mod tests {
         assert!(RewardConfig::from_json(r#"{"method":"pemirl"}"#).is_err());
         assert!(RewardConfig::from_json(r#"{"batch_size":0}"#).is_err());
         assert!(RewardConfig::from_json(r#"{"c_thresh":1.5}"#).is_err());
+        assert_eq!(c.prox_head, ProxHead::Sigmoid);
+        let clamp = RewardConfig::from_json(r#"{"prox_head":"clamp"}"#).unwrap();
+        assert_eq!(clamp.prox_head, ProxHead::Clamp);
+        assert!(RewardConfig::from_json(r#"{"prox_head":"relu"}"#).is_err());
         let back = RewardConfig::from_json(&c.to_json()).unwrap();
         assert_eq!(back, c);
     }

@@ -13,6 +13,7 @@
 //! them: per dense layer `weight (in, out)` row-major then `bias (out)`; per LSTM layer
 //! `w_ih (in, 4H)`, `w_hh (H, 4H)`, `b (4H)` with PyTorch's gate order (i, f, g, o).
 
+use crate::config::ProxHead;
 use crate::error::{Result, RewardError};
 use crate::fast::{sigmoid, tanh_inplace};
 
@@ -1135,8 +1136,9 @@ pub struct ProxGroups {
 
 /// The Lagrangian of Eq. 3 as a loss (as [`crate::nn::proximity_loss`]:
 /// `−mean p(a) + α·mean (p(s) − p(s') − ζ)⁺ + β·mean (p(e) − slack)⁺`) with `p = σ(mlp(x))`
-/// (`slack` absolute: [`crate::RewardConfig::expert_slack`] times ζ), and its
-/// gradient added into `grads`. `x` holds the groups' rows in [`ProxGroups`] order; `sizes`
+/// or `clamp(mlp(x), 0, 1)` by `head` (`slack` absolute: [`crate::RewardConfig::expert_slack`]
+/// times ζ), and its gradient added into `grads` (for the clamp, the gradient that
+/// [`ProxHead::Clamp`] describes). `x` holds the groups' rows in [`ProxGroups`] order; `sizes`
 /// are the MLP's widths (tanh hidden layers, a linear logit).
 #[allow(clippy::too_many_arguments)]
 pub fn prox_grads(
@@ -1145,6 +1147,7 @@ pub fn prox_grads(
     x: &[f32],
     groups: ProxGroups,
     (alpha, beta, zeta, slack): (f32, f32, f32, f32),
+    head: ProxHead,
     tape: &mut Tape,
     d: &mut Vec<f32>,
     grads: &mut [Vec<f32>],
@@ -1163,7 +1166,14 @@ pub fn prox_grads(
         ));
     }
     net.forward(x, n, tape);
-    let p: Vec<f32> = tape.output().iter().map(|&z| sigmoid(z)).collect();
+    let p: Vec<f32> = tape
+        .output()
+        .iter()
+        .map(|&z| match head {
+            ProxHead::Sigmoid => sigmoid(z),
+            ProxHead::Clamp => z.clamp(0.0, 1.0),
+        })
+        .collect();
     d.clear();
     d.resize(n, 0.0);
     let (gain, viol, anchor);
@@ -1191,9 +1201,21 @@ pub fn prox_grads(
             }
         }
     }
-    // Through the sigmoid.
-    for (g, &q) in d.iter_mut().zip(&p) {
-        *g *= q * (1.0 - q);
+    match head {
+        ProxHead::Sigmoid => {
+            for (g, &q) in d.iter_mut().zip(&p) {
+                *g *= q * (1.0 - q);
+            }
+        }
+        // Outside [0, 1] only the part of the gradient that leads back in passes (descent
+        // raises z when g < 0): a state below 0 still rises where Eq. 3 wants it higher.
+        ProxHead::Clamp => {
+            for (g, &z) in d.iter_mut().zip(tape.output()) {
+                if (z < 0.0 && *g > 0.0) || (z > 1.0 && *g < 0.0) {
+                    *g = 0.0;
+                }
+            }
+        }
     }
     net.backward(tape, d, grads, None);
     Ok(alpha as f64 * viol + beta as f64 * anchor - gain)
@@ -1618,6 +1640,7 @@ mod tests {
             &x,
             groups,
             (alpha, beta, zeta, slack),
+            ProxHead::Sigmoid,
             &mut Tape::default(),
             &mut Vec::new(),
             &mut grads,
@@ -1632,6 +1655,131 @@ mod tests {
                 assert!((a - b).abs() <= 2e-4 * scale, "buffer {i}: {a} vs {b}");
             }
         }
+    }
+
+    /// A proximity net whose output bias is `bias` and whose last layer's weights are
+    /// scaled by `w_scale`, with its parameters as flat buffers.
+    fn clamp_net(bias: f32, w_scale: f32) -> (ParamStore, Vec<Vec<f32>>) {
+        use crate::nets::Proximity;
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let mut store = ParamStore::default();
+        Proximity::init(4, 8, &mut store, "prox", &mut rng).unwrap();
+        let mut params: Vec<Vec<f32>> = store
+            .vars()
+            .iter()
+            .map(|v| to_vec(v.as_tensor()).unwrap())
+            .collect();
+        let k = params.len();
+        params[k - 2].iter_mut().for_each(|w| *w *= w_scale);
+        params[k - 1] = vec![bias];
+        (store, params)
+    }
+
+    fn clamp_loss(
+        params: &[Vec<f32>],
+        x: &[f32],
+        groups: ProxGroups,
+        grads: &mut [Vec<f32>],
+    ) -> f64 {
+        prox_grads(
+            &[4, 8, 8, 1],
+            params,
+            x,
+            groups,
+            (3.0, 2.0, 0.01, 0.0),
+            ProxHead::Clamp,
+            &mut Tape::default(),
+            &mut Vec::new(),
+            grads,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn clamped_proximity_gradients_match_finite_differences_inside_the_bounds() {
+        // Outputs within 0.5 ± 0.1, where the clamp is the identity and its gradient exact.
+        let (_, params) = clamp_net(0.5, 0.02);
+        let groups = ProxGroups {
+            max: 5,
+            pairs: 6,
+            expert: 3,
+        };
+        let n = groups.max + 2 * groups.pairs + groups.expert;
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let x: Vec<f32> = (0..n * 4).map(|_| rng.random_range(-2.0f32..2.0)).collect();
+        let mut grads: Vec<Vec<f32>> = params.iter().map(|p| vec![0.0; p.len()]).collect();
+        clamp_loss(&params, &x, groups, &mut grads);
+        let h = 1e-2f32;
+        let mut checked = 0;
+        for (k, buf) in params.iter().enumerate() {
+            for j in (0..buf.len()).step_by(7) {
+                let mut up = params.clone();
+                up[k][j] += h;
+                let mut down = params.clone();
+                down[k][j] -= h;
+                let mut scratch: Vec<Vec<f32>> =
+                    params.iter().map(|p| vec![0.0; p.len()]).collect();
+                let fd = (clamp_loss(&up, &x, groups, &mut scratch)
+                    - clamp_loss(&down, &x, groups, &mut scratch))
+                    / (2.0 * h as f64);
+                let g = grads[k][j] as f64;
+                assert!(
+                    (fd - g).abs() <= 2e-3 * (1.0 + g.abs()),
+                    "buffer {k}[{j}]: analytic {g} vs finite difference {fd}"
+                );
+                checked += 1;
+            }
+        }
+        assert!(checked > 20);
+    }
+
+    #[test]
+    fn clamped_proximity_below_zero_still_rises_and_above_one_still_falls() {
+        let groups = ProxGroups {
+            max: 4,
+            pairs: 3,
+            expert: 2,
+        };
+        let n = groups.max + 2 * groups.pairs + groups.expert;
+        let x: Vec<f32> = (0..n * 4).map(|i| (i as f32 * 0.37).sin()).collect();
+        let last = |g: &[Vec<f32>]| g[g.len() - 1][0];
+        // Every output far below 0: p ≡ 0, the loss is 0, and only the maximisation's
+        // gradient passes: exactly −1 on the output bias (−1/max on each of max rows).
+        let (_, params) = clamp_net(-5.0, 0.01);
+        let mut grads: Vec<Vec<f32>> = params.iter().map(|p| vec![0.0; p.len()]).collect();
+        assert_eq!(clamp_loss(&params, &x, groups, &mut grads), 0.0);
+        assert!(
+            (last(&grads) + 1.0).abs() < 1e-6,
+            "bias grad {}",
+            last(&grads)
+        );
+        // The sigmoid at the same logits has all but lost that gradient.
+        let mut sig: Vec<Vec<f32>> = params.iter().map(|p| vec![0.0; p.len()]).collect();
+        prox_grads(
+            &[4, 8, 8, 1],
+            &params,
+            &x,
+            groups,
+            (3.0, 2.0, 0.01, 0.0),
+            ProxHead::Sigmoid,
+            &mut Tape::default(),
+            &mut Vec::new(),
+            &mut sig,
+        )
+        .unwrap();
+        assert!(last(&sig).abs() < 0.01, "sigmoid bias grad {}", last(&sig));
+        // Every output far above 1: p ≡ 1 and the expert anchor (β = 2 over 2 rows) is the
+        // only gradient that points back into [0, 1]: +2 on the bias; the maximisation's
+        // push further up is cut.
+        let (_, params) = clamp_net(5.0, 0.01);
+        let mut grads: Vec<Vec<f32>> = params.iter().map(|p| vec![0.0; p.len()]).collect();
+        let loss = clamp_loss(&params, &x, groups, &mut grads);
+        assert!((loss - (2.0 * 1.0 - 1.0)).abs() < 1e-6, "loss {loss}");
+        assert!(
+            (last(&grads) - 2.0).abs() < 1e-5,
+            "bias grad {}",
+            last(&grads)
+        );
     }
 
     #[test]

@@ -60,7 +60,7 @@ pub mod nets;
 pub mod nn;
 pub mod oracle;
 
-pub use config::{Method, ObsScaling, RewardConfig};
+pub use config::{Method, ObsScaling, ProxHead, RewardConfig};
 pub use error::{Result, RewardError};
 pub use model::{RewardModel, Scores, Stats, UpdateStats};
 

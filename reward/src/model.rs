@@ -13,7 +13,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{Method, ObsScaling, RewardConfig};
+use crate::config::{Method, ObsScaling, ProxHead, RewardConfig};
 use crate::data::{Demos, InputEncoder, Ring, sample_row};
 use crate::error::{Result, RewardError};
 use crate::fast::{FastDisc, FastMlp, Scratch, grow, sigmoid};
@@ -410,7 +410,7 @@ impl RewardModel {
         };
         let n_disc = store.vars().len();
         let prox = if m.has_proximity() {
-            Some(Proximity::init(od, h, &mut store, "prox", &mut rng)?)
+            Some(Proximity::init(od, h, &mut store, "prox", &mut rng)?.with_head(config.prox_head))
         } else {
             None
         };
@@ -1066,6 +1066,7 @@ impl RewardModel {
                 expert: b,
             },
             (c.alpha, c.beta, c.zeta, c.expert_slack * c.zeta),
+            c.prox_head,
             &mut pt.tape,
             &mut pt.d,
             &mut pt.flat.grads,
@@ -1278,8 +1279,16 @@ impl RewardModel {
                 );
             }
             s.obs = x;
+            // GoalPro's ensemble regresses labels through a sigmoid whatever the head.
+            let head = match method {
+                Method::GoalPro => ProxHead::Sigmoid,
+                _ => c.prox_head,
+            };
             for v in s.ens[..2 * m * nets.len()].iter_mut() {
-                *v = sigmoid(*v);
+                *v = match head {
+                    ProxHead::Sigmoid => sigmoid(*v),
+                    ProxHead::Clamp => v.clamp(0.0, 1.0),
+                };
             }
             let e = nets.len() as f32;
             for i in 0..m {

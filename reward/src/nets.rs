@@ -4,6 +4,7 @@
 use candle_core::Tensor;
 use rand_chacha::ChaCha8Rng;
 
+use crate::config::ProxHead;
 use crate::error::Result;
 use crate::nn::{Linear, Lstm, LstmConfig, Mlp, MlpConfig, ParamStore};
 
@@ -85,11 +86,14 @@ impl Discriminator {
     }
 }
 
-/// `p(s)`: a tanh MLP `obs → hidden → hidden → 1` with a sigmoid output.
+/// `p(s)`: a tanh MLP `obs → hidden → hidden → 1` with a sigmoid (or clamped, see
+/// [`ProxHead`]) output.
 #[derive(Debug, Clone)]
 pub struct Proximity {
     /// The MLP up to the logit.
     pub mlp: Mlp,
+    /// How the MLP's output is bounded to `[0, 1]`.
+    pub head: ProxHead,
 }
 
 impl Proximity {
@@ -111,11 +115,25 @@ impl Proximity {
             prefix,
             rng,
         )?;
-        Ok(Proximity { mlp })
+        Ok(Proximity {
+            mlp,
+            head: ProxHead::Sigmoid,
+        })
+    }
+
+    /// The same network with another output bound.
+    pub fn with_head(mut self, head: ProxHead) -> Self {
+        self.head = head;
+        self
     }
 
     /// `(n, obs) → (n)` proximities in `[0, 1]`.
     pub fn forward(&self, s: &Tensor) -> Result<Tensor> {
-        Ok(candle_nn::ops::sigmoid(&self.mlp.forward(s)?)?.squeeze(1)?)
+        let z = self.mlp.forward(s)?;
+        let p = match self.head {
+            ProxHead::Sigmoid => candle_nn::ops::sigmoid(&z)?,
+            ProxHead::Clamp => z.clamp(0.0f32, 1.0f32)?,
+        };
+        Ok(p.squeeze(1)?)
     }
 }

@@ -8,7 +8,7 @@ use std::time::Instant;
 use mpg_envs::dataset::{Dataset, GenerateConfig, generate};
 use mpg_envs::{EnvOptions, registry};
 use mpg_reward::oracle::TabularProximity;
-use mpg_reward::{Method, RewardConfig, RewardError, RewardModel, Scores};
+use mpg_reward::{Method, ProxHead, RewardConfig, RewardError, RewardModel, Scores};
 
 fn demos(id: &str, n: usize, seed: u64) -> Dataset {
     let cfg = GenerateConfig {
@@ -145,6 +145,28 @@ fn grid_discriminator_separates_tasks_on_held_out_demos() {
     ignore = "training to convergence: run with --release"
 )]
 fn grid_proximity_matches_the_lp_oracle() {
+    let (rho, worst) = grid_lp_agreement(ProxHead::Sigmoid);
+    // Measured (release, 2026-12): 0.76 with bounds scaling, 0.83 with the demos' z-scores,
+    // 0.91 once the expert anchor has its slack (0.906–0.928 over model seeds 1–5): the exact
+    // anchor pulled the cells next to the demos to ~0 and ranked them by noise.
+    assert!(rho >= 0.9, "Spearman {rho}");
+    assert!(worst <= 0.05, "p on expert states up to {worst}");
+}
+
+#[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "training to convergence: run with --release"
+)]
+fn grid_clamped_proximity_matches_the_lp_oracle() {
+    let (rho, worst) = grid_lp_agreement(ProxHead::Clamp);
+    assert!(rho >= 0.9, "Spearman {rho}");
+    assert!(worst <= 0.05, "p on expert states up to {worst}");
+}
+
+/// Train a proximity with `head` on the grid corners' random rollouts and rank it against
+/// the exact LP over the same transitions: (Spearman ρ over cells, max p on expert states).
+fn grid_lp_agreement(head: ProxHead) -> (f64, f32) {
     let spec = registry::spec(GRID, &EnvOptions::default()).unwrap();
     let target = demos(GRID, 3, 0);
     let pool = pool_of(&GRID_POOL, 20, 100);
@@ -152,6 +174,7 @@ fn grid_proximity_matches_the_lp_oracle() {
     let config = RewardConfig {
         method: Method::ProxOnly,
         zeta,
+        prox_head: head,
         ..Default::default()
     };
     let mut model = RewardModel::new(config, &spec, &target, &pool, 2).unwrap();
@@ -210,11 +233,7 @@ fn grid_proximity_matches_the_lp_oracle() {
     {
         eprintln!("  cell {c:?}: learned {l:.4} exact {o:.4}");
     }
-    // Measured (release, 2026-12): 0.76 with bounds scaling, 0.83 with the demos' z-scores,
-    // 0.91 once the expert anchor has its slack (0.906–0.928 over model seeds 1–5): the exact
-    // anchor pulled the cells next to the demos to ~0 and ranked them by noise.
-    assert!(rho >= 0.9, "Spearman {rho}");
-    assert!(worst <= 0.05, "p on expert states up to {worst}");
+    (rho, worst)
 }
 
 #[test]
