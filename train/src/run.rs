@@ -73,10 +73,11 @@ impl RunConfig {
                 train.total_env_steps = 300_000;
                 train.num_envs = 8;
                 // 8 192 transitions per PPO update (5.5 episodes' worth of the 1 500-step
-                // horizon) instead of 2 048 (1.4): measured on 5 seeds (docs/RESULTS.md), MPG
-                // 62.0% → 86.8% on 50 held-out episodes, GAIL 42.8% → 27.6%. Fewer
-                // iterations also means fewer reward updates and a slower decay of the BC
-                // weight (0.69 at the end instead of 0.23); the runs do not separate these.
+                // horizon) instead of 2 048 (1.4). Measured on 50 held-out episodes
+                // (docs/RESULTS.md): MPG 62.0% → 86.8% on seeds 0–4, 70.0% over seeds 0–9
+                // (BC 69.6%, GAIL 26.0%). Fewer iterations also means fewer reward updates and
+                // a slower decay of the BC weight (0.69 at the end instead of 0.23); the runs
+                // do not separate these.
                 train.rollout_steps = 1024;
                 train.eval.episodes = 10;
                 // Evaluation does not touch the training stream, so its cadence changes no
