@@ -216,9 +216,11 @@ pub enum ProxHead {
     /// `p = σ(z)` (the paper).
     #[default]
     Sigmoid,
-    /// `p = clamp(z, 0, 1)`, with Eq. 3's gradient passed straight through below 0 (and cut
-    /// above 1, where `p` is at its bound): a state the objective pushes up rises at the
-    /// same rate wherever it starts, so no region of the map can fall asleep at `p` ≈ 0.
+    /// `p = clamp(z, 0, 1)`, with Eq. 3's gradient passed straight through wherever it
+    /// leads back into [0, 1] (a state below 0 that the objective wants higher still rises,
+    /// one above 1 that it wants lower still falls) and cut where it would push further
+    /// out: no region of the map can fall asleep at `p` ≈ 0. Measured (docs/RESULTS.md):
+    /// keeps the Maze2D proximity alive and scores better there, worse on DoorLock.
     Clamp,
 }
 
