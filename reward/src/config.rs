@@ -224,6 +224,17 @@ pub enum ProxHead {
     Clamp,
 }
 
+impl ProxHead {
+    /// `p` of one output `z`.
+    #[inline]
+    pub fn apply(self, z: f32) -> f32 {
+        match self {
+            ProxHead::Sigmoid => crate::fast::sigmoid(z),
+            ProxHead::Clamp => z.clamp(0.0, 1.0),
+        }
+    }
+}
+
 /// How the reward networks scale observations before they read them.
 ///
 /// The bounds of an observation space are often far wider than what the demos visit (a

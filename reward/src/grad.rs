@@ -1166,14 +1166,7 @@ pub fn prox_grads(
         ));
     }
     net.forward(x, n, tape);
-    let p: Vec<f32> = tape
-        .output()
-        .iter()
-        .map(|&z| match head {
-            ProxHead::Sigmoid => sigmoid(z),
-            ProxHead::Clamp => z.clamp(0.0, 1.0),
-        })
-        .collect();
+    let p: Vec<f32> = tape.output().iter().map(|&z| head.apply(z)).collect();
     d.clear();
     d.resize(n, 0.0);
     let (gain, viol, anchor);
@@ -1658,8 +1651,8 @@ mod tests {
     }
 
     /// A proximity net whose output bias is `bias` and whose last layer's weights are
-    /// scaled by `w_scale`, with its parameters as flat buffers.
-    fn clamp_net(bias: f32, w_scale: f32) -> (ParamStore, Vec<Vec<f32>>) {
+    /// scaled by `w_scale`, as flat parameter buffers.
+    fn clamp_net(bias: f32, w_scale: f32) -> Vec<Vec<f32>> {
         use crate::nets::Proximity;
         let mut rng = ChaCha8Rng::seed_from_u64(9);
         let mut store = ParamStore::default();
@@ -1672,10 +1665,12 @@ mod tests {
         let k = params.len();
         params[k - 2].iter_mut().for_each(|w| *w *= w_scale);
         params[k - 1] = vec![bias];
-        (store, params)
+        params
     }
 
-    fn clamp_loss(
+    /// [`prox_grads`] of a [`clamp_net`] with fixed multipliers (α 3, β 2, ζ 0.01, no slack).
+    fn head_loss(
+        head: ProxHead,
         params: &[Vec<f32>],
         x: &[f32],
         groups: ProxGroups,
@@ -1687,7 +1682,7 @@ mod tests {
             x,
             groups,
             (3.0, 2.0, 0.01, 0.0),
-            ProxHead::Clamp,
+            head,
             &mut Tape::default(),
             &mut Vec::new(),
             grads,
@@ -1695,10 +1690,19 @@ mod tests {
         .unwrap()
     }
 
+    fn clamp_loss(
+        params: &[Vec<f32>],
+        x: &[f32],
+        groups: ProxGroups,
+        grads: &mut [Vec<f32>],
+    ) -> f64 {
+        head_loss(ProxHead::Clamp, params, x, groups, grads)
+    }
+
     #[test]
     fn clamped_proximity_gradients_match_finite_differences_inside_the_bounds() {
         // Outputs within 0.5 ± 0.1, where the clamp is the identity and its gradient exact.
-        let (_, params) = clamp_net(0.5, 0.02);
+        let params = clamp_net(0.5, 0.02);
         let groups = ProxGroups {
             max: 5,
             pairs: 6,
@@ -1745,7 +1749,7 @@ mod tests {
         let last = |g: &[Vec<f32>]| g[g.len() - 1][0];
         // Every output far below 0: p ≡ 0, the loss is 0, and only the maximisation's
         // gradient passes: exactly −1 on the output bias (−1/max on each of max rows).
-        let (_, params) = clamp_net(-5.0, 0.01);
+        let params = clamp_net(-5.0, 0.01);
         let mut grads: Vec<Vec<f32>> = params.iter().map(|p| vec![0.0; p.len()]).collect();
         assert_eq!(clamp_loss(&params, &x, groups, &mut grads), 0.0);
         assert!(
@@ -1755,23 +1759,12 @@ mod tests {
         );
         // The sigmoid at the same logits has all but lost that gradient.
         let mut sig: Vec<Vec<f32>> = params.iter().map(|p| vec![0.0; p.len()]).collect();
-        prox_grads(
-            &[4, 8, 8, 1],
-            &params,
-            &x,
-            groups,
-            (3.0, 2.0, 0.01, 0.0),
-            ProxHead::Sigmoid,
-            &mut Tape::default(),
-            &mut Vec::new(),
-            &mut sig,
-        )
-        .unwrap();
+        head_loss(ProxHead::Sigmoid, &params, &x, groups, &mut sig);
         assert!(last(&sig).abs() < 0.01, "sigmoid bias grad {}", last(&sig));
         // Every output far above 1: p ≡ 1 and the expert anchor (β = 2 over 2 rows) is the
         // only gradient that points back into [0, 1]: +2 on the bias; the maximisation's
         // push further up is cut.
-        let (_, params) = clamp_net(5.0, 0.01);
+        let params = clamp_net(5.0, 0.01);
         let mut grads: Vec<Vec<f32>> = params.iter().map(|p| vec![0.0; p.len()]).collect();
         let loss = clamp_loss(&params, &x, groups, &mut grads);
         assert!((loss - (2.0 * 1.0 - 1.0)).abs() < 1e-6, "loss {loss}");

@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::{Method, ObsScaling, ProxHead, RewardConfig};
 use crate::data::{Demos, InputEncoder, Ring, sample_row};
 use crate::error::{Result, RewardError};
-use crate::fast::{FastDisc, FastMlp, Scratch, grow, sigmoid};
+use crate::fast::{FastDisc, FastMlp, Scratch, grow};
 use crate::grad;
 use crate::nets::{DiscConfig, Discriminator, Proximity};
 use crate::nn::{LstmConfig, ParamStore, accuracy, mse, to_vec};
@@ -1285,10 +1285,7 @@ impl RewardModel {
                 _ => c.prox_head,
             };
             for v in s.ens[..2 * m * nets.len()].iter_mut() {
-                *v = match head {
-                    ProxHead::Sigmoid => sigmoid(*v),
-                    ProxHead::Clamp => v.clamp(0.0, 1.0),
-                };
+                *v = head.apply(*v);
             }
             let e = nets.len() as f32;
             for i in 0..m {
