@@ -101,8 +101,8 @@ pub fn build(dir: &Path) -> CliResult<Value> {
             dir.display()
         )));
     }
-    // (env, method) → runs (seed, success, steps, wall, curve)
-    type Run = (u64, f64, u64, f64, Vec<(f64, f64)>);
+    // (env, method) → runs (seed, success, steps, wall, curve, final evaluation's episodes)
+    type Run = (u64, f64, u64, f64, Vec<(f64, f64)>, u64);
     let mut groups: BTreeMap<(String, String), Vec<Run>> = BTreeMap::new();
     for f in &files {
         let v: Value = std::fs::read(f)
@@ -133,6 +133,7 @@ pub fn build(dir: &Path) -> CliResult<Value> {
                 v["env_steps"].as_u64().unwrap_or(0),
                 wall,
                 curve_of(run_dir),
+                v["final_eval"]["episodes"].as_u64().unwrap_or(0),
             ));
     }
     let mut rows = Vec::new();
@@ -174,6 +175,10 @@ pub fn build(dir: &Path) -> CliResult<Value> {
             "tail_mean": tail_m,
             "tail_ci95": tail_ci,
             "env_steps": runs.iter().map(|r| r.2).max().unwrap_or(0),
+            "final_episodes": [
+                runs.iter().map(|r| r.5).min().unwrap_or(0),
+                runs.iter().map(|r| r.5).max().unwrap_or(0),
+            ],
             "wall_clock_s_mean": wall,
             "colour": colour,
         }));
@@ -196,8 +201,8 @@ pub fn build(dir: &Path) -> CliResult<Value> {
 /// The report as a markdown table (success in %, mean ± 95% CI half-width).
 pub fn markdown(report: &Value) -> String {
     let mut s = String::from(
-        "| env | method | success (%) | last 5 evals (%) | seeds | env steps | wall clock / run (s) | curve colour |\n\
-         |---|---|---|---|---|---|---|---|\n",
+        "| env | method | success (%) | episodes | last 5 evals (%) | seeds | env steps | wall clock / run (s) | curve colour |\n\
+         |---|---|---|---|---|---|---|---|---|\n",
     );
     for r in report["rows"].as_array().into_iter().flatten() {
         let seeds = r["seeds"].as_array().map_or(0, |v| v.len());
@@ -217,11 +222,21 @@ pub fn markdown(report: &Value) -> String {
         } else {
             "–".to_string()
         };
+        // Runs of one row can differ (some made before `eval.final_episodes`): show the range.
+        let episodes = match (
+            r["final_episodes"][0].as_u64(),
+            r["final_episodes"][1].as_u64(),
+        ) {
+            (Some(a), Some(b)) if a == b => a.to_string(),
+            (Some(a), Some(b)) => format!("{a}–{b}"),
+            _ => "–".to_string(),
+        };
         s.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {:.0} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {:.0} | {} |\n",
             r["env"].as_str().unwrap_or(""),
             r["method"].as_str().unwrap_or(""),
             success,
+            episodes,
             tail,
             seeds,
             r["env_steps"],
@@ -230,7 +245,7 @@ pub fn markdown(report: &Value) -> String {
         ));
     }
     s.push_str(
-        "\nSuccess: final evaluation on held-out seeds; last 5 evals: the mean of each run's last \
+        "\nSuccess: final evaluation on held-out seeds, of `episodes` episodes per run; last 5 evals: the mean of each run's last \
          five evaluations (the final one included; the final one alone for runs without a \
          curve, such as BC); ± is the 95% confidence interval over seeds (Student's t). \
          Curves: mean success vs env steps, shaded 95% CI.\n",
@@ -279,8 +294,13 @@ mod tests {
             serde_json::json!({"rows": [{"env": "E", "method": "m", "mean": 0.5, "ci95": 0.0,
                 "seeds": seeds, "env_steps": 10, "wall_clock_s_mean": 1.0, "colour": "red"}]})
         };
-        assert!(markdown(&row(vec![0])).contains("| 50.0 (one seed) | – | 1 |"));
-        assert!(markdown(&row(vec![0, 1])).contains("| 50.0 ± 0.0 | – | 2 |"));
+        assert!(markdown(&row(vec![0])).contains("| 50.0 (one seed) | – | – | 1 |"));
+        assert!(markdown(&row(vec![0, 1])).contains("| 50.0 ± 0.0 | – | – | 2 |"));
+        let mut r = row(vec![0, 1]);
+        r["rows"][0]["final_episodes"] = serde_json::json!([50, 50]);
+        assert!(markdown(&r).contains("| 50.0 ± 0.0 | 50 | – | 2 |"));
+        r["rows"][0]["final_episodes"] = serde_json::json!([10, 50]);
+        assert!(markdown(&r).contains("| 50.0 ± 0.0 | 10–50 | – | 2 |"));
     }
 
     #[test]

@@ -109,6 +109,70 @@ fn train_runs_end_to_end_and_writes_a_valid_result() {
 }
 
 #[test]
+fn experiment_runs_the_grid_and_reports_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, out) = (dir.path().join("data"), dir.path().join("grid"));
+    let (d, o) = (data.to_str().unwrap(), out.to_str().unwrap());
+    let args = [
+        "experiment",
+        "--env",
+        "MPG-GridCorners-BottomLeft-v0",
+        "--methods",
+        "bc,gail",
+        "--seeds",
+        "2",
+        "--steps",
+        "512",
+        "--jobs",
+        "2",
+        "--data",
+        d,
+        "--out",
+        o,
+        "--config",
+        SMALL,
+        "--json",
+    ];
+    let (code, stdout, stderr) = mpg(&args);
+    assert_eq!(code, 0, "{stderr}");
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(v["failed"], 0);
+    let runs = v["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 4);
+    assert!(runs.iter().all(|r| r["status"] == "ok"), "{v}");
+    let rows = v["report"]["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    for r in rows {
+        assert_eq!(r["seeds"], serde_json::json!([0, 1]), "{r}");
+        assert_eq!(r["final_episodes"], serde_json::json!([50, 50]), "{r}");
+    }
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(
+        md.contains("| MPG-GridCorners-BottomLeft-v0 | gail |"),
+        "{md}"
+    );
+    assert!(
+        std::fs::read(out.join("curves-MPG-GridCorners-BottomLeft-v0.png"))
+            .unwrap()
+            .starts_with(b"\x89PNG")
+    );
+    // --resume keeps the finished runs; the report of the same runs is the same.
+    let mut again = args.to_vec();
+    again.push("--resume");
+    let (code, stdout, stderr) = mpg(&again);
+    assert_eq!(code, 0, "{stderr}");
+    let w: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    let kept = w["runs"].as_array().unwrap();
+    assert!(kept.iter().all(|r| r["status"] == "kept"), "{w}");
+    assert_eq!(w["report"]["rows"], v["report"]["rows"]);
+    // `mpg report` alone reads the same directory.
+    let (code, stdout, stderr) = mpg(&["report", o, "--json"]);
+    assert_eq!(code, 0, "{stderr}");
+    let r: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(r["rows"], v["report"]["rows"]);
+}
+
+#[test]
 fn bad_methods_fail_clearly() {
     let dir = tempfile::tempdir().unwrap();
     let (data, out) = (dir.path().join("data"), dir.path().join("run"));
@@ -149,15 +213,19 @@ fn bc_trains_no_rl() {
     assert_eq!(v["method"], "bc");
     assert_eq!(v["env_steps"], 0);
 
-    // `mpg eval --policy` on the trainer's held-out seeds repeats its final evaluation.
+    // `mpg eval --policy` on the trainer's held-out seeds repeats its final evaluation (50
+    // episodes by default, more than the curve's 4).
     let policy = out.join("policy.safetensors");
+    let r: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("result.json")).unwrap()).unwrap();
+    assert_eq!(r["final_eval"]["episodes"], 50);
     let (code, stdout, stderr) = mpg(&[
         "eval",
         "MPG-GridCorners-BottomLeft-v0",
         "--policy",
         policy.to_str().unwrap(),
         "--episodes",
-        "4",
+        "50",
         "--seed",
         "1000000000",
         "--json",

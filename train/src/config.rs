@@ -152,6 +152,11 @@ impl Default for BcConfig {
 pub struct EvalConfig {
     /// Episodes per evaluation.
     pub episodes: usize,
+    /// Episodes of the final evaluation, the run's result (0: the curve's last evaluation).
+    /// Its seeds start at `seed` too, so its first `episodes` are the curve's last point's.
+    /// Ten episodes are too few for a result: on Maze2D one evaluation of 10 swings by
+    /// tens of points from one iteration to the next.
+    pub final_episodes: usize,
     /// Evaluate every this many PPO iterations (and always after the last).
     pub every_iterations: usize,
     /// First evaluation seed; far from training seeds so the two never meet.
@@ -164,6 +169,7 @@ impl Default for EvalConfig {
     fn default() -> Self {
         EvalConfig {
             episodes: 20,
+            final_episodes: 50,
             every_iterations: 5,
             seed: EVAL_SEED,
             success: SuccessCriterion::Any,

@@ -392,10 +392,14 @@ fn run_democond(
         config.train.seed,
     )?;
     let ev = &config.train.eval;
+    let episodes = match ev.final_episodes {
+        0 => ev.episodes.max(1),
+        n => n,
+    };
     let mut evaluator = Evaluator::new(
         id,
         &config.options,
-        ev.episodes.max(1),
+        episodes,
         ev.seed,
         ev.success,
         config.train.env_threads,

@@ -320,6 +320,28 @@ impl Trainer {
         self.evaluator.run(&mut p)
     }
 
+    /// The run's result: `latest` (the curve's last evaluation of the current policy) when
+    /// it already has `eval.final_episodes` episodes, else a fresh evaluation with that many.
+    fn final_evaluation(&mut self, latest: Option<EvalStats>) -> Result<EvalStats> {
+        let ev = &self.config.eval;
+        let episodes = match (ev.final_episodes, latest) {
+            (0, Some(e)) => return Ok(e),
+            (n, Some(e)) if e.episodes == n => return Ok(e),
+            (0, None) => ev.episodes.max(1),
+            (n, _) => n,
+        };
+        let mut evaluator = Evaluator::new(
+            &self.env_id,
+            &self.options,
+            episodes,
+            ev.seed,
+            ev.success,
+            self.config.env_threads,
+        )?;
+        let mut p = self.policy()?;
+        evaluator.run(&mut p)
+    }
+
     /// Run BC pretraining now (if there are demos and it has not run). [`Trainer::run`]
     /// calls this itself; it is public for BC-only baselines.
     pub fn pretrain(&mut self) -> Result<Option<BcStats>> {
@@ -589,13 +611,8 @@ impl Trainer {
                 self.write_curve()?;
             }
         }
-        let final_eval = match last_eval {
-            Some(e) => e,
-            None => match self.curve.iter().rev().find_map(|r| r.eval.clone()) {
-                Some(e) => e,
-                None => self.evaluate()?,
-            },
-        };
+        let latest = last_eval.or_else(|| self.curve.iter().rev().find_map(|r| r.eval.clone()));
+        let final_eval = self.final_evaluation(latest)?;
         let wall = elapsed(&t_start, self.elapsed_before_s);
         self.save_checkpoint(wall)?;
         let result = TrainResult {

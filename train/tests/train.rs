@@ -100,6 +100,33 @@ fn critic_warmup_leaves_the_bc_policy_alone() {
 }
 
 #[test]
+fn the_final_evaluation_has_its_own_episode_count() {
+    let d = demos(4);
+    let run = |final_episodes: usize| {
+        let mut t = grid_trainer(
+            &format!(
+                r#"{{"total_env_steps": 64, "num_envs": 4, "rollout_steps": 16,
+                     "bc": {{"pretrain_steps": 20}},
+                     "eval": {{"episodes": 3, "final_episodes": {final_episodes},
+                               "every_iterations": 1}}}}"#
+            ),
+            Some(&d),
+        );
+        let r = t.run(&mut |_| {}).unwrap();
+        (r, t.curve().last().unwrap().eval.clone().unwrap())
+    };
+    let (r, last) = run(7);
+    assert_eq!((last.episodes, r.final_eval.episodes), (3, 7));
+    assert_eq!(r.final_eval.seed, last.seed);
+    assert_eq!(r.success_rate, r.final_eval.success_rate);
+    // 0 (and a count equal to the curve's) keeps the curve's last evaluation as the result.
+    for n in [0, 3] {
+        let (r, last) = run(n);
+        assert_eq!(r.final_eval, last);
+    }
+}
+
+#[test]
 fn checkpoints_resume_where_they_stopped() {
     let dir = tempfile::tempdir().unwrap();
     let json = |steps: u64| {
