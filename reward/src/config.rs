@@ -186,10 +186,11 @@ pub struct RewardConfig {
     /// target-conditioned output that the reward reads.
     pub policy_negatives_on_target: bool,
     /// Weight of a gradient penalty on the discriminator, `(‖∇ₓ logit‖ − 1)²` at
-    /// interpolates of each positive row and its paired negative (0: off, the default). The
-    /// robot-learning GAIL the paper's implementation builds on has it on at 10; it keeps
-    /// the discriminator smooth in (s, a), so its reward varies gradually off the demos.
-    pub grad_penalty: f32,
+    /// interpolates of each positive row and its paired negative; it keeps the
+    /// discriminator smooth in (s, a), so its reward varies gradually off the demos.
+    /// `null` (the default) takes the method's own value, see
+    /// [`RewardConfig::grad_penalty_weight`]; a number sets it for any method (0: off).
+    pub grad_penalty: Option<f32>,
     /// GoalPro: ensemble size (5).
     pub goalpro_ensemble: usize,
     /// GoalPro: discount γ of the proximity labels `γ^(T−t)` (0.95).
@@ -277,7 +278,7 @@ impl Default for RewardConfig {
             buffer_capacity: 100_000,
             policy_negative_fraction: 0.5,
             policy_negatives_on_target: false,
-            grad_penalty: 0.0,
+            grad_penalty: None,
             goalpro_ensemble: 5,
             goalpro_gamma: 0.95,
             goalpro_std_coef: 0.01,
@@ -288,6 +289,18 @@ impl Default for RewardConfig {
 }
 
 impl RewardConfig {
+    /// The discriminator's gradient-penalty weight: `grad_penalty` when set, else the
+    /// method's. GAIL's is 10: the paper's GAIL baseline is the robot-learning code base's,
+    /// run with its "default hyperparameters unless otherwise specified" (appendix), and that
+    /// GAIL's `gail_grad_penalty_coeff` defaults to 10. The paper describes its own
+    /// discriminators (MPG and its ablations, MT-AIRL, DVD) without one: 0.
+    pub fn grad_penalty_weight(&self) -> f32 {
+        self.grad_penalty.unwrap_or(match self.method {
+            Method::Gail => 10.0,
+            _ => 0.0,
+        })
+    }
+
     /// Parse from JSON (unknown fields are an error) and validate.
     pub fn from_json(json: &str) -> Result<Self> {
         let c: RewardConfig =
@@ -310,7 +323,7 @@ impl RewardConfig {
             ("beta", self.beta),
             ("zeta", self.zeta),
             ("expert_slack", self.expert_slack),
-            ("grad_penalty", self.grad_penalty),
+            ("grad_penalty", self.grad_penalty_weight()),
             ("c_thresh", self.c_thresh),
             ("policy_negative_fraction", self.policy_negative_fraction),
             ("goalpro_gamma", self.goalpro_gamma),
@@ -328,7 +341,7 @@ impl RewardConfig {
             || self.beta < 0.0
             || self.zeta < 0.0
             || self.expert_slack < 0.0
-            || self.grad_penalty < 0.0
+            || self.grad_penalty_weight() < 0.0
         {
             return bad(
                 "alpha, beta, zeta, expert_slack and grad_penalty must be non-negative".into(),
@@ -383,6 +396,28 @@ mod tests {
             "pemirl".parse::<Method>(),
             Err(RewardError::UnknownMethod(_))
         ));
+    }
+
+    #[test]
+    fn the_gradient_penalty_defaults_per_method_and_can_be_set() {
+        let w = |json: &str| RewardConfig::from_json(json).unwrap().grad_penalty_weight();
+        assert_eq!(w(r#"{"method": "gail"}"#), 10.0);
+        assert_eq!(w(r#"{"method": "gail", "grad_penalty": null}"#), 10.0);
+        assert_eq!(w(r#"{"method": "gail", "grad_penalty": 0}"#), 0.0);
+        for m in Method::ALL.into_iter().filter(|&m| m != Method::Gail) {
+            let c = RewardConfig {
+                method: m,
+                ..Default::default()
+            };
+            assert_eq!(c.grad_penalty_weight(), 0.0, "{m}");
+        }
+        assert_eq!(w(r#"{"method": "mpg", "grad_penalty": 2.5}"#), 2.5);
+        assert!(RewardConfig::from_json(r#"{"grad_penalty": -1}"#).is_err());
+        let nan = RewardConfig {
+            grad_penalty: Some(f32::NAN),
+            ..Default::default()
+        };
+        assert!(nan.validate().is_err());
     }
 
     #[test]

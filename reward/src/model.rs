@@ -905,7 +905,7 @@ impl RewardModel {
                 "discriminator loss is {lv}: training diverged"
             )));
         }
-        let coef = self.config.grad_penalty;
+        let coef = self.config.grad_penalty_weight();
         if coef > 0.0 && b >= 2 {
             // Row r < b/2 is a positive and row r + b/2 its negative (`fill_row`); each
             // interpolate keeps the positive's conditioning demo.
@@ -1501,9 +1501,10 @@ mod tests {
     fn the_gradient_penalty_is_trained_down_and_reported() {
         for method in [Method::Mpg, Method::Gail] {
             let mut off = grid_model(method);
+            off.config.grad_penalty = Some(0.0);
             assert_eq!(off.pretrain(5, &mut |_, _| {}).unwrap().disc_penalty, None);
             let mut m = grid_model(method);
-            m.config.grad_penalty = 10.0;
+            m.config.grad_penalty = Some(10.0);
             let first = m
                 .pretrain(20, &mut |_, _| {})
                 .unwrap()
