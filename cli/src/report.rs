@@ -245,10 +245,10 @@ pub fn markdown(report: &Value) -> String {
         ));
     }
     s.push_str(
-        "\nSuccess: final evaluation on held-out seeds, of `episodes` episodes per run; last 5 evals: the mean of each run's last \
-         five evaluations (the final one included; the final one alone for runs without a \
-         curve, such as BC); ± is the 95% confidence interval over seeds (Student's t). \
-         Curves: mean success vs env steps, shaded 95% CI.\n",
+        "\nSuccess: final evaluation on held-out seeds, of `episodes` episodes per run; last 5 \
+         evals: the mean of each run's last five evaluations (the final one included; the \
+         final one alone for runs without a curve, such as BC); ± is the 95% confidence \
+         interval over seeds (Student's t). Curves: mean success vs env steps, shaded 95% CI.\n",
     );
     for p in report["plots"].as_array().into_iter().flatten() {
         s.push_str(&format!(
