@@ -79,6 +79,11 @@ impl RunConfig {
                 // a slower decay of the BC weight (0.69 at the end instead of 0.23); the runs
                 // do not separate these.
                 train.rollout_steps = 1024;
+                // Exploration noise of std 0.2 instead of robot-learning's 0.5, on actions in
+                // [-1, 1]. Measured over 10 seeds (docs/RESULTS.md), 50 held-out episodes:
+                // MPG 70.0% → 80.6%, GAIL 36.0% → 49.2% (the last five evaluations: +3.4 and
+                // +4.0); 0.1 is worse (MPG 43.8%).
+                train.ppo.init_std = 0.2;
                 train.eval.episodes = 10;
                 // Evaluation does not touch the training stream, so its cadence changes no
                 // result: every 3 of the 37 iterations gives a curve of 14 points.
@@ -469,5 +474,11 @@ mod tests {
         assert!(RunConfig::from_json_over(Family::GridCorners, r#"{"rewrd": {}}"#).is_err());
         let fw = RunConfig::defaults_for(Family::FactorWorld);
         assert_eq!(fw.reward.c_thresh, 0.8);
+        assert_eq!(fw.train.ppo.init_std, 0.5);
+        let maze = RunConfig::defaults_for(Family::Maze2D);
+        assert_eq!(
+            (maze.train.ppo.init_std, maze.train.rollout_steps),
+            (0.2, 1024)
+        );
     }
 }
