@@ -210,6 +210,13 @@ pub struct TrainConfig {
     /// Write a checkpoint every this many iterations (0: only at the end), when the trainer
     /// has an output directory.
     pub checkpoint_every: usize,
+    /// Cut each env's first episode of a session short, env `i` of `n` after
+    /// `horizon · i / n` steps (a truncation, bootstrapped), so the envs' episodes stop
+    /// starting together. Without it every env of a fixed-horizon family resets on the same
+    /// step for the whole run, and each rollout holds one window of the episode (with
+    /// Maze2D's 1 024-step rollouts and 1 500-step horizon, one iteration sees mostly
+    /// starts, the next mostly ends).
+    pub stagger_episodes: bool,
 }
 
 impl Default for TrainConfig {
@@ -227,6 +234,7 @@ impl Default for TrainConfig {
             bc: BcConfig::default(),
             eval: EvalConfig::default(),
             checkpoint_every: 10,
+            stagger_episodes: false,
         }
     }
 }

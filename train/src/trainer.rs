@@ -153,6 +153,9 @@ struct Rollout {
 struct EpisodeTrack {
     ret: Vec<f64>,
     any_success: Vec<bool>,
+    /// Steps left before env `e`'s first episode is cut short (0: no cut pending); see
+    /// [`TrainConfig::stagger_episodes`].
+    cut: Vec<u64>,
 }
 
 #[derive(Debug, Default)]
@@ -513,9 +516,19 @@ impl Trainer {
         self.venv.reset(Some(base))?;
         self.cur_obs = self.venv.buffers().obs.clone();
         let n = self.config.num_envs;
+        let horizon = u64::from(self.spec.horizon);
         self.track = EpisodeTrack {
             ret: vec![0.0; n],
             any_success: vec![false; n],
+            cut: (0..n as u64)
+                .map(|i| {
+                    if self.config.stagger_episodes {
+                        horizon * i / n as u64
+                    } else {
+                        0
+                    }
+                })
+                .collect(),
         };
         self.envs_started = true;
         Ok(())
@@ -713,6 +726,7 @@ impl Trainer {
         let mut trunc_obs: Vec<f32> = Vec::with_capacity(n * od);
         let mut trunc_vals: Vec<f32> = Vec::with_capacity(n);
         let (mut eps, mut succ, mut rets) = (0usize, 0usize, 0.0f64);
+        let mut cut_now = vec![false; n];
         for t in 0..steps {
             let base = t * n;
             snap.act(&self.cur_obs, n, false, true, rng, &mut out)?;
@@ -737,17 +751,42 @@ impl Trainer {
                     trunc_rows.push(i);
                     trunc_obs.extend_from_slice(&o.final_obs[e * od..(e + 1) * od]);
                 }
+                cut_now[e] = false;
+                let cut = &mut self.track.cut[e];
+                if b.ended[i] {
+                    *cut = 0;
+                } else if *cut > 0 {
+                    *cut -= 1;
+                    if *cut == 0 {
+                        // A truncation of our own: the env goes on from `o.obs` unless reset.
+                        cut_now[e] = true;
+                        b.ended[i] = true;
+                        trunc_rows.push(i);
+                        trunc_obs.extend_from_slice(&o.obs[e * od..(e + 1) * od]);
+                    }
+                }
                 self.track.ret[e] += o.rewards[e] as f64;
                 self.track.any_success[e] |= o.success[e];
                 if b.ended[i] {
-                    eps += 1;
-                    succ += self.track.any_success[e] as usize;
-                    rets += self.track.ret[e];
+                    // A cut episode is not a finished one: not in the training statistics.
+                    if !cut_now[e] {
+                        eps += 1;
+                        succ += self.track.any_success[e] as usize;
+                        rets += self.track.ret[e];
+                    }
                     self.track.ret[e] = 0.0;
                     self.track.any_success[e] = false;
                 }
             }
             self.cur_obs.copy_from_slice(&o.obs);
+            if cut_now.iter().any(|&c| c) {
+                self.venv.reset_masked(&cut_now, None)?;
+                let fresh = &self.venv.buffers().obs;
+                for (e, _) in cut_now.iter().enumerate().filter(|(_, c)| **c) {
+                    self.cur_obs[e * od..(e + 1) * od]
+                        .copy_from_slice(&fresh[e * od..(e + 1) * od]);
+                }
+            }
             if !trunc_rows.is_empty() {
                 // Truncation is not termination: bootstrap from the real last observation.
                 trunc_vals.resize(trunc_rows.len(), 0.0);

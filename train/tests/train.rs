@@ -127,6 +127,36 @@ fn the_final_evaluation_has_its_own_episode_count() {
 }
 
 #[test]
+fn staggered_episodes_stop_ending_together() {
+    // The grid truncates at 50 steps and never terminates early by default, so the episode
+    // ends of 4 envs over two 128-step rollouts are exact.
+    let episodes = |stagger: bool| {
+        let mut t = grid_trainer(
+            &format!(
+                r#"{{"total_env_steps": 1024, "num_envs": 4, "rollout_steps": 128,
+                     "stagger_episodes": {stagger}, "bc": {{"pretrain_steps": 0}},
+                     "eval": {{"episodes": 2, "final_episodes": 0, "every_iterations": 8}}}}"#
+            ),
+            None,
+        );
+        t.run(&mut |_| {}).unwrap();
+        let rows: Vec<usize> = t.curve()[1..3].iter().map(|r| r.train_episodes).collect();
+        (rows, t.curve().last().unwrap().reward_mean)
+    };
+    let (together, _) = episodes(false);
+    assert_eq!(
+        together,
+        vec![8, 12],
+        "every env ends at 50, 100, 150, 200, 250"
+    );
+    // Cut at 0, 12, 25 and 37 steps (not counted): ends at 50/100, 62/112, 75/125, 87 in
+    // the first rollout; 150/200/250, 162/212, 175/225, 137/187/237 in the second.
+    let (staggered, r) = episodes(true);
+    assert_eq!(staggered, vec![7, 10]);
+    assert_eq!(episodes(true).1, r, "not deterministic");
+}
+
+#[test]
 fn checkpoints_resume_where_they_stopped() {
     let dir = tempfile::tempdir().unwrap();
     let json = |steps: u64| {
