@@ -215,7 +215,8 @@ pub struct TrainConfig {
     /// starting together. Without it every env of a fixed-horizon family resets on the same
     /// step for the whole run, and each rollout holds one window of the episode (with
     /// Maze2D's 1 024-step rollouts and 1 500-step horizon, one iteration sees mostly
-    /// starts, the next mostly ends).
+    /// starts, the next mostly ends). Off by default: on Maze2D it made MPG and GAIL worse
+    /// (10 seeds, docs/RESULTS.md).
     pub stagger_episodes: bool,
 }
 
