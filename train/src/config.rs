@@ -53,6 +53,42 @@ pub enum BcLoss {
     Nll,
 }
 
+/// How PPO's learning rates change over a run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LrSchedule {
+    /// `policy_lr` and `critic_lr` throughout (robot-learning, stable-baselines3).
+    #[default]
+    Constant,
+    /// Linear decay towards 0: update `i` of `n` runs at `lr · (1 − i/n)` (CleanRL's
+    /// `anneal_lr`, the PPO paper's Atari setting).
+    Linear,
+}
+
+impl LrSchedule {
+    /// The factor on the learning rates of update `iteration` (0-based) of `iterations`.
+    pub fn factor(self, iteration: u64, iterations: u64) -> f64 {
+        match self {
+            LrSchedule::Constant => 1.0,
+            LrSchedule::Linear if iterations == 0 => 1.0,
+            LrSchedule::Linear => 1.0 - iteration.min(iterations) as f64 / iterations as f64,
+        }
+    }
+}
+
+/// Where [`PpoConfig::target_kl`] is checked.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum KlStop {
+    /// After each epoch, on the mean approximate KL of its minibatches.
+    #[default]
+    Epoch,
+    /// Before each minibatch's step, on that minibatch's approximate KL; the update ends
+    /// without the step (stable-baselines3's `target_kl`). Catches a policy that moves far
+    /// within the first epoch, which the epoch check lets through.
+    Minibatch,
+}
+
 /// PPO's settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -71,6 +107,8 @@ pub struct PpoConfig {
     pub policy_lr: f64,
     /// Adam learning rate of the critic.
     pub critic_lr: f64,
+    /// How both learning rates change over the run.
+    pub lr_schedule: LrSchedule,
     /// Weight of the value loss.
     pub value_coef: f64,
     /// Weight of the entropy bonus.
@@ -79,8 +117,10 @@ pub struct PpoConfig {
     pub max_grad_norm: Option<f64>,
     /// Normalise advantages over each rollout.
     pub normalize_advantage: bool,
-    /// Stop an update's epochs early once the approximate KL exceeds this.
+    /// Stop an update's epochs early once the approximate KL exceeds 1.5 times this.
     pub target_kl: Option<f64>,
+    /// Where `target_kl` is checked.
+    pub kl_stop: KlStop,
     /// Initial standard deviation of the Gaussian policy (Box actions), in action units.
     pub init_std: f64,
     /// The first PPO iterations of a run, which fit only the critic and leave the policy as
@@ -99,11 +139,13 @@ impl Default for PpoConfig {
             minibatch_size: 128,
             policy_lr: 3e-4,
             critic_lr: 3e-4,
+            lr_schedule: LrSchedule::Constant,
             value_coef: 0.5,
             entropy_coef: 1e-4,
             max_grad_norm: Some(0.5),
             normalize_advantage: true,
             target_kl: None,
+            kl_stop: KlStop::Epoch,
             // robot-learning's `target_init_std`.
             init_std: 0.5,
             critic_warmup_iterations: 0,
@@ -376,5 +418,14 @@ mod tests {
         ] {
             assert!(TrainConfig::from_json(s).is_err(), "{s}");
         }
+    }
+
+    #[test]
+    fn linear_schedule_decays_to_zero_from_the_configured_rate() {
+        let c = TrainConfig::from_json(r#"{"ppo": {"lr_schedule": "linear"}}"#).unwrap();
+        let f = |i| c.ppo.lr_schedule.factor(i, 4);
+        assert_eq!((f(0), f(1), f(3), f(4), f(9)), (1.0, 0.75, 0.25, 0.0, 0.0));
+        assert_eq!(LrSchedule::Constant.factor(3, 4), 1.0);
+        assert!(TrainConfig::from_json(r#"{"ppo": {"lr_schedule": "cosine"}}"#).is_err());
     }
 }

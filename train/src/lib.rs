@@ -42,7 +42,8 @@ pub mod trainer;
 
 pub use bc::{BcStats, Demos};
 pub use config::{
-    BcConfig, BcLoss, EVAL_SEED, EvalConfig, ObsNorm, PpoConfig, SuccessCriterion, TrainConfig,
+    BcConfig, BcLoss, EVAL_SEED, EvalConfig, KlStop, LrSchedule, ObsNorm, PpoConfig,
+    SuccessCriterion, TrainConfig,
 };
 pub use error::{Result, TrainError};
 pub use eval::{EvalStats, Evaluator};

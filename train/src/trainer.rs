@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::backprop;
 use crate::bc::{self, BcStats, Demos};
-use crate::config::{ObsNorm, TrainConfig};
+use crate::config::{KlStop, ObsNorm, TrainConfig};
 use crate::error::{Result, TrainError};
 use crate::eval::{EvalStats, Evaluator};
 use crate::gae::compute_gae;
@@ -851,6 +851,12 @@ impl Trainer {
     fn ppo_update(&mut self, rng: &mut ChaCha8Rng) -> Result<UpdateStats> {
         use rand::RngExt;
         let cfg = &self.config.ppo;
+        // Set from the iteration on every update, so a resumed run continues the schedule.
+        let lr_factor = cfg
+            .lr_schedule
+            .factor(self.iteration, self.config.iterations());
+        self.opt_policy.lr = cfg.policy_lr * lr_factor;
+        self.opt_critic.lr = cfg.critic_lr * lr_factor;
         let (od, ad) = (self.spec.obs_dim(), self.spec.act_dim());
         let total = self.buf.rewards.len();
         let mut nobs = vec![0.0f32; total * od];
@@ -956,6 +962,12 @@ impl Trainer {
                 if !mbs.loss.is_finite() {
                     return Err(TrainError::Diverged(format!("PPO loss is {}", mbs.loss)));
                 }
+                if let Some(target) = cfg.target_kl
+                    && cfg.kl_stop == KlStop::Minibatch
+                    && mbs.approx_kl > 1.5 * target
+                {
+                    break 'epochs;
+                }
                 // The two optimisers touch disjoint buffers: one thread each.
                 let (opt_p, opt_c) = (&mut self.opt_policy, &mut self.opt_critic);
                 let (np, nc) = rayon::join(
@@ -981,6 +993,7 @@ impl Trainer {
                 count += 1;
             }
             if let Some(target) = cfg.target_kl
+                && cfg.kl_stop == KlStop::Epoch
                 && epoch_n > 0
                 && epoch_kl / epoch_n as f64 > 1.5 * target
             {
@@ -1065,4 +1078,41 @@ fn safetensors_bytes(named: &[(String, Tensor)]) -> Result<Vec<u8>> {
         .collect::<Result<_>>()?;
     safetensors::serialize(tensors, None)
         .map_err(|e| TrainError::InvalidInput(format!("safetensors: {e}")))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::reward::EnvReward;
+
+    /// Policy steps (Adam's count) of one grid iteration: 64 transitions in minibatches of
+    /// 16, 5 epochs, so 20 unless a KL check ends the update.
+    fn policy_steps(ppo_extra: &str) -> u64 {
+        let json = format!(
+            r#"{{"total_env_steps": 64, "num_envs": 4, "rollout_steps": 16,
+                 "eval": {{"episodes": 1, "final_episodes": 1}},
+                 "ppo": {{"minibatch_size": 16, "epochs": 5 {ppo_extra}}}}}"#
+        );
+        let mut t = Trainer::new(
+            TrainConfig::from_json(&json).unwrap(),
+            "MPG-GridCorners-BottomLeft-v0",
+            &EnvOptions::default(),
+            None,
+            Box::new(EnvReward::new()),
+        )
+        .unwrap();
+        t.run(&mut |_| {}).unwrap();
+        t.opt_policy.t
+    }
+
+    #[test]
+    fn target_kl_is_checked_where_configured() {
+        assert_eq!(policy_steps(""), 20);
+        // Any step moves the policy by more than this: the epoch check ends the update after
+        // its first epoch, the minibatch check before the first step that would follow a move.
+        let tiny = r#", "target_kl": 1e-9"#;
+        assert_eq!(policy_steps(tiny), 4);
+        let per_minibatch = policy_steps(&format!(r#"{tiny}, "kl_stop": "minibatch""#));
+        assert!((1..4).contains(&per_minibatch), "{per_minibatch} steps");
+    }
 }
