@@ -260,6 +260,12 @@ pub struct TrainConfig {
     /// starts, the next mostly ends). Off by default: on Maze2D it made MPG and GAIL worse
     /// (10 seeds, docs/RESULTS.md).
     pub stagger_episodes: bool,
+    /// Evaluate and save an exponential moving average of the policy's weights instead of
+    /// the latest ones: after each PPO update, `avg ← a·avg + (1 − a)·weights`, starting
+    /// from the weights BC left (0: off, the latest weights). Training rollouts always use
+    /// the latest weights. Weight averaging along the RL trajectory (Nikishin et al., 2018)
+    /// smooths out single updates that move a policy far.
+    pub policy_average: f64,
 }
 
 impl Default for TrainConfig {
@@ -278,6 +284,7 @@ impl Default for TrainConfig {
             eval: EvalConfig::default(),
             checkpoint_every: 10,
             stagger_episodes: false,
+            policy_average: 0.0,
         }
     }
 }
@@ -388,6 +395,13 @@ impl TrainConfig {
         if self.eval.every_iterations == 0 {
             return bad("eval.every_iterations must be at least 1".into());
         }
+        // 1 would never leave the BC weights.
+        if !(0.0..1.0).contains(&self.policy_average) {
+            return bad(format!(
+                "policy_average must be in [0, 1), got {}",
+                self.policy_average
+            ));
+        }
         Ok(())
     }
 }
@@ -414,6 +428,7 @@ mod tests {
             r#"{"ppo": {"clip": -0.1}}"#,
             r#"{"bc": {"batch_size": 0}}"#,
             r#"{"obs_norm": "whiten"}"#,
+            r#"{"policy_average": 1.0}"#,
             r#"{"unknown": 1}"#,
         ] {
             assert!(TrainConfig::from_json(s).is_err(), "{s}");

@@ -26,6 +26,9 @@ use mpg_envs::{AutoReset, EnvOptions, EnvSpec, VecEnv, VecEnvConfig};
 /// Version of the checkpoint layout.
 const CHECKPOINT_VERSION: u32 = 1;
 
+/// Name prefix of the averaged policy weights in a checkpoint.
+const AVERAGE_PREFIX: &str = "policy_average";
+
 /// One row of the learning curve, written after every iteration (evaluation fields only on
 /// iterations that evaluated).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -196,6 +199,9 @@ pub struct Trainer {
     cur_obs: Vec<f32>,
     track: EpisodeTrack,
     envs_started: bool,
+    /// The averaged actor weights of [`TrainConfig::policy_average`] (in [`Adam::values`]
+    /// order), once the first PPO update has run.
+    avg: Option<Vec<Vec<f32>>>,
 }
 
 fn mix(a: u64, b: u64) -> u64 {
@@ -277,6 +283,7 @@ impl Trainer {
             cur_obs: Vec::new(),
             track: EpisodeTrack::default(),
             envs_started: false,
+            avg: None,
             config,
         })
     }
@@ -312,9 +319,43 @@ impl Trainer {
         &self.curve
     }
 
-    /// A fast inference copy of the current policy.
+    /// A fast inference copy of the policy the run evaluates and saves: the latest weights,
+    /// or their average with [`TrainConfig::policy_average`].
     pub fn policy(&self) -> Result<PolicySnapshot> {
-        self.ac.snapshot(&self.norm)
+        self.with_evaluated_weights(|ac| ac.snapshot(&self.norm))
+    }
+
+    /// Run `f` on the actor-critic holding the evaluated weights (see
+    /// [`Trainer::policy`]), then put the latest weights back.
+    fn with_evaluated_weights<T>(&self, f: impl FnOnce(&ActorCritic) -> Result<T>) -> Result<T> {
+        let Some(avg) = &self.avg else {
+            return f(&self.ac);
+        };
+        let latest = self.opt_policy.values()?;
+        self.opt_policy.store(avg)?;
+        let out = f(&self.ac);
+        self.opt_policy.store(&latest)?;
+        out
+    }
+
+    /// Fold the latest actor weights into the average.
+    fn update_average(&mut self) -> Result<()> {
+        let a = self.config.policy_average;
+        if a == 0.0 {
+            return Ok(());
+        }
+        let latest = self.opt_policy.values()?;
+        match &mut self.avg {
+            None => self.avg = Some(latest),
+            Some(avg) => {
+                for (m, w) in avg.iter_mut().zip(&latest) {
+                    for (m, &w) in m.iter_mut().zip(w) {
+                        *m = a as f32 * *m + (1.0 - a as f32) * w;
+                    }
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Evaluate the current policy on the held-out seeds.
@@ -417,6 +458,30 @@ impl Trainer {
             .load("opt_policy", &tensors, st.opt_policy_t)?;
         self.opt_critic
             .load("opt_critic", &tensors, st.opt_critic_t)?;
+        self.avg = if self.config.policy_average > 0.0 && st.iteration > 0 {
+            let lens: Vec<usize> = self.opt_policy.values()?.iter().map(Vec::len).collect();
+            let avg = lens
+                .iter()
+                .enumerate()
+                .map(|(k, &n)| {
+                    let name = format!("{AVERAGE_PREFIX}.{k}");
+                    let t = tensors.get(&name).ok_or_else(|| {
+                        TrainError::format(&wpath, format!("the checkpoint lacks `{name}`"))
+                    })?;
+                    let v = t.flatten_all()?.to_vec1::<f32>()?;
+                    if v.len() != n {
+                        return Err(TrainError::format(
+                            &wpath,
+                            format!("`{name}` has {} values, the policy {n}", v.len()),
+                        ));
+                    }
+                    Ok(v)
+                })
+                .collect::<Result<Vec<_>>>()?;
+            Some(avg)
+        } else {
+            None
+        };
         self.reward.load(&dir.join(&st.reward_dir))?;
         self.norm = st.norm;
         self.iteration = st.iteration;
@@ -443,6 +508,15 @@ impl Trainer {
         let mut named = self.ac.named();
         named.extend(self.opt_policy.named("opt_policy")?);
         named.extend(self.opt_critic.named("opt_critic")?);
+        if let Some(avg) = &self.avg {
+            let dev = self.ac.device();
+            for (k, v) in avg.iter().enumerate() {
+                named.push((
+                    format!("{AVERAGE_PREFIX}.{k}"),
+                    Tensor::from_slice(v, v.len(), dev)?,
+                ));
+            }
+        }
         let bytes = safetensors_bytes(&named)?;
         write_atomic(&dir.join(&weights), &bytes)?;
         let rdir = dir.join(&reward_dir);
@@ -489,10 +563,10 @@ impl Trainer {
         Ok(())
     }
 
-    /// Save the current policy alone (weights + JSON with the action space and observation
+    /// Save the evaluated policy alone (see [`Trainer::policy`]; weights + JSON with the action space and observation
     /// scaling) as `stem.safetensors` / `stem.json`, atomically.
     pub fn save_policy(&self, stem: &Path) -> Result<()> {
-        let bytes = safetensors_bytes(&self.ac.named())?;
+        let bytes = self.with_evaluated_weights(|ac| safetensors_bytes(&ac.named()))?;
         write_atomic(&stem.with_extension("safetensors"), &bytes)?;
         let meta = serde_json::json!({
             "env": self.env_id,
@@ -566,7 +640,12 @@ impl Trainer {
             let t1 = Instant::now();
             let reward_stats = self.relabel()?;
             let t2 = Instant::now();
+            if self.avg.is_none() {
+                // The average starts where BC left the policy.
+                self.update_average()?;
+            }
             let upd = self.ppo_update(&mut rng)?;
+            self.update_average()?;
             let t3 = Instant::now();
             self.norm.update(&self.buf.obs);
             let steps = self.config.steps_per_iteration() as u64;

@@ -197,6 +197,57 @@ fn checkpoints_resume_where_they_stopped() {
 }
 
 #[test]
+fn the_policy_average_is_evaluated_saved_and_resumed() {
+    let json = |steps: u64, avg: f64| {
+        format!(
+            r#"{{"total_env_steps": {steps}, "num_envs": 4, "rollout_steps": 16,
+                 "checkpoint_every": 1, "bc": {{"pretrain_steps": 20}}, "policy_average": {avg},
+                 "eval": {{"episodes": 4, "every_iterations": 1}}}}"#
+        )
+    };
+    let d = demos(4);
+    let obs: Vec<f32> = (0..12).map(|i| 1.0 + (i % 6) as f32 * 0.5).collect();
+    let probe = |t: &Trainer| {
+        let mut p = t.policy().unwrap();
+        let mut out = ActOutput::default();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        p.act(&obs, 4, true, false, &mut rng, &mut out).unwrap();
+        out.log_prob
+    };
+    let (dl, da) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let mut latest = grid_trainer(&json(128, 0.0), Some(&d)).with_output_dir(dl.path());
+    let mut averaged = grid_trainer(&json(128, 0.5), Some(&d)).with_output_dir(da.path());
+    latest.run(&mut |_| {}).unwrap();
+    let r = averaged.run(&mut |_| {}).unwrap();
+    // Training itself is the same run; only the evaluated (and saved) policy differs.
+    let train = |t: &Trainer| -> Vec<(f64, f64)> {
+        t.curve()
+            .iter()
+            .map(|row| (row.reward_mean, row.policy_loss))
+            .collect()
+    };
+    assert_eq!(train(&latest), train(&averaged));
+    assert_ne!(probe(&latest), probe(&averaged));
+    let saved = SavedPolicy::load(&da.path().join("policy.safetensors")).unwrap();
+    let mut saved_eval = mpg_train::Evaluator::new(
+        GRID,
+        &EnvOptions::default(),
+        r.final_eval.episodes,
+        r.final_eval.seed,
+        mpg_train::SuccessCriterion::Any,
+        0,
+    )
+    .unwrap();
+    let mut snap = saved.snapshot().clone();
+    assert_eq!(saved_eval.run(&mut snap).unwrap(), r.final_eval);
+
+    // Resuming restores the average, not only the latest weights.
+    let mut resumed = grid_trainer(&json(256, 0.5), Some(&d)).with_output_dir(da.path());
+    assert!(resumed.resume().unwrap());
+    assert_eq!(probe(&resumed), probe(&averaged));
+}
+
+#[test]
 fn a_saved_policy_acts_as_the_trainer_did() {
     let dir = tempfile::tempdir().unwrap();
     let d = demos(4);
