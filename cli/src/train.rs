@@ -43,6 +43,11 @@ pub struct Args {
     /// Print the result as JSON; no progress bar.
     #[arg(long)]
     pub json: bool,
+    /// Print the complete config this run would use (the family's defaults, `--config`,
+    /// `--seed` and `--steps` applied) as JSON, and exit without training. The output is a
+    /// valid `--config` file.
+    #[arg(long)]
+    pub print_config: bool,
 }
 
 /// The preset's demos for `id` from `dir`, generated there if missing, with a progress bar
@@ -239,6 +244,14 @@ pub fn single_threaded_tensors() {
 
 /// Run `mpg train`.
 pub fn run(a: Args) -> CliResult {
+    if a.print_config {
+        let id = mpg_envs::registry::lookup(&a.id)?.id;
+        let c = resolve_config(id, a.config.as_deref(), a.seed, a.steps)?;
+        let text = serde_json::to_string_pretty(&c)
+            .map_err(|e| CliError::Usage(format!("config: {e}")))?;
+        println!("{text}");
+        return Ok(());
+    }
     single_threaded_tensors();
     let (r, out) = train_one(&a)?;
     let t = &r.train;

@@ -173,6 +173,50 @@ fn experiment_runs_the_grid_and_reports_it() {
 }
 
 #[test]
+fn print_config_shows_the_resolved_config_and_reads_back() {
+    let (code, out, err) = mpg(&["train", "MPG-Maze2D-v0", "--print-config"]);
+    assert_eq!(code, 0, "{err}");
+    let c: serde_json::Value = serde_json::from_str(&out).unwrap();
+    // The family's own defaults, not the generic ones.
+    assert_eq!(c["train"]["ppo"]["init_std"], 0.2);
+    assert_eq!(c["train"]["rollout_steps"], 1024);
+    let (code, out2, _) = mpg(&[
+        "train",
+        "MPG-Maze2D-v0",
+        "--print-config",
+        "--seed",
+        "7",
+        "--steps",
+        "5000",
+        "--config",
+        r#"{"train": {"ppo": {"epochs": 3}}}"#,
+    ]);
+    assert_eq!(code, 0);
+    let c2: serde_json::Value = serde_json::from_str(&out2).unwrap();
+    assert_eq!(
+        (&c2["train"]["seed"], &c2["train"]["total_env_steps"]),
+        (&serde_json::json!(7), &serde_json::json!(5000))
+    );
+    assert_eq!(c2["train"]["ppo"]["epochs"], 3);
+    // The printout is a complete config file: fed back, it prints itself.
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("run.json");
+    std::fs::write(&file, &out2).unwrap();
+    let (code, out3, _) = mpg(&[
+        "train",
+        "MPG-Maze2D-v0",
+        "--print-config",
+        "--seed",
+        "7",
+        "--config",
+        file.to_str().unwrap(),
+    ]);
+    assert_eq!((code, out3), (0, out2));
+    // It trains nothing and writes nothing.
+    assert!(!Path::new("runs/MPG-Maze2D-v0/mpg-s7").exists());
+}
+
+#[test]
 fn bad_methods_fail_clearly() {
     let dir = tempfile::tempdir().unwrap();
     let (data, out) = (dir.path().join("data"), dir.path().join("run"));
