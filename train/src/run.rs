@@ -82,7 +82,8 @@ impl RunConfig {
                 // Exploration noise of std 0.2 instead of robot-learning's 0.5, on actions in
                 // [-1, 1]. Measured over 10 seeds (docs/RESULTS.md), 50 held-out episodes:
                 // MPG 70.0% → 80.6%, GAIL 36.0% → 49.2% (the last five evaluations: +3.4 and
-                // +4.0); 0.1 is worse (MPG 43.8%).
+                // +4.0); 0.1 is worse (MPG 43.8%). Those were seeds 0–9, where it was chosen;
+                // on seeds 10–19 MPG reaches 51.6% with it (BC 74.8%).
                 train.ppo.init_std = 0.2;
                 train.eval.episodes = 10;
                 // Evaluation does not touch the training stream, so its cadence changes no
