@@ -30,6 +30,19 @@ fn grid_trainer(json: &str, demos: Option<&mpg_envs::dataset::Dataset>) -> Train
     .unwrap()
 }
 
+/// The policy's log-probabilities (of its deterministic actions) and values on four fixed
+/// grid observations: a fingerprint of its weights.
+fn probe(t: &Trainer) -> (Vec<f32>, Vec<f32>) {
+    let obs: Vec<f32> = (0..12).map(|i| 1.0 + (i % 6) as f32 * 0.5).collect();
+    let mut p = t.policy().unwrap();
+    let mut out = ActOutput::default();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    p.act(&obs, 4, true, false, &mut rng, &mut out).unwrap();
+    let mut v = vec![0.0; 4];
+    p.values(&obs, 4, &mut v).unwrap();
+    (out.log_prob, v)
+}
+
 #[test]
 fn bc_on_twenty_expert_demos_solves_the_grid() {
     let d = demos(20);
@@ -75,16 +88,6 @@ fn critic_warmup_leaves_the_bc_policy_alone() {
         Some(&d),
     );
     t.pretrain().unwrap();
-    let obs: Vec<f32> = (0..12).map(|i| 1.0 + (i % 6) as f32 * 0.5).collect();
-    let probe = |t: &Trainer| {
-        let mut p = t.policy().unwrap();
-        let mut out = ActOutput::default();
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-        p.act(&obs, 4, true, false, &mut rng, &mut out).unwrap();
-        let mut v = vec![0.0; 4];
-        p.values(&obs, 4, &mut v).unwrap();
-        (out.log_prob, v)
-    };
     let (lp0, v0) = probe(&t);
     let r = t.run(&mut |_| {}).unwrap();
     assert_eq!(r.iterations, 2);
@@ -206,14 +209,6 @@ fn the_policy_average_is_evaluated_saved_and_resumed() {
         )
     };
     let d = demos(4);
-    let obs: Vec<f32> = (0..12).map(|i| 1.0 + (i % 6) as f32 * 0.5).collect();
-    let probe = |t: &Trainer| {
-        let mut p = t.policy().unwrap();
-        let mut out = ActOutput::default();
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-        p.act(&obs, 4, true, false, &mut rng, &mut out).unwrap();
-        out.log_prob
-    };
     let (dl, da) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     let mut latest = grid_trainer(&json(128, 0.0), Some(&d)).with_output_dir(dl.path());
     let mut averaged = grid_trainer(&json(128, 0.5), Some(&d)).with_output_dir(da.path());
@@ -227,7 +222,7 @@ fn the_policy_average_is_evaluated_saved_and_resumed() {
             .collect()
     };
     assert_eq!(train(&latest), train(&averaged));
-    assert_ne!(probe(&latest), probe(&averaged));
+    assert_ne!(probe(&latest).0, probe(&averaged).0);
     let saved = SavedPolicy::load(&da.path().join("policy.safetensors")).unwrap();
     let mut saved_eval = mpg_train::Evaluator::new(
         GRID,
