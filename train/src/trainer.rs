@@ -563,8 +563,8 @@ impl Trainer {
         Ok(())
     }
 
-    /// Save the evaluated policy alone (see [`Trainer::policy`]; weights + JSON with the action space and observation
-    /// scaling) as `stem.safetensors` / `stem.json`, atomically.
+    /// Save the evaluated policy alone (see [`Trainer::policy`]; weights + JSON with the
+    /// action space and observation scaling) as `stem.safetensors` / `stem.json`, atomically.
     pub fn save_policy(&self, stem: &Path) -> Result<()> {
         let bytes = self.with_evaluated_weights(|ac| safetensors_bytes(&ac.named()))?;
         write_atomic(&stem.with_extension("safetensors"), &bytes)?;
@@ -1188,10 +1188,11 @@ mod tests {
     fn target_kl_is_checked_where_configured() {
         assert_eq!(policy_steps(""), 20);
         // Any step moves the policy by more than this: the epoch check ends the update after
-        // its first epoch, the minibatch check before the first step that would follow a move.
+        // its first epoch, the minibatch check within it (before the first step whose
+        // minibatch sees a moved policy, or before any if rounding alone exceeds it).
         let tiny = r#", "target_kl": 1e-9"#;
         assert_eq!(policy_steps(tiny), 4);
         let per_minibatch = policy_steps(&format!(r#"{tiny}, "kl_stop": "minibatch""#));
-        assert!((1..4).contains(&per_minibatch), "{per_minibatch} steps");
+        assert!(per_minibatch < 4, "{per_minibatch} steps");
     }
 }
