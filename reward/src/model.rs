@@ -626,7 +626,7 @@ impl RewardModel {
             self.training = tr;
             return Err(e);
         }
-        let out = f(self, &mut tr);
+        let out = crate::grad::flush_subnormals(|| f(self, &mut tr));
         let stored = tr.store();
         self.training = tr;
         let r = out?;

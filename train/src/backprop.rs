@@ -194,7 +194,7 @@ pub(crate) fn ppo_grads(
             g.resize(src.len(), 0.0);
         }
     }
-    let (ra, rb) = rayon::join(
+    let (ra, rb) = mpg_reward::grad::join_flushed(
         || -> Result<(MinibatchStats, f64)> {
             let st = actor_term(nets, &actor, batch, w, t_actor, d_head, probs, g_actor)?;
             let l = match &halves {

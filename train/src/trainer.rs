@@ -22,6 +22,7 @@ use crate::policy::{ActOutput, ActorCritic, PolicySnapshot};
 use crate::reward::{RewardSource, RewardStats, Transitions};
 use mpg_envs::dataset::{Dataset, write_atomic};
 use mpg_envs::{AutoReset, EnvOptions, EnvSpec, VecEnv, VecEnvConfig};
+use mpg_reward::grad::flush_subnormals;
 
 /// Version of the checkpoint layout.
 const CHECKPOINT_VERSION: u32 = 1;
@@ -398,7 +399,9 @@ impl Trainer {
             return Ok(None);
         };
         let mut rng = ChaCha8Rng::seed_from_u64(mix(self.config.seed, u64::MAX - 1));
-        let stats = bc::pretrain(&self.ac, demos, &self.norm, &self.config.bc, &mut rng)?;
+        let stats = flush_subnormals(|| {
+            bc::pretrain(&self.ac, demos, &self.norm, &self.config.bc, &mut rng)
+        })?;
         self.bc_stats = Some(stats.clone());
         self.pretrained = true;
         Ok(Some(stats))
@@ -644,7 +647,7 @@ impl Trainer {
                 // The average starts where BC left the policy.
                 self.update_average()?;
             }
-            let upd = self.ppo_update(&mut rng)?;
+            let upd = flush_subnormals(|| self.ppo_update(&mut rng))?;
             self.update_average()?;
             let t3 = Instant::now();
             self.norm.update(&self.buf.obs);
@@ -1049,7 +1052,7 @@ impl Trainer {
                 }
                 // The two optimisers touch disjoint buffers: one thread each.
                 let (opt_p, opt_c) = (&mut self.opt_policy, &mut self.opt_critic);
-                let (np, nc) = rayon::join(
+                let (np, nc) = mpg_reward::grad::join_flushed(
                     || {
                         if warmup {
                             Ok(0.0)
