@@ -124,23 +124,30 @@ pub fn gemm(
         return;
     }
     // SAFETY: the asserts bound every index the kernel reads in `a` and `b` and writes in
-    // `c`; `c` is borrowed mutably, so it aliases neither input.
+    // `c`; `c` is borrowed mutably, so it aliases neither input. The crate computes
+    // `dst = alpha·dst + beta·lhs·rhs` (`alpha` ignored unless `read_dst`); one thread,
+    // since callers already split work across the cores.
     unsafe {
-        matrixmultiply::sgemm(
+        ::gemm::gemm(
             m,
-            k,
             n,
-            1.0,
-            a.as_ptr(),
-            sa.0 as isize,
-            sa.1 as isize,
-            b.as_ptr(),
-            sb.0 as isize,
-            sb.1 as isize,
-            beta,
+            k,
             c.as_mut_ptr(),
-            rsc as isize,
             1,
+            rsc as isize,
+            beta != 0.0,
+            a.as_ptr(),
+            sa.1 as isize,
+            sa.0 as isize,
+            b.as_ptr(),
+            sb.1 as isize,
+            sb.0 as isize,
+            beta,
+            1.0,
+            false,
+            false,
+            false,
+            ::gemm::Parallelism::None,
         );
     }
 }
@@ -165,30 +172,50 @@ struct SmallOperands<'a> {
 
 /// `c = a·b + beta·c` for few rows of `a` and a row-major `b`: the LSTM's recurrent
 /// products (a handful of sequences × 4H) and a policy's forward over a few envs.
-/// matrixmultiply packs all of `b` on every call, and at `m ≤ 8` that copy costs more than
+/// A packing SGEMM copies all of `b` on every call, and at `m ≤ 8` that copy costs more than
 /// the product (perf: packing was half of the kernel's time in a training run); here `b`
 /// streams through once and each 4×16 tile of `c` stays in registers.
 fn small_m(op: SmallOperands<'_>, beta: f32, c: &mut [f32], rsc: usize) {
     #[cfg(target_arch = "x86_64")]
     {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports the features the function was compiled for.
+            unsafe { small_m_avx512(op, beta, c, rsc) };
+            return;
+        }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
-            // SAFETY: the CPU supports the features the function was compiled for.
+            // SAFETY: as above.
             unsafe { small_m_fma(op, beta, c, rsc) };
             return;
         }
     }
-    small_m_body::<false>(op, beta, c, rsc)
+    small_m_body::<false, SMALL_W>(op, beta, c, rsc)
+}
+
+/// Tiles of 32 columns (two 512-bit vectors a row). Every element of `c` is the same chain
+/// of fused multiply-adds over `k` as on the AVX2 path, so both give the same bits.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+fn small_m_avx512(op: SmallOperands<'_>, beta: f32, c: &mut [f32], rsc: usize) {
+    small_m_body::<true, { 2 * SMALL_W }>(op, beta, c, rsc)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn small_m_fma(op: SmallOperands<'_>, beta: f32, c: &mut [f32], rsc: usize) {
-    small_m_body::<true>(op, beta, c, rsc)
+    small_m_body::<true, SMALL_W>(op, beta, c, rsc)
 }
 
+/// `W`: columns per tile on the first pass; the rest in tiles of [`SMALL_W`], then one by
+/// one.
 #[inline(always)]
-fn small_m_body<const FMA: bool>(op: SmallOperands<'_>, beta: f32, c: &mut [f32], rsc: usize) {
+fn small_m_body<const FMA: bool, const W: usize>(
+    op: SmallOperands<'_>,
+    beta: f32,
+    c: &mut [f32],
+    rsc: usize,
+) {
     for i in 0..op.m {
         let row = &mut c[i * rsc..i * rsc + op.n];
         if beta == 0.0 {
@@ -200,22 +227,26 @@ fn small_m_body<const FMA: bool>(op: SmallOperands<'_>, beta: f32, c: &mut [f32]
     }
     for i0 in (0..op.m).step_by(4) {
         match op.m - i0 {
-            1 => small_rows::<1, FMA>(i0, op, c, rsc),
-            2 => small_rows::<2, FMA>(i0, op, c, rsc),
-            3 => small_rows::<3, FMA>(i0, op, c, rsc),
-            _ => small_rows::<4, FMA>(i0, op, c, rsc),
+            1 => small_rows::<1, FMA, W>(i0, op, c, rsc),
+            2 => small_rows::<2, FMA, W>(i0, op, c, rsc),
+            3 => small_rows::<3, FMA, W>(i0, op, c, rsc),
+            _ => small_rows::<4, FMA, W>(i0, op, c, rsc),
         }
     }
 }
 
 /// Rows `i0..i0 + R` of the small-`m` product, added into `c`.
 #[inline(always)]
-fn small_rows<const R: usize, const FMA: bool>(
+fn small_rows<const R: usize, const FMA: bool, const W: usize>(
     i0: usize,
     op: SmallOperands<'_>,
     c: &mut [f32],
     rsc: usize,
 ) {
+    let mut j0 = small_tiles::<R, FMA, W>(i0, 0, op, c, rsc);
+    if W > SMALL_W {
+        j0 = small_tiles::<R, FMA, SMALL_W>(i0, j0, op, c, rsc);
+    }
     let SmallOperands {
         k,
         n,
@@ -225,35 +256,60 @@ fn small_rows<const R: usize, const FMA: bool>(
         rsb,
         ..
     } = op;
-    let madd = |acc: f32, x: f32, y: f32| if FMA { x.mul_add(y, acc) } else { acc + x * y };
-    let mut j0 = 0;
-    while j0 + SMALL_W <= n {
-        let mut acc = [[0.0f32; SMALL_W]; R];
-        for kk in 0..k {
-            let bt = &b[kk * rsb + j0..kk * rsb + j0 + SMALL_W];
-            for (r, acc_r) in acc.iter_mut().enumerate() {
-                let x = a[(i0 + r) * sa.0 + kk * sa.1];
-                for (v, &y) in acc_r.iter_mut().zip(bt) {
-                    *v = madd(*v, x, y);
-                }
-            }
-        }
-        for (r, acc_r) in acc.iter().enumerate() {
-            let out = &mut c[(i0 + r) * rsc + j0..(i0 + r) * rsc + j0 + SMALL_W];
-            out.iter_mut().zip(acc_r).for_each(|(o, &v)| *o += v);
-        }
-        j0 += SMALL_W;
-    }
     // The last columns, one at a time.
     for j in j0..n {
         for r in 0..R {
             let mut v = 0.0f32;
             for kk in 0..k {
-                v = madd(v, a[(i0 + r) * sa.0 + kk * sa.1], b[kk * rsb + j]);
+                v = madd::<FMA>(v, a[(i0 + r) * sa.0 + kk * sa.1], b[kk * rsb + j]);
             }
             c[(i0 + r) * rsc + j] += v;
         }
     }
+}
+
+#[inline(always)]
+fn madd<const FMA: bool>(acc: f32, x: f32, y: f32) -> f32 {
+    if FMA { x.mul_add(y, acc) } else { acc + x * y }
+}
+
+/// Columns `j0..` of rows `i0..i0 + R` in tiles of `W` held in registers; returns the first
+/// column left over.
+#[inline(always)]
+fn small_tiles<const R: usize, const FMA: bool, const W: usize>(
+    i0: usize,
+    mut j0: usize,
+    op: SmallOperands<'_>,
+    c: &mut [f32],
+    rsc: usize,
+) -> usize {
+    let SmallOperands {
+        k,
+        n,
+        a,
+        sa,
+        b,
+        rsb,
+        ..
+    } = op;
+    while j0 + W <= n {
+        let mut acc = [[0.0f32; W]; R];
+        for kk in 0..k {
+            let bt = &b[kk * rsb + j0..kk * rsb + j0 + W];
+            for (r, acc_r) in acc.iter_mut().enumerate() {
+                let x = a[(i0 + r) * sa.0 + kk * sa.1];
+                for (v, &y) in acc_r.iter_mut().zip(bt) {
+                    *v = madd::<FMA>(*v, x, y);
+                }
+            }
+        }
+        for (r, acc_r) in acc.iter().enumerate() {
+            let out = &mut c[(i0 + r) * rsc + j0..(i0 + r) * rsc + j0 + W];
+            out.iter_mut().zip(acc_r).for_each(|(o, &v)| *o += v);
+        }
+        j0 += W;
+    }
+    j0
 }
 
 /// A layer's activation.
@@ -1511,19 +1567,61 @@ mod tests {
             assert_eq!(flush_subnormals(|| (product(), read())), (0.0, 0.0));
             assert_eq!(join_flushed(product, read), (0.0, 0.0));
             // Nested scopes restore the enclosing one, not the default.
-            assert_eq!(flush_subnormals(|| (flush_subnormals(product), read())), (0.0, 0.0));
+            assert_eq!(
+                flush_subnormals(|| (flush_subnormals(product), read())),
+                (0.0, 0.0)
+            );
         }
         // The previous mode is back.
         assert_eq!((product(), read()), (p, q));
         // Normal values are untouched.
-        assert_eq!(flush_subnormals(|| black_box(3.0f32) * black_box(0.5f32)), 1.5);
+        assert_eq!(
+            flush_subnormals(|| black_box(3.0f32) * black_box(0.5f32)),
+            1.5
+        );
+    }
+
+    /// The 512-bit and 256-bit small-`m` kernels give the same bits (each element is the
+    /// same FMA chain), so a run does not depend on which one the CPU picks.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn small_m_kernels_agree_bit_for_bit() {
+        if !(std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("fma"))
+        {
+            eprintln!("skipped: this CPU lacks AVX-512 or FMA");
+            return;
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for &(m, k, n) in &[(1, 3, 16), (4, 128, 512), (3, 39, 48), (8, 256, 256), (2, 9, 33)] {
+            let a: Vec<f32> = (0..m * k).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let b: Vec<f32> = (0..k * n).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let c0: Vec<f32> = (0..m * n).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let op = SmallOperands {
+                m,
+                k,
+                n,
+                a: &a,
+                sa: (k, 1),
+                b: &b,
+                rsb: n,
+            };
+            let (mut c1, mut c2) = (c0.clone(), c0);
+            // SAFETY: both features were detected above.
+            unsafe {
+                small_m_fma(op, 0.5, &mut c1, n);
+                small_m_avx512(op, 0.5, &mut c2, n);
+            }
+            let bits = |c: &[f32]| c.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&c1), bits(&c2), "m={m} k={k} n={n}");
+        }
     }
 
     #[test]
     fn gemm_matches_the_definition_on_both_paths() {
         let mut rng = ChaCha8Rng::seed_from_u64(11);
         // m ≤ 8 with a row-major b takes the small-m kernel (tails at n = 17, 37); the rest
-        // matrixmultiply; a transposed `a` and every beta on both.
+        // the `gemm` crate; a transposed `a` and every beta on both.
         for &(m, k, n) in &[
             (1, 5, 16),
             (3, 7, 17),
