@@ -1,5 +1,5 @@
 //! The scoring hot path: the reward networks' forward passes on plain `f32` buffers, with
-//! [`crate::grad::gemm`] (the `gemm` crate, or a register-tiled kernel for a few rows) and a
+//! [`crate::grad::gemm()`] (the `gemm` crate, or a register-tiled kernel for a few rows) and a
 //! vectorised `tanh`.
 //!
 //! Tests hold every output equal to the candle forward within 1e-5. Weights are copied out

@@ -152,7 +152,7 @@ pub fn gemm(
     }
 }
 
-/// Most rows [`gemm`] multiplies without packing.
+/// Most rows [`gemm()`] multiplies without packing.
 pub const SMALL_M: usize = 8;
 /// Columns per register tile of the small-`m` kernel (two AVX2 vectors).
 const SMALL_W: usize = 16;
@@ -1593,7 +1593,13 @@ mod tests {
             return;
         }
         let mut rng = ChaCha8Rng::seed_from_u64(5);
-        for &(m, k, n) in &[(1, 3, 16), (4, 128, 512), (3, 39, 48), (8, 256, 256), (2, 9, 33)] {
+        for &(m, k, n) in &[
+            (1, 3, 16),
+            (4, 128, 512),
+            (3, 39, 48),
+            (8, 256, 256),
+            (2, 9, 33),
+        ] {
             let a: Vec<f32> = (0..m * k).map(|_| rng.random_range(-1.0..1.0)).collect();
             let b: Vec<f32> = (0..k * n).map(|_| rng.random_range(-1.0..1.0)).collect();
             let c0: Vec<f32> = (0..m * n).map(|_| rng.random_range(-1.0..1.0)).collect();

@@ -221,7 +221,7 @@ fn layer_forward(layer: &FastLayer, x: &[f32], batch: usize, y: &mut [f32], relu
 }
 
 /// `c += a · b` with row-major `a [m, k]`, `b [k, n]`, `c [m, n]` (the reward crate's
-/// [`gemm`](mpg_reward::grad::gemm): a policy's forward over a few envs takes its small-m
+/// [`gemm`](mpg_reward::grad::gemm()): a policy's forward over a few envs takes its small-m
 /// path).
 pub(crate) fn sgemm(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &mut [f32]) {
     assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n);
