@@ -34,6 +34,7 @@ pub mod dataset;
 mod env;
 pub mod error;
 pub mod factorworld;
+pub mod fp;
 pub mod grid;
 pub mod maze;
 mod options;

@@ -331,7 +331,8 @@ fn bounds() -> &'static (Vec<f32>, Vec<f32>) {
 
 impl Task for FactorWorld {
     fn reset(&mut self, rng: &mut Rng, obs: &mut [f32]) {
-        let mut ep = self.build(rng);
+        // The scene settles under rapier at reset; see `step` for the mode.
+        let mut ep = crate::fp::flush_subnormals(|| self.build(rng));
         ep.last = ep.fixture.evaluate(&ep.scene);
         // At reset the previous frame is a copy of the current one (Meta-World).
         ep.write_obs(false, obs);
@@ -348,8 +349,14 @@ impl Task for FactorWorld {
             obs.fill(0.0);
             return (0.0, false);
         };
-        ep.scene.step_control(action);
-        ep.last = ep.fixture.evaluate(&ep.scene);
+        // Resting bodies' damped velocities decay into subnormals, and each operation on
+        // one costs a microcode assist on x86: measured, a DoorLock step took half the time
+        // with them flushed (`crate::fp`). Maze2D and the grid never produce them, and
+        // there the mode switch itself would cost more than the step.
+        crate::fp::flush_subnormals(|| {
+            ep.scene.step_control(action);
+            ep.last = ep.fixture.evaluate(&ep.scene);
+        });
         ep.write_obs(self.observe_goal, obs);
         let success = ep.last.success;
         (if success { 1.0 } else { 0.0 }, success)
