@@ -1218,8 +1218,7 @@ pub fn prox_grads(
     groups: ProxGroups,
     (alpha, beta, zeta, slack): (f32, f32, f32, f32),
     head: ProxHead,
-    tape: &mut Tape,
-    d: &mut Vec<f32>,
+    ws: &mut ProxScratch,
     grads: &mut [Vec<f32>],
 ) -> Result<f64> {
     let layers = sizes.len().saturating_sub(1);
@@ -1235,8 +1234,24 @@ pub fn prox_grads(
             "proximity batch groups do not fit its rows".into(),
         ));
     }
-    net.forward(x, n, tape);
-    let p: Vec<f32> = tape.output().iter().map(|&z| head.apply(z)).collect();
+    // The rows are independent until the loss pairs them: each half of the batch goes
+    // through the network on its own core, forward and backward.
+    let half = n / 2;
+    let (xa, xb) = x.split_at(half * sizes[0]);
+    let ProxScratch {
+        tapes: [ta, tb],
+        d,
+        z,
+        grads_b,
+    } = ws;
+    join_flushed(
+        || net.forward(xa, half, ta),
+        || net.forward(xb, n - half, tb),
+    );
+    z.clear();
+    z.extend_from_slice(ta.output());
+    z.extend_from_slice(tb.output());
+    let p: Vec<f32> = z.iter().map(|&z| head.apply(z)).collect();
     d.clear();
     d.resize(n, 0.0);
     let (gain, viol, anchor);
@@ -1273,15 +1288,37 @@ pub fn prox_grads(
         // Outside [0, 1] only the part of the gradient that leads back in passes (descent
         // raises z when g < 0): a state below 0 still rises where Eq. 3 wants it higher.
         ProxHead::Clamp => {
-            for (g, &z) in d.iter_mut().zip(tape.output()) {
+            for (g, &z) in d.iter_mut().zip(z.iter()) {
                 if (z < 0.0 && *g > 0.0) || (z > 1.0 && *g < 0.0) {
                     *g = 0.0;
                 }
             }
         }
     }
-    net.backward(tape, d, grads, None);
+    grads_b.resize_with(grads.len(), Vec::new);
+    for (b, g) in grads_b.iter_mut().zip(grads.iter()) {
+        b.clear();
+        b.resize(g.len(), 0.0);
+    }
+    let (da, db) = d.split_at(half);
+    join_flushed(
+        || net.backward(ta, da, grads, None),
+        || net.backward(tb, db, grads_b, None),
+    );
+    for (g, b) in grads.iter_mut().zip(grads_b.iter()) {
+        g.iter_mut().zip(b).for_each(|(g, &b)| *g += b);
+    }
     Ok(alpha as f64 * viol + beta as f64 * anchor - gain)
+}
+
+/// Buffers [`prox_grads`] reuses between calls: one tape per half of the batch, the loss
+/// gradient, the logits, the second half's parameter gradients.
+#[derive(Debug, Default)]
+pub struct ProxScratch {
+    tapes: [Tape; 2],
+    d: Vec<f32>,
+    z: Vec<f32>,
+    grads_b: Vec<Vec<f32>>,
 }
 
 /// Per-column mean and standard deviation (population, in f64) of `dim`-wide rows, and
@@ -1756,8 +1793,7 @@ mod tests {
             groups,
             (alpha, beta, zeta, slack),
             ProxHead::Sigmoid,
-            &mut Tape::default(),
-            &mut Vec::new(),
+            &mut ProxScratch::default(),
             &mut grads,
         )
         .unwrap();
@@ -1805,8 +1841,7 @@ mod tests {
             groups,
             (3.0, 2.0, 0.01, 0.0),
             head,
-            &mut Tape::default(),
-            &mut Vec::new(),
+            &mut ProxScratch::default(),
             grads,
         )
         .unwrap()

@@ -300,8 +300,7 @@ impl DiscTrain {
 struct ProxTrain {
     flat: Flat,
     sizes: Vec<usize>,
-    tape: grad::Tape,
-    d: Vec<f32>,
+    ws: grad::ProxScratch,
     x: Vec<f32>,
 }
 
@@ -447,8 +446,7 @@ impl RewardModel {
         let prox_train = prox.as_ref().map(|_| ProxTrain {
             flat: Flat::new(vars[n_disc..n_prox].to_vec(), config.lr),
             sizes: vec![od, h, h, 1],
-            tape: grad::Tape::default(),
-            d: Vec::new(),
+            ws: grad::ProxScratch::default(),
             x: Vec::new(),
         });
         let per = if goal.is_empty() {
@@ -1067,8 +1065,7 @@ impl RewardModel {
             },
             (c.alpha, c.beta, c.zeta, c.expert_slack * c.zeta),
             c.prox_head,
-            &mut pt.tape,
-            &mut pt.d,
+            &mut pt.ws,
             &mut pt.flat.grads,
         )? as f32;
         if !lv.is_finite() {

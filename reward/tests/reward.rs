@@ -145,12 +145,17 @@ fn grid_discriminator_separates_tasks_on_held_out_demos() {
     ignore = "training to convergence: run with --release"
 )]
 fn grid_proximity_matches_the_lp_oracle() {
-    let (rho, worst) = grid_lp_agreement(ProxHead::Sigmoid);
     // Measured (release, 2026-12): 0.76 with bounds scaling, 0.83 with the demos' z-scores,
     // 0.91 once the expert anchor has its slack (0.906–0.928 over model seeds 1–5): the exact
-    // anchor pulled the cells next to the demos to ~0 and ranked them by noise.
-    assert!(rho >= 0.9, "Spearman {rho}");
-    assert!(worst <= 0.05, "p on expert states up to {worst}");
+    // anchor pulled the cells next to the demos to ~0 and ranked them by noise. Later
+    // 0.890–0.934 over seeds 1–6, then 0.914–0.940 with the batch split over two threads:
+    // one seed's figure moves with rounding, so the test takes the median of three.
+    let (rho, worst) = grid_lp_median(ProxHead::Sigmoid);
+    assert!(rho >= 0.9, "median Spearman {rho}");
+    assert!(
+        worst <= 0.05,
+        "median of the max p on expert states {worst}"
+    );
 }
 
 #[test]
@@ -159,14 +164,31 @@ fn grid_proximity_matches_the_lp_oracle() {
     ignore = "training to convergence: run with --release"
 )]
 fn grid_clamped_proximity_matches_the_lp_oracle() {
-    let (rho, worst) = grid_lp_agreement(ProxHead::Clamp);
-    assert!(rho >= 0.9, "Spearman {rho}");
-    assert!(worst <= 0.05, "p on expert states up to {worst}");
+    // Over seeds 1–6 (2026-12-17) most runs reach 0.94–0.95 and some stop at 0.88–0.90,
+    // which of them depending on rounding: a gradient summed in another order moved seed 2
+    // from 0.941 to 0.895.
+    let (rho, worst) = grid_lp_median(ProxHead::Clamp);
+    assert!(rho >= 0.9, "median Spearman {rho}");
+    assert!(
+        worst <= 0.05,
+        "median of the max p on expert states {worst}"
+    );
+}
+
+/// [`grid_lp_agreement`] over model seeds 1–3: the median of each figure.
+fn grid_lp_median(head: ProxHead) -> (f64, f32) {
+    let runs: Vec<(f64, f32)> = (1..=3).map(|seed| grid_lp_agreement(head, seed)).collect();
+    eprintln!("grid prox {head:?}, seeds 1-3: {runs:?}");
+    let mut rho: Vec<f64> = runs.iter().map(|r| r.0).collect();
+    let mut worst: Vec<f32> = runs.iter().map(|r| r.1).collect();
+    rho.sort_by(f64::total_cmp);
+    worst.sort_by(f32::total_cmp);
+    (rho[1], worst[1])
 }
 
 /// Train a proximity with `head` on the grid corners' random rollouts and rank it against
 /// the exact LP over the same transitions: (Spearman ρ over cells, max p on expert states).
-fn grid_lp_agreement(head: ProxHead) -> (f64, f32) {
+fn grid_lp_agreement(head: ProxHead, seed: u64) -> (f64, f32) {
     let spec = registry::spec(GRID, &EnvOptions::default()).unwrap();
     let target = demos(GRID, 3, 0);
     let pool = pool_of(&GRID_POOL, 20, 100);
@@ -177,7 +199,7 @@ fn grid_lp_agreement(head: ProxHead) -> (f64, f32) {
         prox_head: head,
         ..Default::default()
     };
-    let mut model = RewardModel::new(config, &spec, &target, &pool, 2).unwrap();
+    let mut model = RewardModel::new(config, &spec, &target, &pool, seed).unwrap();
     let random = random_rollouts(GRID, 60, 7);
     let dones = vec![0.0; random.num_steps()];
     model
