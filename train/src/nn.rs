@@ -280,7 +280,7 @@ impl Adam {
             match grads.get(var.as_tensor()) {
                 Some(g) => {
                     let g = g.flatten_all()?.to_vec1::<f32>()?;
-                    sq += g.iter().map(|&x| (x as f64) * (x as f64)).sum::<f64>();
+                    sq += mpg_reward::grad::sum_squares(&g);
                     gs.push(Some(g));
                 }
                 None => gs.push(None),
@@ -318,11 +318,7 @@ impl Adam {
                 "Adam buffers do not match its variables".into(),
             ));
         }
-        let sq: f64 = grads
-            .iter()
-            .flatten()
-            .map(|&x| (x as f64) * (x as f64))
-            .sum();
+        let sq: f64 = grads.iter().map(|g| mpg_reward::grad::sum_squares(g)).sum();
         let norm = sq.sqrt();
         let (step, inv_bc2, scale) = self.begin(norm, max_norm)?;
         for (k, (w, g)) in params.iter_mut().zip(grads).enumerate() {
