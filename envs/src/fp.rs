@@ -6,9 +6,9 @@
 /// Physics and training both drive values into the subnormal range (a resting body's
 /// damped velocities, Adam's second moments of gradients below ~1e-19), and on x86 every
 /// operation that reads or produces a subnormal takes a microcode assist of ~100 cycles:
-/// measured, FactorWorld stepped twice as fast under this scope, and `perf` had put a
-/// third of Adam's samples on two such multiplies. Values that small carry no information
-/// for either, so FactorWorld's physics and the trainer's updates run with
+/// measured, FactorWorld stepped about twice as fast under this scope, and `perf` had put
+/// nearly two thirds of Adam's samples on two such multiplies. Values that small carry no
+/// information for either, so FactorWorld's physics and the trainer's updates run with
 /// them read and written as zero — TensorFlow scopes its CPU kernels the same way. The
 /// result is as deterministic as without it: same inputs, same bits. The mode is
 /// per-thread, so work handed to other threads must enter this scope there too. Elsewhere

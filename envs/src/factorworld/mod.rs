@@ -350,7 +350,7 @@ impl Task for FactorWorld {
             return (0.0, false);
         };
         // Resting bodies' damped velocities decay into subnormals, and each operation on
-        // one costs a microcode assist on x86: measured, a DoorLock step took half the time
+        // one costs a microcode assist on x86: measured, a DoorLock step took less than half the time
         // with them flushed (`crate::fp`). Maze2D and the grid never produce them, and
         // there the mode switch itself would cost more than the step.
         crate::fp::flush_subnormals(|| {
