@@ -350,9 +350,9 @@ impl Task for FactorWorld {
             return (0.0, false);
         };
         // Resting bodies' damped velocities decay into subnormals, and each operation on
-        // one costs a microcode assist on x86: measured, a DoorLock step took less than half the time
-        // with them flushed (`crate::fp`). Maze2D and the grid never produce them, and
-        // there the mode switch itself would cost more than the step.
+        // one costs a microcode assist on x86: measured, a DoorLock step took less than
+        // half the time with them flushed (`crate::fp`). Maze2D and the grid never produce
+        // them, and there the mode switch itself would cost more than the step.
         crate::fp::flush_subnormals(|| {
             ep.scene.step_control(action);
             ep.last = ep.fixture.evaluate(&ep.scene);
