@@ -128,19 +128,19 @@ struct SmallOperands<'a> {
 /// products (a handful of sequences × 4H) and a policy's forward over a few envs.
 /// A packing SGEMM copies all of `b` on every call, and at `m ≤ 8` that copy costs more than
 /// the product (perf: packing was half of the kernel's time in a training run); here `b`
-/// streams through once and each 4×16 tile of `c` stays in registers.
+/// streams through once and each 4×16 tile of `c` (4×32 with AVX-512) stays in registers.
 fn small_m(op: SmallOperands<'_>, beta: f32, c: &mut [f32], rsc: usize) {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports the features the function was compiled for.
-            unsafe { small_m_avx512(op, beta, c, rsc) };
-            return;
-        }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
-            // SAFETY: as above.
-            unsafe { small_m_fma(op, beta, c, rsc) };
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU supports every feature the function was compiled for.
+                unsafe { small_m_avx512(op, beta, c, rsc) };
+            } else {
+                // SAFETY: as above.
+                unsafe { small_m_fma(op, beta, c, rsc) };
+            }
             return;
         }
     }
