@@ -2,10 +2,12 @@
 //!
 //! Outputs live in contiguous struct-of-arrays buffers owned by the VecEnv (allocated once), so
 //! a step allocates nothing per env and the front doors copy whole arrays out. Envs are stepped
-//! on a persistent rayon pool in one contiguous chunk per thread; when the whole batch is cheap
-//! (measured, not guessed: a running estimate of the time per env step) it runs serially, since
-//! dispatch to the pool would cost more than it saves. Serial and parallel give bit-identical
-//! results.
+//! on a persistent rayon pool in one contiguous chunk per thread, or serially on the caller's
+//! thread, whichever the VecEnv has measured to be faster for this env on this machine: the
+//! pool's dispatch and wake-ups cost tens of microseconds per step on a virtual machine, more
+//! than a batch of cheap envs takes (on a 2-core VM, 8 FactorWorld envs step 1.6× faster
+//! serially). Both modes are timed as the VecEnv runs — the slower one in short bursts now and
+//! then, so a change of load is noticed — and give bit-identical results.
 
 use std::sync::{Arc, Mutex, OnceLock};
 use std::time::Instant;
@@ -83,13 +85,80 @@ pub struct VecEnv {
     pool: Arc<rayon::ThreadPool>,
     threads: usize,
     buf: VecBuffers,
-    /// Running estimate of nanoseconds per env step.
-    ns_per_env: f64,
+    clock: ModeClock,
     started: bool,
 }
 
-/// Below this estimated batch time the pool's dispatch costs more than it saves.
-const PARALLEL_MIN_NS: f64 = 40_000.0;
+/// A burst of the slower mode starts once the batches since the last one took this many
+/// times the burst's expected cost: probing costs at most ~1/PROBE_RATIO of the run.
+const PROBE_RATIO: f64 = 64.0;
+/// Steps of such a burst; the first is not timed (it pays for waking the pool, or for the
+/// caches it left cold, which a steady run of the mode does not).
+const PROBE_BURST: u32 = 8;
+
+/// Running per-batch wall times of the serial and the parallel path, and which one the next
+/// step takes.
+#[derive(Debug, Default, Clone)]
+struct ModeClock {
+    /// Exponential averages of nanoseconds per batch; 0 until measured.
+    serial_ns: f64,
+    parallel_ns: f64,
+    /// Nanoseconds of the faster mode's batches since the last burst.
+    since_probe_ns: f64,
+    /// Steps left in a burst of the slower mode, and that mode.
+    burst: u32,
+    burst_serial: bool,
+    /// The step being timed belongs to a burst.
+    probing: bool,
+}
+
+impl ModeClock {
+    /// The mode of the next step and whether its time counts.
+    fn choose(&mut self) -> (bool, bool) {
+        self.probing = false;
+        if self.serial_ns == 0.0 {
+            return (true, true);
+        }
+        if self.parallel_ns == 0.0 && self.burst == 0 {
+            self.burst = PROBE_BURST;
+            self.burst_serial = false;
+            self.since_probe_ns = 0.0;
+        }
+        let faster = self.serial_ns <= self.parallel_ns;
+        let slower = self.serial_ns.max(self.parallel_ns);
+        if self.burst == 0 && self.since_probe_ns >= PROBE_RATIO * PROBE_BURST as f64 * slower {
+            self.burst = PROBE_BURST;
+            self.burst_serial = !faster;
+            self.since_probe_ns = 0.0;
+        }
+        if self.burst > 0 {
+            let timed = self.burst < PROBE_BURST;
+            self.burst -= 1;
+            self.probing = true;
+            return (self.burst_serial, timed);
+        }
+        (faster, true)
+    }
+
+    fn record(&mut self, serial: bool, ns: f64) {
+        if !self.probing {
+            self.since_probe_ns += ns;
+        }
+        let v = if serial {
+            &mut self.serial_ns
+        } else {
+            &mut self.parallel_ns
+        };
+        // A burst's few samples must be able to overturn the estimate; the steady mode's
+        // many samples are averaged more slowly so that one slow step does not flip it.
+        let a = if self.probing { 0.3 } else { 0.05 };
+        *v = if *v == 0.0 {
+            ns
+        } else {
+            (1.0 - a) * *v + a * ns
+        };
+    }
+}
 
 type PoolRegistry = Mutex<Vec<(usize, Arc<rayon::ThreadPool>)>>;
 
@@ -280,7 +349,7 @@ impl VecEnv {
             pool,
             threads,
             buf,
-            ns_per_env: 0.0,
+            clock: ModeClock::default(),
             started: false,
         })
     }
@@ -387,9 +456,10 @@ impl VecEnv {
                 .map_err(|e| EnvError::InvalidValue(format!("env {i}: {e}")))?;
         }
         let mode = self.config.autoreset;
-        let serial = match self.config.serial {
-            Some(s) => s,
-            None => self.threads < 2 || n < 2 || self.ns_per_env * (n as f64) < PARALLEL_MIN_NS,
+        let (serial, timed) = match self.config.serial {
+            Some(s) => (s, false),
+            None if self.threads < 2 || n < 2 => (true, false),
+            None => self.clock.choose(),
         };
         let t0 = Instant::now();
         let whole = Chunk {
@@ -433,18 +503,9 @@ impl VecEnv {
                 return Err(e);
             }
         }
-        let per_env = t0.elapsed().as_nanos() as f64 / n as f64;
-        // In parallel the wall time per env understates the work by the thread count.
-        let per_env = if serial {
-            per_env
-        } else {
-            per_env * self.threads as f64
-        };
-        self.ns_per_env = if self.ns_per_env == 0.0 {
-            per_env
-        } else {
-            0.9 * self.ns_per_env + 0.1 * per_env
-        };
+        if timed {
+            self.clock.record(serial, t0.elapsed().as_nanos() as f64);
+        }
         Ok(&self.buf)
     }
 }
@@ -453,7 +514,7 @@ impl VecEnv {
 mod tests {
     use super::*;
 
-    fn run(mode: AutoReset, serial: bool) -> (Vec<f32>, Vec<bool>) {
+    fn run(mode: AutoReset, serial: Option<bool>, steps: usize) -> (Vec<f32>, Vec<bool>) {
         let opts = EnvOptions {
             horizon: Some(7),
             ..Default::default()
@@ -461,13 +522,13 @@ mod tests {
         let cfg = VecEnvConfig {
             autoreset: mode,
             num_threads: 2,
-            serial: Some(serial),
+            serial,
         };
         let mut v = VecEnv::new("MPG-Maze2D-v0", &opts, 5, cfg).unwrap();
         v.reset(Some(3)).unwrap();
         let mut trace = v.buffers().obs.clone();
         let mut flags = vec![];
-        for t in 0..20 {
+        for t in 0..steps {
             let a: Vec<f32> = (0..10)
                 .map(|k| ((k * 7 + t) % 5) as f32 / 2.0 - 1.0)
                 .collect();
@@ -484,11 +545,52 @@ mod tests {
     #[test]
     fn serial_and_parallel_are_bit_identical() {
         for mode in [AutoReset::NextStep, AutoReset::SameStep] {
-            let (a, fa) = run(mode, true);
-            let (b, fb) = run(mode, false);
+            let (a, fa) = run(mode, Some(true), 20);
+            let (b, fb) = run(mode, Some(false), 20);
             assert_eq!(fa, fb);
             assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()));
         }
+    }
+
+    #[test]
+    fn the_measured_mode_gives_the_serial_bits() {
+        // Long enough for the first parallel burst and a switch of mode or two.
+        let (a, fa) = run(AutoReset::NextStep, Some(true), 400);
+        let (b, fb) = run(AutoReset::NextStep, None, 400);
+        assert_eq!(fa, fb);
+        assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()));
+    }
+
+    #[test]
+    fn the_clock_takes_the_faster_mode_and_probes_the_other() {
+        let mut c = ModeClock::default();
+        assert_eq!(c.choose(), (true, true));
+        c.record(true, 1000.0);
+        // Parallel unmeasured: a burst of it, its first step not timed.
+        let burst: Vec<_> = (0..PROBE_BURST).map(|_| c.choose()).collect();
+        assert_eq!(burst[0], (false, false));
+        assert!(burst[1..].iter().all(|&m| m == (false, true)));
+        for _ in 1..PROBE_BURST {
+            c.record(false, 3000.0);
+        }
+        assert_eq!(c.choose(), (true, true));
+        // Serial stays, until its batches have cost PROBE_RATIO bursts of parallel.
+        let mut steps = 0;
+        while c.choose() == (true, true) {
+            c.record(true, 1000.0);
+            steps += 1;
+            assert!(steps < 10_000, "never probed");
+        }
+        assert!(
+            steps as f64 >= PROBE_RATIO * PROBE_BURST as f64 * 3.0 - 1.0,
+            "{steps}"
+        );
+        // A burst that finds parallel faster now switches to it.
+        for _ in 1..PROBE_BURST {
+            assert!(!c.choose().0);
+            c.record(false, 200.0);
+        }
+        assert_eq!(c.choose(), (false, true));
     }
 
     #[test]
