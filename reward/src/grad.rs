@@ -290,11 +290,12 @@ impl Act {
     fn backward(self, y: &[f32], g: &mut [f32]) {
         match self {
             Act::Identity => {}
-            Act::Relu => g.iter_mut().zip(y).for_each(|(g, &y)| {
-                if y <= 0.0 {
-                    *g = 0.0
-                }
-            }),
+            // A select, not a branch: this form vectorises (the branch compiled to scalar
+            // code and was 5% of a training run).
+            Act::Relu => g
+                .iter_mut()
+                .zip(y)
+                .for_each(|(g, &y)| *g = if y <= 0.0 { 0.0 } else { *g }),
             Act::Tanh => g.iter_mut().zip(y).for_each(|(g, &y)| *g *= 1.0 - y * y),
         }
     }
@@ -425,8 +426,7 @@ impl<'a> Dense<'a> {
             } else {
                 &mut tape.grad_in
             };
-            // d h (batch, in) = dz · weightᵀ
-            target.clear();
+            // d h (batch, in) = dz · weightᵀ; beta = 0 overwrites, so no zeroing first.
             target.resize(batch * inp, 0.0);
             let w = &self.params[2 * l];
             gemm(batch, out, inp, dz, (out, 1), w, (1, out), 0.0, target, inp);
@@ -524,8 +524,7 @@ pub fn lstm_forward<'t>(
     }
     tape.batch = batch;
     tape.steps = steps;
-    // Time-major copy: every step's rows are contiguous.
-    tape.x.clear();
+    // Time-major copy: every step's rows are contiguous (each written below).
     tape.x.resize(steps * batch * inp0, 0.0);
     for b in 0..batch {
         for t in 0..steps {
@@ -624,14 +623,13 @@ pub fn lstm_backward(
         let inp = if li == 0 { shape.input } else { hd };
         let (w_ih, w_hh) = (&params[3 * li], &params[3 * li + 1]);
         let lt = &tape.layers[li];
-        tape.d_gates.clear();
+        // Every element of d_gates and w_hh_t is written below: resized, not zeroed.
         tape.d_gates.resize(n * h4, 0.0);
         tape.carry.clear();
         tape.carry.resize(batch * hd, 0.0);
         tape.dc.clear();
         tape.dc.resize(batch * hd, 0.0);
         // One transpose per layer, so the per-step products below take the small-m path.
-        tape.w_hh_t.clear();
         tape.w_hh_t.resize(h4 * hd, 0.0);
         for (j, row) in w_hh.chunks_exact(h4).enumerate() {
             for (kk, &v) in row.iter().enumerate() {
@@ -714,7 +712,6 @@ pub fn lstm_backward(
             db.iter_mut().zip(row).for_each(|(g, &d)| *g += d);
         }
         if li > 0 {
-            tape.d_seq_lower.clear();
             tape.d_seq_lower.resize(n * hd, 0.0);
             gemm(
                 n,
