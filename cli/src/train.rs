@@ -279,6 +279,7 @@ pub fn run(a: Args) -> CliResult {
             "env_steps": t.env_steps,
             "wall_clock_s": r.total_s,
             "loop_env_steps_per_s": t.env_steps_per_s,
+            "loop_time": t.loop_time,
             "resumed": r.resumed,
             "files": files,
         }));
@@ -296,6 +297,25 @@ pub fn run(a: Args) -> CliResult {
              (rollout + reward + PPO updates, without evaluation)",
             t.env_steps, r.total_s, r.reward_pretrain_s, t.env_steps_per_s
         );
+        let lt = &t.loop_time;
+        let total = lt.rollout_s + lt.reward_s + lt.update_s;
+        if total > 0.0 {
+            let pct = |x: f64| 100.0 * x / total;
+            let mut reward = format!("reward {:.1}s ({:.0}%", lt.reward_s, pct(lt.reward_s));
+            if lt.disc_s + lt.prox_s + lt.score_s > 0.0 {
+                reward += &format!(
+                    ": discriminator {:.1}s, proximity {:.1}s, scoring {:.1}s",
+                    lt.disc_s, lt.prox_s, lt.score_s
+                );
+            }
+            println!(
+                "  loop time: rollout {:.1}s ({:.0}%), {reward}), PPO update {:.1}s ({:.0}%)",
+                lt.rollout_s,
+                pct(lt.rollout_s),
+                lt.update_s,
+                pct(lt.update_s)
+            );
+        }
         for (k, p) in &files {
             println!("  {k:<10} {}", p.as_str().unwrap_or_default());
         }

@@ -55,6 +55,23 @@ fn train_runs_end_to_end_and_writes_a_valid_result() {
     assert_eq!(v["method"], "mpg");
     assert_eq!(v["env_steps"], 1024);
     assert!(v["loop_env_steps_per_s"].as_f64().unwrap() > 0.0);
+    // The learned reward reports its parts; together they are within the reward step.
+    let lt = &v["loop_time"];
+    let secs = |k: &str| lt[k].as_f64().unwrap();
+    for k in [
+        "rollout_s",
+        "reward_s",
+        "update_s",
+        "disc_s",
+        "prox_s",
+        "score_s",
+    ] {
+        assert!(secs(k) > 0.0, "{k} in {lt}");
+    }
+    assert!(
+        secs("disc_s") + secs("prox_s") + secs("score_s") <= secs("reward_s"),
+        "{lt}"
+    );
     let r: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("result.json")).unwrap()).unwrap();
     assert_eq!(r["method"], "mpg");

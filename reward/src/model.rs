@@ -102,6 +102,12 @@ pub struct Stats {
     pub policy_transitions: usize,
     /// Wall-clock seconds of the call.
     pub seconds: f64,
+    /// Of which the discriminator's steps (with the refresh of its scoring copy).
+    #[serde(default)]
+    pub disc_seconds: f64,
+    /// Of which the proximity's (or GoalPro ensemble's) steps, likewise.
+    #[serde(default)]
+    pub prox_seconds: f64,
 }
 
 /// Stats of [`RewardModel::update`] (the same fields as pretraining's).
@@ -664,20 +670,27 @@ impl RewardModel {
             return Ok(st);
         }
         let (mut disc_steps, mut prox_steps) = (0, 0);
+        let (mut disc_s, mut prox_s) = (0.0, 0.0);
         self.with_training(|me, tr| {
             for i in 0..steps {
+                let t = Instant::now();
                 if me.disc_step(tr.disc.as_mut(), &mut acc)? {
                     disc_steps += 1;
                 }
+                let t1 = Instant::now();
                 if me.prox_step(tr.prox.as_mut(), &mut acc, true)? {
                     prox_steps += 1;
                 }
+                disc_s += (t1 - t).as_secs_f64();
+                prox_s += t1.elapsed().as_secs_f64();
                 progress(i + 1, steps);
             }
             Ok(())
         })?;
         st.disc_steps = disc_steps;
         st.prox_steps = prox_steps;
+        st.disc_seconds = disc_s;
+        st.prox_seconds = prox_s;
         self.refresh_fast()?;
         self.finish(st, acc, t0)
     }
@@ -745,6 +758,7 @@ impl RewardModel {
         };
         let m = self.config.method;
         if m.trains_online() && m.has_discriminator() {
+            let t = Instant::now();
             let mut n = 0;
             self.with_training(|me, tr| {
                 for _ in 0..steps {
@@ -756,9 +770,11 @@ impl RewardModel {
             })?;
             st.disc_steps = n;
             self.refresh_fast_parts(true, false)?;
+            st.disc_seconds = t.elapsed().as_secs_f64();
         }
         st.relabelled = self.route_pending()?;
         if m.trains_online() {
+            let t = Instant::now();
             let mut n = 0;
             self.with_training(|me, tr| {
                 for _ in 0..steps {
@@ -770,6 +786,7 @@ impl RewardModel {
             })?;
             st.prox_steps = n;
             self.refresh_fast_parts(false, true)?;
+            st.prox_seconds = t.elapsed().as_secs_f64();
         }
         self.updates += 1;
         self.finish(st, acc, t0)

@@ -54,4 +54,4 @@ pub use normalize::ObsNormalizer;
 pub use policy::{ActOutput, ActionKind, ActorCritic, PolicySnapshot};
 pub use reward::{EnvReward, RewardSource, RewardStats, Transitions};
 pub use saved::SavedPolicy;
-pub use trainer::{CurveRow, TrainResult, Trainer};
+pub use trainer::{CurveRow, LoopTime, TrainResult, Trainer};

@@ -432,6 +432,7 @@ fn run_democond(
         iterations: 0,
         wall_clock_s: t0.elapsed().as_secs_f64(),
         env_steps_per_s: 0.0,
+        loop_time: Default::default(),
         bc: Some(stats.finetune.clone()),
         config: config.train.clone(),
     };

@@ -81,6 +81,42 @@ pub struct CurveRow {
     pub reward_stats: RewardStats,
 }
 
+/// Where a session's training loop spent its time: seconds summed over its iterations
+/// (evaluation and checkpoints are outside the loop and not counted).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct LoopTime {
+    /// Collecting rollouts: the policy's forward, sampling and env steps.
+    pub rollout_s: f64,
+    /// The reward's update and the relabelling of the rollout (GAE included).
+    pub reward_s: f64,
+    /// Of `reward_s`: discriminator steps, proximity steps, scoring the rollout, where the
+    /// reward source reports them (learned rewards do).
+    pub disc_s: f64,
+    /// See `disc_s`.
+    pub prox_s: f64,
+    /// See `disc_s`.
+    pub score_s: f64,
+    /// PPO's update (with the auxiliary BC term).
+    pub update_s: f64,
+}
+
+impl LoopTime {
+    fn add(&mut self, row: &CurveRow) {
+        let stat = |k: &str| {
+            row.reward_stats
+                .get(k)
+                .and_then(|v| v.as_f64())
+                .unwrap_or(0.0)
+        };
+        self.rollout_s += row.rollout_s;
+        self.reward_s += row.reward_s;
+        self.update_s += row.update_s;
+        self.disc_s += stat("disc_seconds");
+        self.prox_s += stat("prox_seconds");
+        self.score_s += stat("score_seconds");
+    }
+}
+
 /// The final result of a run.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct TrainResult {
@@ -105,6 +141,9 @@ pub struct TrainResult {
     /// Env steps per second of the training loop (see [`CurveRow::env_steps_per_s`]), over
     /// this session.
     pub env_steps_per_s: f64,
+    /// Where this session's loop time went.
+    #[serde(default)]
+    pub loop_time: LoopTime,
     /// BC pretraining, if it ran.
     pub bc: Option<BcStats>,
     /// The config.
@@ -619,6 +658,7 @@ impl Trainer {
         let elapsed = |t: &Instant, before: f64| before + t.elapsed().as_secs_f64();
         self.pretrain()?;
         let mut train_s = 0.0f64;
+        let mut loop_time = LoopTime::default();
         let mut session_steps = 0u64;
         if self.iteration == 0 && self.curve.is_empty() {
             let ev = self.evaluate()?;
@@ -699,6 +739,7 @@ impl Trainer {
                 reward_stats,
             };
             progress(&row);
+            loop_time.add(&row);
             self.curve.push(row);
             let every = self.config.checkpoint_every as u64;
             if every > 0 && self.iteration.is_multiple_of(every) && self.iteration < total_iters {
@@ -721,6 +762,7 @@ impl Trainer {
             iterations: self.iteration,
             wall_clock_s: wall,
             env_steps_per_s: session_steps as f64 / train_s.max(1e-9),
+            loop_time,
             bc: self.bc_stats.clone(),
             config: self.config.clone(),
         };
@@ -1127,8 +1169,11 @@ fn relabel_with(
 ) -> Result<RewardStats> {
     let tr = transitions(b, od, ad, n);
     reward.observe(&tr)?;
-    let stats = reward.update()?;
+    let mut stats = reward.update()?;
+    let t = std::time::Instant::now();
     reward.relabel(&tr, out)?;
+    // Beside the update's own disc/prox seconds, so a curve row shows where the step went.
+    stats.insert("score_seconds".into(), t.elapsed().as_secs_f64().into());
     Ok(stats)
 }
 
