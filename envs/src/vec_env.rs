@@ -2,12 +2,13 @@
 //!
 //! Outputs live in contiguous struct-of-arrays buffers owned by the VecEnv (allocated once), so
 //! a step allocates nothing per env and the front doors copy whole arrays out. Envs are stepped
-//! on a persistent rayon pool in one contiguous chunk per thread, or serially on the caller's
-//! thread, whichever the VecEnv has measured to be faster for this env on this machine: the
-//! pool's dispatch and wake-ups cost tens of microseconds per step on a virtual machine, more
-//! than a batch of cheap envs takes (on a 2-core VM, 8 FactorWorld envs step 1.6× faster
-//! serially). Both modes are timed as the VecEnv runs — the slower one in short bursts now and
-//! then, so a change of load is noticed — and give bit-identical results.
+//! in one contiguous chunk per thread (the caller's thread takes the first, a persistent rayon
+//! pool the others), or all serially on the caller's thread, whichever the VecEnv has measured
+//! to be faster for this env on this machine: the pool's wake-ups cost tens of microseconds
+//! per step on a virtual machine, which may be more than the batch saves (8 FactorWorld envs
+//! stepped 1.6× faster serially on one 2-core VM, 1.6× faster in parallel on another). Both
+//! modes are timed as the VecEnv runs — the slower one in short bursts now and then, so a
+//! change of load is noticed — and give bit-identical results.
 
 use std::sync::{Arc, Mutex, OnceLock};
 use std::time::Instant;
@@ -482,21 +483,30 @@ impl VecEnv {
         } else {
             let per = n.div_ceil(self.threads);
             let first_err: Mutex<Option<(usize, EnvError)>> = Mutex::new(None);
-            self.pool.scope(|s| {
-                let mut rest = whole;
+            let record = |chunk: &Chunk<'_>, e: EnvError| {
+                if let Ok(mut slot) = first_err.lock()
+                    && slot.as_ref().is_none_or(|(i, _)| chunk.start < *i)
+                {
+                    *slot = Some((chunk.start, e));
+                }
+            };
+            // The caller steps the first chunk itself and the pool the others: one wake-up
+            // fewer per step than handing every chunk to the pool, and no thread idles.
+            self.pool.in_place_scope(|s| {
+                let (mut own, mut rest) = whole.split(per.min(n), od, id);
                 while !rest.slots.is_empty() {
                     let take = per.min(rest.slots.len());
                     let (mut head, tail) = rest.split(take, od, id);
                     rest = tail;
-                    let first_err = &first_err;
+                    let record = &record;
                     s.spawn(move |_| {
-                        if let Err(e) = head.step(mode, actions, od, ad, id)
-                            && let Ok(mut slot) = first_err.lock()
-                            && slot.as_ref().is_none_or(|(i, _)| head.start < *i)
-                        {
-                            *slot = Some((head.start, e));
+                        if let Err(e) = head.step(mode, actions, od, ad, id) {
+                            record(&head, e);
                         }
                     });
+                }
+                if let Err(e) = own.step(mode, actions, od, ad, id) {
+                    record(&own, e);
                 }
             });
             if let Some((_, e)) = first_err.into_inner().ok().flatten() {
