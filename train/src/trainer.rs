@@ -656,7 +656,7 @@ impl Trainer {
     pub fn run(&mut self, progress: &mut dyn FnMut(&CurveRow)) -> Result<TrainResult> {
         let t_start = Instant::now();
         let elapsed = |t: &Instant, before: f64| before + t.elapsed().as_secs_f64();
-        self.pretrain()?;
+        on_pool(|| self.pretrain())?;
         let mut train_s = 0.0f64;
         let mut loop_time = LoopTime::default();
         let mut session_steps = 0u64;
@@ -681,13 +681,13 @@ impl Trainer {
             let t0 = Instant::now();
             let (eps, succ, ret) = self.collect(&mut rng)?;
             let t1 = Instant::now();
-            let reward_stats = self.relabel()?;
+            let reward_stats = on_pool(|| self.relabel())?;
             let t2 = Instant::now();
             if self.avg.is_none() {
                 // The average starts where BC left the policy.
                 self.update_average()?;
             }
-            let upd = flush_subnormals(|| self.ppo_update(&mut rng))?;
+            let upd = on_pool(|| flush_subnormals(|| self.ppo_update(&mut rng)))?;
             self.update_average()?;
             let t3 = Instant::now();
             self.norm.update(&self.buf.obs);
@@ -1156,6 +1156,18 @@ fn transitions(b: &Rollout, obs_dim: usize, act_dim: usize, num_envs: usize) -> 
         terminated: &b.terminated,
         env_rewards: &b.env_rewards,
         successes: &b.successes,
+    }
+}
+
+/// Run `f` on one of rayon's worker threads. The updates split their work with
+/// `rayon::join`, which from any other thread sends both halves to the pool and sleeps until
+/// they are done (two wake-ups per join); from a worker it runs one half itself and offers the
+/// other.
+fn on_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    if rayon::current_thread_index().is_some() {
+        f()
+    } else {
+        rayon::scope(|_| f())
     }
 }
 
