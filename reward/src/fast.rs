@@ -292,6 +292,50 @@ fn tanh_body(x: &mut [f32]) {
     }
 }
 
+/// `σ(x)` from `e^−|x|`, a select instead of a branch on the sign: no overflow on either
+/// side, and the loop vectorises.
+#[inline(always)]
+fn sigmoid_body(x: &mut [f32]) {
+    for v in x.iter_mut() {
+        let t = exp_neg(-v.abs());
+        let s = 1.0 / (1.0 + t);
+        *v = if *v >= 0.0 { s } else { t * s };
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn sigmoid_avx512(x: &mut [f32]) {
+    sigmoid_body(x)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn sigmoid_avx2(x: &mut [f32]) {
+    sigmoid_body(x)
+}
+
+/// The logistic function over a slice in place; absolute error below 1e-7 everywhere (the
+/// LSTM's gates: libm's scalar `expf` was 1% of a training run). Uses AVX-512 or AVX2 when
+/// the CPU has them.
+pub fn sigmoid_inplace(x: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports the feature the function was compiled for.
+            unsafe { sigmoid_avx512(x) };
+            return;
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: as above.
+            unsafe { sigmoid_avx2(x) };
+            return;
+        }
+    }
+    sigmoid_body(x)
+}
+
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 fn tanh_avx512(x: &mut [f32]) {
@@ -327,6 +371,31 @@ pub fn tanh_inplace(x: &mut [f32]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sigmoid_is_accurate() {
+        let mut xs: Vec<f32> = (-40_000..=40_000).map(|i| i as f32 * 1e-3).collect();
+        xs.extend([
+            0.0,
+            -0.0,
+            1e-8,
+            -1e-8,
+            88.0,
+            -88.0,
+            -104.0,
+            f32::MAX,
+            -f32::MAX,
+        ]);
+        let mut ys = xs.clone();
+        sigmoid_inplace(&mut ys);
+        for (x, y) in xs.iter().zip(&ys) {
+            let want = 1.0 / (1.0 + (-*x as f64).exp());
+            assert!(
+                (want - *y as f64).abs() < 1e-7,
+                "sigmoid({x}) = {y}, want {want}"
+            );
+        }
+    }
 
     #[test]
     fn tanh_is_accurate() {

@@ -15,7 +15,7 @@
 
 use crate::config::ProxHead;
 use crate::error::{Result, RewardError};
-use crate::fast::{sigmoid, tanh_inplace};
+use crate::fast::{sigmoid, sigmoid_inplace, tanh_inplace};
 
 pub use mpg_envs::fp::flush_subnormals;
 
@@ -570,13 +570,9 @@ pub fn lstm_forward<'t>(
             }
             for r in rows {
                 let g = &mut lt.gates[r * h4..(r + 1) * h4];
-                for v in &mut g[..2 * hd] {
-                    *v = sigmoid(*v);
-                }
+                sigmoid_inplace(&mut g[..2 * hd]);
                 tanh_inplace(&mut g[2 * hd..3 * hd]);
-                for v in &mut g[3 * hd..] {
-                    *v = sigmoid(*v);
-                }
+                sigmoid_inplace(&mut g[3 * hd..]);
                 for j in 0..hd {
                     let cprev = if t > 0 {
                         lt.c[(r - batch) * hd + j]
