@@ -811,10 +811,13 @@ impl RewardModel {
                 self.enc
                     .sa(&r[..od], &r[od..od + ad], &mut sa[i * w..(i + 1) * w]);
             }
-            let mut s = Scratch::default();
-            for (sa_c, d_c) in sa.chunks(BLOCK * w).zip(d.chunks_mut(BLOCK)) {
-                fd.forward(sa_c, d_c.len(), &mut s, d_c);
-            }
+            // The same blocks as a serial pass (so the same bits), spread over the cores: a
+            // rollout's 2 048 rows on one thread were 6% of a training iteration.
+            sa.par_chunks(BLOCK * w)
+                .zip(d.par_chunks_mut(BLOCK))
+                .for_each_init(Scratch::default, |s, (sa_c, d_c)| {
+                    fd.forward(sa_c, d_c.len(), s, d_c)
+                });
         }
         let mut count = 0;
         let mut s = vec![0.0; od];
