@@ -303,69 +303,49 @@ fn sigmoid_body(x: &mut [f32]) {
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn sigmoid_avx512(x: &mut [f32]) {
-    sigmoid_body(x)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn sigmoid_avx2(x: &mut [f32]) {
-    sigmoid_body(x)
-}
-
-/// The logistic function over a slice in place; absolute error below 1e-7 everywhere (the
-/// LSTM's gates: libm's scalar `expf` was 1% of a training run). Uses AVX-512 or AVX2 when
-/// the CPU has them.
-pub fn sigmoid_inplace(x: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports the feature the function was compiled for.
-            unsafe { sigmoid_avx512(x) };
-            return;
+/// `pub fn $name(x: &mut [f32])`: `$body` over the slice in place, compiled for AVX-512 and
+/// for AVX2 + FMA besides the baseline, and run in the widest the CPU has.
+macro_rules! simd_inplace {
+    ($(#[$doc:meta])* $name:ident = $body:ident) => {
+        $(#[$doc])*
+        pub fn $name(x: &mut [f32]) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f")]
+                fn avx512(x: &mut [f32]) {
+                    $body(x)
+                }
+                #[target_feature(enable = "avx2,fma")]
+                fn avx2(x: &mut [f32]) {
+                    $body(x)
+                }
+                if std::arch::is_x86_feature_detected!("avx512f") {
+                    // SAFETY: the CPU supports the feature the function was compiled for.
+                    unsafe { avx512(x) };
+                    return;
+                }
+                if std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+                {
+                    // SAFETY: as above.
+                    unsafe { avx2(x) };
+                    return;
+                }
+            }
+            $body(x)
         }
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            // SAFETY: as above.
-            unsafe { sigmoid_avx2(x) };
-            return;
-        }
-    }
-    sigmoid_body(x)
+    };
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn tanh_avx512(x: &mut [f32]) {
-    tanh_body(x)
+simd_inplace! {
+    /// The logistic function over a slice in place; absolute error below 1e-7 everywhere (the
+    /// LSTM's gates: libm's scalar `expf` was 1% of a training run).
+    sigmoid_inplace = sigmoid_body
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn tanh_avx2(x: &mut [f32]) {
-    tanh_body(x)
-}
-
-/// `tanh` over a slice in place; absolute error below 3e-7 everywhere. Uses AVX-512 or
-/// AVX2 when the CPU has them.
-pub fn tanh_inplace(x: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports the feature the function was compiled for.
-            unsafe { tanh_avx512(x) };
-            return;
-        }
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            // SAFETY: as above.
-            unsafe { tanh_avx2(x) };
-            return;
-        }
-    }
-    tanh_body(x)
+simd_inplace! {
+    /// `tanh` over a slice in place; absolute error below 3e-7 everywhere.
+    tanh_inplace = tanh_body
 }
 
 #[cfg(test)]
