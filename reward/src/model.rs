@@ -23,6 +23,9 @@ use crate::nn::{LstmConfig, ParamStore, accuracy, mse, to_vec};
 
 /// Rows per block of the scoring path; blocks run in parallel for large batches.
 const BLOCK: usize = 256;
+/// Most rows of a relabelling pass kept for [`RoutedDisc`] (a trainer's rollout is a few
+/// thousand; a caller observing far more between updates does not pay the copy).
+const ROUTED_MAX_ROWS: usize = 1 << 16;
 /// Batches from this many rows up are scored on several threads.
 const PARALLEL_ROWS: usize = 128;
 /// One block of the output buffers with its index: reward, discriminator, proximity,
@@ -197,10 +200,52 @@ pub struct RewardModel {
     sqil_index: HashMap<u64, Vec<usize>>,
     sqil_rows: Vec<f32>,
     fast: FastNets,
+    /// The discriminator's outputs on the rows the last relabelling pass scored, until its
+    /// scoring copy changes (see [`RoutedDisc`]).
+    routed: Option<RoutedDisc>,
     pub(crate) updates: u64,
     /// Where the last checkpoint wrote the demos (they never change after `new`), so that
     /// the next one can link them instead of compressing them again.
     pub(crate) saved_demos: std::sync::Mutex<Vec<crate::checkpoint::SavedDemo>>,
+}
+
+/// Rows per block of [`RewardModel::score`]: mid-sized batches split across every worker (a
+/// 256-row batch on one of two cores ran at 0.58x PyTorch's two threads), large ones in
+/// blocks that fit the caches.
+fn score_chunk(n: usize) -> usize {
+    let workers = rayon::current_num_threads().max(1);
+    if n >= PARALLEL_ROWS && workers > 1 {
+        n.div_ceil(workers).next_multiple_of(16).min(BLOCK)
+    } else {
+        n.max(1)
+    }
+}
+
+/// The discriminator's outputs `d` on the raw `[s, a]` rows of the last relabelling pass.
+/// The trainer scores the same rows again right after the proximity's update, which leaves
+/// the discriminator alone, so `score` takes `d` from here instead of computing it again (the
+/// discriminator, averaged over the score demos, is most of a score's work). Cleared whenever
+/// the discriminator's scoring copy is rebuilt.
+#[derive(Debug, Clone)]
+struct RoutedDisc {
+    raw: Vec<f32>,
+    d: Vec<f32>,
+}
+
+impl RoutedDisc {
+    /// Whether `obs`, `actions` are exactly (bit for bit) the rows `d` was computed on.
+    fn matches(&self, obs: &[f32], actions: &[f32], od: usize, ad: usize) -> bool {
+        let n = self.d.len();
+        let w = od + ad;
+        let same = |a: &[f32], b: &[f32]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
+        obs.len() == n * od
+            && actions.len() == n * ad
+            && (0..n).all(|i| {
+                let r = &self.raw[i * w..(i + 1) * w];
+                same(&r[..od], &obs[i * od..(i + 1) * od])
+                    && same(&r[od..], &actions[i * ad..(i + 1) * ad])
+            })
+    }
 }
 
 impl std::fmt::Debug for RewardModel {
@@ -508,6 +553,7 @@ impl RewardModel {
             sqil_index,
             sqil_rows,
             fast: FastNets::default(),
+            routed: None,
             updates: 0,
             saved_demos: Default::default(),
         };
@@ -569,6 +615,7 @@ impl RewardModel {
     /// with the LSTM) and/or of the proximity nets: after a phase that trained only one.
     fn refresh_fast_parts(&mut self, disc: bool, prox: bool) -> Result<()> {
         if disc {
+            self.routed = None;
             self.fast.disc = match &self.disc {
                 Some(d) => {
                     let k = self.demos.task_demos[0].len().min(self.config.score_demos);
@@ -811,13 +858,24 @@ impl RewardModel {
                 self.enc
                     .sa(&r[..od], &r[od..od + ad], &mut sa[i * w..(i + 1) * w]);
             }
-            // The same blocks as a serial pass (so the same bits), spread over the cores: a
-            // rollout's 2 048 rows on one thread were 6% of a training iteration.
-            sa.par_chunks(BLOCK * w)
-                .zip(d.par_chunks_mut(BLOCK))
+            // Spread over the cores (a rollout's 2 048 rows on one thread were 6% of a
+            // training iteration), in the blocks `score` uses, so that its reuse of these
+            // outputs gives the bits it would compute itself.
+            let chunk = score_chunk(n);
+            sa.par_chunks(chunk * w)
+                .zip(d.par_chunks_mut(chunk))
                 .for_each_init(Scratch::default, |s, (sa_c, d_c)| {
                     fd.forward(sa_c, d_c.len(), s, d_c)
                 });
+            self.routed = (n <= ROUTED_MAX_ROWS).then(|| {
+                let mut raw = Vec::with_capacity(n * (od + ad));
+                for i in 0..n {
+                    raw.extend_from_slice(&self.pending.row(i)[..od + ad]);
+                }
+                RoutedDisc { raw, d: d.clone() }
+            });
+        } else {
+            self.routed = None;
         }
         let mut count = 0;
         let mut s = vec![0.0; od];
@@ -1152,14 +1210,7 @@ impl RewardModel {
             v.clear();
             v.resize(n, 0.0);
         }
-        // Mid-sized batches split across every worker (a 256-row batch on one of two cores
-        // ran at 0.58x PyTorch's two threads); large ones in blocks that fit the caches.
-        let workers = rayon::current_num_threads().max(1);
-        let chunk = if n >= PARALLEL_ROWS && workers > 1 {
-            n.div_ceil(workers).next_multiple_of(16).min(BLOCK)
-        } else {
-            n.max(1)
-        };
+        let chunk = score_chunk(n);
         let threads = n.div_ceil(chunk).max(1);
         if out.scratch.len() < threads {
             out.scratch.resize_with(threads, Scratch::default);
@@ -1172,10 +1223,21 @@ impl RewardModel {
             proximity_next,
             scratch,
         } = out;
+        // The trainer scores the rollout it has just observed: the relabelling pass of the
+        // update computed the discriminator on these very rows, with these weights.
+        let routed = self
+            .routed
+            .as_ref()
+            .filter(|c| c.matches(obs, actions, self.enc.obs_dim, self.enc.act_dim));
+        if let Some(c) = routed {
+            discriminator.copy_from_slice(&c.d);
+        }
+        let have_disc = routed.is_some();
         let job = |(i, (((r, d), p), pn)): Block<'_>, s: &mut Scratch| {
             let lo = i * chunk;
             let m = r.len();
             self.score_block(
+                have_disc,
                 &obs[lo * od..(lo + m) * od],
                 &actions[lo * ad..(lo + m) * ad],
                 &next_obs[lo * od..(lo + m) * od],
@@ -1215,10 +1277,12 @@ impl RewardModel {
         Ok(())
     }
 
-    /// Score `m` raw rows with the fast networks.
+    /// Score `m` raw rows with the fast networks; `have_disc`: `disc` holds the
+    /// discriminator's outputs already.
     #[allow(clippy::too_many_arguments)]
     fn score_block(
         &self,
+        have_disc: bool,
         obs: &[f32],
         actions: &[f32],
         next_obs: &[f32],
@@ -1253,7 +1317,7 @@ impl RewardModel {
             }
             return;
         }
-        if let Some(fd) = &self.fast.disc {
+        if let Some(fd) = self.fast.disc.as_ref().filter(|_| !have_disc) {
             let w = self.enc.sa_in();
             grow(&mut s.sa, m * w);
             for i in 0..m {
@@ -1579,6 +1643,32 @@ mod tests {
                 assert!(seen.contains(name), "{m}: `{name}` got no gradient");
             }
         }
+    }
+
+    #[test]
+    fn scoring_the_routed_rows_reuses_their_discriminator_bit_for_bit() {
+        let (o, a, n2, d) = random_batch(300, 2);
+        let mut model = grid_model(Method::Mpg);
+        model.pretrain(3, &mut |_, _| {}).unwrap();
+        model.observe(&o, &a, &n2, &d).unwrap();
+        model.update(2).unwrap();
+        let routed = model.routed.as_ref().unwrap();
+        assert!(routed.matches(&o, &a, 3, 1));
+        let mut a2 = a.clone();
+        a2[299] = (a2[299] + 1.0) % 4.0;
+        assert!(!routed.matches(&o, &a2, 3, 1), "one action differs");
+        let mut cached = Scores::new();
+        model.score(&o, &a, &n2, &d, &mut cached).unwrap();
+        model.routed = None;
+        let mut fresh = Scores::new();
+        model.score(&o, &a, &n2, &d, &mut fresh).unwrap();
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&cached.discriminator), bits(&fresh.discriminator));
+        assert_eq!(bits(&cached.reward), bits(&fresh.reward));
+        // A new discriminator invalidates them.
+        model.observe(&o, &a, &n2, &d).unwrap();
+        model.refresh_fast().unwrap();
+        assert!(model.routed.is_none());
     }
 
     #[test]
