@@ -493,7 +493,7 @@ impl VecEnv {
             // The caller steps the first chunk itself and the pool the others: one wake-up
             // fewer per step than handing every chunk to the pool, and no thread idles.
             self.pool.in_place_scope(|s| {
-                let (mut own, mut rest) = whole.split(per.min(n), od, id);
+                let (mut own, mut rest) = whole.split(per, od, id);
                 while !rest.slots.is_empty() {
                     let take = per.min(rest.slots.len());
                     let (mut head, tail) = rest.split(take, od, id);

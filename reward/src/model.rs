@@ -23,9 +23,6 @@ use crate::nn::{LstmConfig, ParamStore, accuracy, mse, to_vec};
 
 /// Rows per block of the scoring path; blocks run in parallel for large batches.
 const BLOCK: usize = 256;
-/// Most rows of a relabelling pass kept for [`RoutedDisc`] (a trainer's rollout is a few
-/// thousand; a caller observing far more between updates does not pay the copy).
-const ROUTED_MAX_ROWS: usize = 1 << 16;
 /// Batches from this many rows up are scored on several threads.
 const PARALLEL_ROWS: usize = 128;
 /// One block of the output buffers with its index: reward, discriminator, proximity,
@@ -221,14 +218,15 @@ fn score_chunk(n: usize) -> usize {
     }
 }
 
-/// The discriminator's outputs `d` on the raw `[s, a]` rows of the last relabelling pass.
+/// The discriminator's outputs `d` on the rows of the last relabelling pass (its raw
+/// `[s, a, s']` transitions, kept rather than copied).
 /// The trainer scores the same rows again right after the proximity's update, which leaves
 /// the discriminator alone, so `score` takes `d` from here instead of computing it again (the
 /// discriminator, averaged over the score demos, is most of a score's work). Cleared whenever
 /// the discriminator's scoring copy is rebuilt.
 #[derive(Debug, Clone)]
 struct RoutedDisc {
-    raw: Vec<f32>,
+    rows: Ring,
     d: Vec<f32>,
 }
 
@@ -236,14 +234,13 @@ impl RoutedDisc {
     /// Whether `obs`, `actions` are exactly (bit for bit) the rows `d` was computed on.
     fn matches(&self, obs: &[f32], actions: &[f32], od: usize, ad: usize) -> bool {
         let n = self.d.len();
-        let w = od + ad;
         let same = |a: &[f32], b: &[f32]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
         obs.len() == n * od
             && actions.len() == n * ad
             && (0..n).all(|i| {
-                let r = &self.raw[i * w..(i + 1) * w];
+                let r = self.rows.row(i);
                 same(&r[..od], &obs[i * od..(i + 1) * od])
-                    && same(&r[od..], &actions[i * ad..(i + 1) * ad])
+                    && same(&r[od..od + ad], &actions[i * ad..(i + 1) * ad])
             })
     }
 }
@@ -850,6 +847,7 @@ impl RewardModel {
         let (od, ad) = (self.enc.obs_dim, self.enc.act_dim);
         let relabel = m.has_proximity() && m.has_discriminator();
         let mut d = vec![0.0; n];
+        let scored = relabel && self.fast.disc.is_some();
         if relabel && let Some(fd) = &self.fast.disc {
             let mut sa = vec![0.0; n * self.enc.sa_in()];
             let w = self.enc.sa_in();
@@ -867,15 +865,6 @@ impl RewardModel {
                 .for_each_init(Scratch::default, |s, (sa_c, d_c)| {
                     fd.forward(sa_c, d_c.len(), s, d_c)
                 });
-            self.routed = (n <= ROUTED_MAX_ROWS).then(|| {
-                let mut raw = Vec::with_capacity(n * (od + ad));
-                for i in 0..n {
-                    raw.extend_from_slice(&self.pending.row(i)[..od + ad]);
-                }
-                RoutedDisc { raw, d: d.clone() }
-            });
-        } else {
-            self.routed = None;
         }
         let mut count = 0;
         let mut s = vec![0.0; od];
@@ -892,7 +881,11 @@ impl RewardModel {
                 self.non_expert.push(&tr);
             }
         }
-        self.pending = Ring::new(2 * od + ad, self.config.buffer_capacity);
+        let rows = std::mem::replace(
+            &mut self.pending,
+            Ring::new(2 * od + ad, self.config.buffer_capacity),
+        );
+        self.routed = scored.then_some(RoutedDisc { rows, d });
         Ok(count)
     }
 
