@@ -82,5 +82,43 @@ fn training(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, scoring, training);
+/// One thread's share of a discriminator step's demo encoder at the paper's sizes (4 of
+/// the 8 demos, 50 steps, 2 layers of 128, DoorLock's 46-wide (s, a) rows): forward and
+/// backward on one core, which the two-thread disc step hides behind the other half.
+fn lstm(c: &mut Criterion) {
+    use mpg_reward::grad::{LstmShape, LstmTape, lstm_backward, lstm_forward};
+    let shape = LstmShape {
+        input: 46,
+        hidden: 128,
+        layers: 2,
+    };
+    let (b, t) = (4usize, 50usize);
+    let mut x = 0.25f32;
+    let mut next = move || {
+        // A fixed pseudo-random sequence: the values' size, not their order, matters here.
+        x = (x * 3.7 + 0.1).fract();
+        x - 0.5
+    };
+    let params: Vec<Vec<f32>> = (0..shape.layers)
+        .flat_map(|l| {
+            let inp = if l == 0 { shape.input } else { shape.hidden };
+            [inp * 512, 128 * 512, 512]
+        })
+        .map(|n| (0..n).map(|_| 0.2 * next()).collect())
+        .collect();
+    let seqs: Vec<f32> = (0..b * t * shape.input).map(|_| 2.0 * next()).collect();
+    let d_final: Vec<f32> = (0..b * 128).map(|_| 0.1 * next()).collect();
+    let mut grads: Vec<Vec<f32>> = params.iter().map(|p| vec![0.0; p.len()]).collect();
+    let mut tape = LstmTape::default();
+    let mut g = c.benchmark_group("lstm_one_thread");
+    g.bench_function("fwd_bwd_4x50_h128_l2", |bench| {
+        bench.iter(|| {
+            lstm_forward(&shape, &params, &seqs, b, t, &mut tape).expect("forward");
+            lstm_backward(&shape, &params, &mut tape, &d_final, &mut grads).expect("backward");
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, scoring, training, lstm);
 criterion_main!(benches);

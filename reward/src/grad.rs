@@ -266,6 +266,221 @@ fn small_tiles<const R: usize, const FMA: bool, const W: usize>(
     j0
 }
 
+/// A `k × n` matrix repacked for [`panel_gemm`]: panels of [`SMALL_W`] columns, each
+/// stored `k × SMALL_W` contiguously (the last one zero-padded).
+///
+/// Why: the LSTM multiplies the same `H × 4H` recurrent weights by a few rows at every time
+/// step. Read in place, each step walks the matrix column tile by column tile with a row
+/// stride of `4H` floats, a cache line from a different row at every multiply-add; packed,
+/// every tile is one sequential stream. One packing serves all the steps of a pass.
+#[derive(Debug, Default, Clone)]
+pub struct Panels {
+    k: usize,
+    n: usize,
+    data: Vec<f32>,
+}
+
+impl Panels {
+    /// Pack `b (k × n)`, row-major with row stride `rsb`, or with `transposed` the
+    /// transpose of `b (n × k)` (row stride `rsb`).
+    pub fn pack(&mut self, b: &[f32], rsb: usize, k: usize, n: usize, transposed: bool) {
+        let panels = n.div_ceil(SMALL_W);
+        self.k = k;
+        self.n = n;
+        self.data.clear();
+        self.data.resize(panels * k * SMALL_W, 0.0);
+        for (p, panel) in self.data.chunks_exact_mut(k * SMALL_W).enumerate() {
+            let j0 = p * SMALL_W;
+            let w = SMALL_W.min(n - j0);
+            if transposed {
+                // Column jj of the panel is row j0 + jj of `b`: read rows, write strided
+                // within the panel (which stays in L1).
+                for jj in 0..w {
+                    let src = &b[(j0 + jj) * rsb..(j0 + jj) * rsb + k];
+                    for (dst, &v) in panel.chunks_exact_mut(SMALL_W).zip(src) {
+                        dst[jj] = v;
+                    }
+                }
+            } else {
+                for (kk, dst) in panel.chunks_exact_mut(SMALL_W).enumerate() {
+                    dst[..w].copy_from_slice(&b[kk * rsb + j0..kk * rsb + j0 + w]);
+                }
+            }
+        }
+    }
+}
+
+/// `c = a·b + beta·c` for `m` rows of `a` (row stride `rsa`, `m × k`) and a packed `b`:
+/// the same sums, in the same order, as [`gemm()`]'s small-`m` path, so the same bits.
+///
+/// # Panics
+/// If `a` or `c` is too short.
+pub fn panel_gemm(
+    m: usize,
+    a: &[f32],
+    rsa: usize,
+    b: &Panels,
+    beta: f32,
+    c: &mut [f32],
+    rsc: usize,
+) {
+    if m == 0 {
+        return;
+    }
+    let (k, n) = (b.k, b.n);
+    assert!((m - 1) * rsa + k <= a.len() && (m - 1) * rsc + n <= c.len() && rsc >= n);
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU supports every feature the function was compiled for.
+            unsafe { panel_gemm_fma(m, a, rsa, b, beta, c, rsc) };
+            return;
+        }
+    }
+    panel_gemm_body::<false>(m, a, rsa, b, beta, c, rsc)
+}
+
+/// The AVX2 path with the tile's sixteen columns of every row in two registers: written
+/// with intrinsics because the compiler's vectorisation of the portable loop kept the
+/// accumulators in memory (8× slower).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn panel_gemm_fma(
+    m: usize,
+    a: &[f32],
+    rsa: usize,
+    b: &Panels,
+    beta: f32,
+    c: &mut [f32],
+    rsc: usize,
+) {
+    scale_rows(m, b.n, beta, c, rsc);
+    for i0 in (0..m).step_by(4) {
+        match m - i0 {
+            // SAFETY (each arm): `panel_gemm` asserted that rows `i0..m` of `a` hold `k`
+            // values and those of `c` hold `n`; this function's features are enabled.
+            1 => unsafe { panel_rows_fma::<1>(i0, a, rsa, b, c, rsc) },
+            2 => unsafe { panel_rows_fma::<2>(i0, a, rsa, b, c, rsc) },
+            3 => unsafe { panel_rows_fma::<3>(i0, a, rsa, b, c, rsc) },
+            _ => unsafe { panel_rows_fma::<4>(i0, a, rsa, b, c, rsc) },
+        }
+    }
+}
+
+/// # Safety
+/// Rows `i0..i0 + R` of `a` (stride `rsa`) hold `b.k` values, those of `c` (stride `rsc`)
+/// `b.n`; the CPU has AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn panel_rows_fma<const R: usize>(
+    i0: usize,
+    a: &[f32],
+    rsa: usize,
+    b: &Panels,
+    c: &mut [f32],
+    rsc: usize,
+) {
+    use std::arch::x86_64::*;
+    let (k, n) = (b.k, b.n);
+    let ap = a.as_ptr();
+    for (p, panel) in b.data.chunks_exact(k * SMALL_W).enumerate() {
+        let mut acc = [[_mm256_setzero_ps(); 2]; R];
+        let bp = panel.as_ptr();
+        for kk in 0..k {
+            // SAFETY: `panel` holds `k × SMALL_W` values and `kk < k`; the caller vouches
+            // for the rows of `a`.
+            let (b0, b1) = unsafe {
+                (
+                    _mm256_loadu_ps(bp.add(kk * SMALL_W)),
+                    _mm256_loadu_ps(bp.add(kk * SMALL_W + 8)),
+                )
+            };
+            for (r, acc_r) in acc.iter_mut().enumerate() {
+                let x = _mm256_set1_ps(unsafe { *ap.add((i0 + r) * rsa + kk) });
+                acc_r[0] = _mm256_fmadd_ps(x, b0, acc_r[0]);
+                acc_r[1] = _mm256_fmadd_ps(x, b1, acc_r[1]);
+            }
+        }
+        let j0 = p * SMALL_W;
+        let w = SMALL_W.min(n - j0);
+        for (r, acc_r) in acc.iter().enumerate() {
+            let mut v = [0.0f32; SMALL_W];
+            // SAFETY: `v` holds sixteen floats.
+            unsafe {
+                _mm256_storeu_ps(v.as_mut_ptr(), acc_r[0]);
+                _mm256_storeu_ps(v.as_mut_ptr().add(8), acc_r[1]);
+            }
+            let out = &mut c[(i0 + r) * rsc + j0..(i0 + r) * rsc + j0 + w];
+            out.iter_mut().zip(v).for_each(|(o, v)| *o += v);
+        }
+    }
+}
+
+/// `c = beta·c` on `m` rows of `n` (beta 0 overwrites, as BLAS, so NaN does not survive).
+#[inline(always)]
+fn scale_rows(m: usize, n: usize, beta: f32, c: &mut [f32], rsc: usize) {
+    for i in 0..m {
+        let row = &mut c[i * rsc..i * rsc + n];
+        if beta == 0.0 {
+            row.fill(0.0);
+        } else if beta != 1.0 {
+            row.iter_mut().for_each(|v| *v *= beta);
+        }
+    }
+}
+
+#[inline(always)]
+fn panel_gemm_body<const FMA: bool>(
+    m: usize,
+    a: &[f32],
+    rsa: usize,
+    b: &Panels,
+    beta: f32,
+    c: &mut [f32],
+    rsc: usize,
+) {
+    scale_rows(m, b.n, beta, c, rsc);
+    for i0 in (0..m).step_by(4) {
+        match m - i0 {
+            1 => panel_rows::<1, FMA>(i0, a, rsa, b, c, rsc),
+            2 => panel_rows::<2, FMA>(i0, a, rsa, b, c, rsc),
+            3 => panel_rows::<3, FMA>(i0, a, rsa, b, c, rsc),
+            _ => panel_rows::<4, FMA>(i0, a, rsa, b, c, rsc),
+        }
+    }
+}
+
+#[inline(always)]
+fn panel_rows<const R: usize, const FMA: bool>(
+    i0: usize,
+    a: &[f32],
+    rsa: usize,
+    b: &Panels,
+    c: &mut [f32],
+    rsc: usize,
+) {
+    let (k, n) = (b.k, b.n);
+    let rows: [&[f32]; R] = std::array::from_fn(|r| &a[(i0 + r) * rsa..(i0 + r) * rsa + k]);
+    for (p, panel) in b.data.chunks_exact(k * SMALL_W).enumerate() {
+        let mut acc = [[0.0f32; SMALL_W]; R];
+        for (kk, bt) in panel.chunks_exact(SMALL_W).enumerate() {
+            for (acc_r, row) in acc.iter_mut().zip(&rows) {
+                let x = row[kk];
+                for (v, &y) in acc_r.iter_mut().zip(bt) {
+                    *v = madd::<FMA>(*v, x, y);
+                }
+            }
+        }
+        let j0 = p * SMALL_W;
+        let w = SMALL_W.min(n - j0);
+        for (r, acc_r) in acc.iter().enumerate() {
+            let out = &mut c[(i0 + r) * rsc + j0..(i0 + r) * rsc + j0 + w];
+            out.iter_mut().zip(acc_r).for_each(|(o, &v)| *o += v);
+        }
+    }
+}
+
 /// A layer's activation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Act {
@@ -498,10 +713,22 @@ pub struct LstmTape {
     d_seq_lower: Vec<f32>,
     carry: Vec<f32>,
     dc: Vec<f32>,
-    /// `w_hh` transposed, `(4H, H)`: the backward recurrence reads it row-major.
-    w_hh_t: Vec<f32>,
+    /// The recurrent weights packed for the per-step products: `w_hh` in the forward, its
+    /// transpose in the backward.
+    panels: Panels,
     batch: usize,
     steps: usize,
+}
+
+impl LstmTape {
+    /// The last layer's final hidden state `(B, H)` of the last [`lstm_forward`] (empty
+    /// before one).
+    fn final_hidden(&self) -> &[f32] {
+        match self.layers.last() {
+            Some(top) if self.steps > 0 => &top.h[(self.steps - 1) * top.h.len() / self.steps..],
+            _ => &[],
+        }
+    }
 }
 
 /// Forward a batch of sequences `x (B, L, input)` (batch-major, as stored) through the LSTM;
@@ -560,13 +787,16 @@ pub fn lstm_forward<'t>(
         lt.c.resize(n * hd, 0.0);
         lt.tc.resize(n * hd, 0.0);
         lt.h.resize(n * hd, 0.0);
+        if steps > 1 {
+            tape.panels.pack(w_hh, h4, hd, h4, false);
+        }
         for t in 0..steps {
             let rows = t * batch..(t + 1) * batch;
             if t > 0 {
                 let (hp, _) = lt.h.split_at(t * batch * hd);
                 let hprev = &hp[(t - 1) * batch * hd..];
                 let g = &mut lt.gates[rows.start * h4..rows.end * h4];
-                gemm(batch, hd, h4, hprev, (hd, 1), w_hh, (h4, 1), 1.0, g, h4);
+                panel_gemm(batch, hprev, hd, &tape.panels, 1.0, g, h4);
             }
             for r in rows {
                 let g = &mut lt.gates[r * h4..(r + 1) * h4];
@@ -625,49 +855,44 @@ pub fn lstm_backward(
         tape.carry.resize(batch * hd, 0.0);
         tape.dc.clear();
         tape.dc.resize(batch * hd, 0.0);
-        // One transpose per layer, so the per-step products below take the small-m path.
-        tape.w_hh_t.resize(h4 * hd, 0.0);
-        for (j, row) in w_hh.chunks_exact(h4).enumerate() {
-            for (kk, &v) in row.iter().enumerate() {
-                tape.w_hh_t[kk * hd + j] = v;
-            }
+        if steps > 1 {
+            tape.panels.pack(w_hh, h4, h4, hd, true);
         }
         for t in (0..steps).rev() {
             for b in 0..batch {
                 let r = t * batch + b;
+                fn row(v: &[f32], i: usize, hd: usize) -> &[f32] {
+                    &v[i * hd..(i + 1) * hd]
+                }
                 let g = &lt.gates[r * h4..(r + 1) * h4];
+                let (gi, gf, gg, go) = (&g[..hd], &g[hd..2 * hd], &g[2 * hd..3 * hd], &g[3 * hd..]);
+                let (tc, d_seq, carry) = (
+                    row(&lt.tc, r, hd),
+                    row(&tape.d_seq, r, hd),
+                    row(&tape.carry, b, hd),
+                );
+                let cprev = (t > 0).then(|| row(&lt.c, r - batch, hd));
                 let dg = &mut tape.d_gates[r * h4..(r + 1) * h4];
+                let (dgi, rest) = dg.split_at_mut(hd);
+                let (dgf, rest) = rest.split_at_mut(hd);
+                let (dgg, dgo) = rest.split_at_mut(hd);
+                let dcs = &mut tape.dc[b * hd..(b + 1) * hd];
+                // Sliced to one length, so the loop vectorises.
                 for j in 0..hd {
-                    let dh = tape.d_seq[r * hd + j] + tape.carry[b * hd + j];
-                    let (i, f, gg, o) = (g[j], g[hd + j], g[2 * hd + j], g[3 * hd + j]);
-                    let tc = lt.tc[r * hd + j];
-                    let cprev = if t > 0 {
-                        lt.c[(r - batch) * hd + j]
-                    } else {
-                        0.0
-                    };
-                    let dc = tape.dc[b * hd + j] + dh * o * (1.0 - tc * tc);
-                    dg[j] = dc * gg * i * (1.0 - i);
-                    dg[hd + j] = dc * cprev * f * (1.0 - f);
-                    dg[2 * hd + j] = dc * i * (1.0 - gg * gg);
-                    dg[3 * hd + j] = dh * tc * o * (1.0 - o);
-                    tape.dc[b * hd + j] = dc * f;
+                    let dh = d_seq[j] + carry[j];
+                    let (i, f, gv, o) = (gi[j], gf[j], gg[j], go[j]);
+                    let cp = cprev.map_or(0.0, |c| c[j]);
+                    let dc = dcs[j] + dh * o * (1.0 - tc[j] * tc[j]);
+                    dgi[j] = dc * gv * i * (1.0 - i);
+                    dgf[j] = dc * cp * f * (1.0 - f);
+                    dgg[j] = dc * i * (1.0 - gv * gv);
+                    dgo[j] = dh * tc[j] * o * (1.0 - o);
+                    dcs[j] = dc * f;
                 }
             }
             if t > 0 {
                 let dg = &tape.d_gates[t * batch * h4..(t + 1) * batch * h4];
-                gemm(
-                    batch,
-                    h4,
-                    hd,
-                    dg,
-                    (h4, 1),
-                    &tape.w_hh_t,
-                    (hd, 1),
-                    0.0,
-                    &mut tape.carry,
-                    hd,
-                );
+                panel_gemm(batch, dg, h4, &tape.panels, 0.0, &mut tape.carry, hd);
             }
         }
         let xs: &[f32] = if li == 0 {
@@ -766,25 +991,44 @@ pub struct DiscBatch<'a> {
 /// Buffers of [`disc_grads`], reusable across steps.
 #[derive(Debug, Default)]
 pub struct DiscWorkspace {
-    lstm: LstmTape,
-    /// The second half of the demos' LSTM pass (on the other thread).
-    lstm2: LstmTape,
+    /// One per thread, each with its share of the demos and of the rows.
+    sides: [DiscSide; 2],
     emb: Vec<f32>,
-    g_lstm2: Vec<Vec<f32>>,
-    sa: Tape,
-    head: Tape,
-    x: Vec<f32>,
-    dz: Vec<f32>,
-    dx: Vec<f32>,
-    d_sa: Vec<f32>,
+    /// The second thread's gradients, summed into the caller's after: the LSTM's buffers,
+    /// the (s, a) MLP's, then the head's weight rows that read the (s, a) features.
+    g_side: Vec<Vec<f32>>,
+    /// The embeddings through the head's first layer, `(K, hidden)`.
+    e: Vec<f32>,
+    /// Per-demo sums of the head's pre-activation gradient, `(K, hidden)`.
+    s: Vec<f32>,
     d_emb: Vec<f32>,
     /// The logits of the last step, `(n)`.
     pub logits: Vec<f32>,
 }
 
+/// One thread's share of a [`disc_grads`] step.
+#[derive(Debug, Default)]
+struct DiscSide {
+    lstm: LstmTape,
+    sa: Tape,
+    /// The head's hidden layer on this side's rows: the (s, a) part of the pre-activation,
+    /// then (with the demo part added) its tanh.
+    z: Vec<f32>,
+    /// Gradient wrt the head's pre-activation.
+    dpre: Vec<f32>,
+    /// Gradient wrt the (s, a) features.
+    d_h: Vec<f32>,
+}
+
 /// The discriminator's mean BCE-with-logits loss on a batch (the stable form of
 /// [`crate::nn::bce_with_logits`]) and its gradient, added into `grads` (laid out as
 /// `params`). The logits are left in `ws.logits`.
+///
+/// The head's first layer reads `[emb_j, h(s, a)]`, so its pre-activation splits into a
+/// demo part, one product per demo (`K` rows, not `n`), and an (s, a) part. Two threads
+/// each take half the demos' LSTM pass (the costly, sequential part) and half the rows'
+/// (s, a) MLP and (s, a) part of the head; between the passes, one thread joins the halves
+/// (a few `K × hidden` products and the loss).
 pub fn disc_grads(
     shape: &DiscShape,
     params: &[Vec<f32>],
@@ -809,133 +1053,198 @@ pub fn disc_grads(
     let (lstm_p, rest) = params.split_at(nl);
     let (sa_p, head_p) = rest.split_at(4);
     let sa_sizes = [w, hd, hd];
-    let head_sizes = [emb_w + hd, hd, 1];
     let sa_net = Dense::new(&sa_sizes, &[Act::Tanh, Act::Tanh], sa_p)?;
-    let head_net = Dense::new(&head_sizes, &[Act::Tanh, Act::Identity], head_p)?;
+    let (w3, b3, w4, b4) = (&head_p[0], &head_p[1], &head_p[2], &head_p[3]);
+    if w3.len() != (emb_w + hd) * hd || b3.len() != hd || w4.len() != hd || b4.len() != 1 {
+        return Err(RewardError::InvalidConfig(
+            "discriminator head buffers do not fit its shape".into(),
+        ));
+    }
+    let (w3_e, w3_h) = w3.split_at(emb_w * hd);
+    let k = batch.num_demos;
+    let l_steps = batch.demo_len;
+    if let Some(l) = &shape.lstm {
+        if k == 0 || batch.demo_idx.len() != n || batch.demo_idx.iter().any(|&i| i as usize >= k) {
+            return Err(RewardError::InvalidConfig(
+                "demo indices do not fit the batch".into(),
+            ));
+        }
+        if batch.demos.len() != k * l_steps * l.input {
+            return Err(RewardError::InvalidConfig(format!(
+                "demos have {} values, not {k}×{l_steps}×{}",
+                batch.demos.len(),
+                l.input
+            )));
+        }
+    }
+    // Side 0 takes demos 0..ka and rows 0..ra, side 1 the rest.
+    let ka = if shape.lstm.is_some() { k / 2 } else { 0 };
+    let kb = if shape.lstm.is_some() { k - ka } else { 0 };
+    let ra = n / 2;
+    let per = shape.lstm.map_or(0, |l| l_steps * l.input);
+    let (demos_a, demos_b) = batch.demos.split_at((ka * per).min(batch.demos.len()));
     let DiscWorkspace {
-        lstm: t_lstm,
-        lstm2: t_lstm2,
+        sides,
         emb,
-        g_lstm2,
-        sa: t_sa,
-        head: t_head,
-        x,
-        dz,
-        dx,
-        d_sa,
+        g_side,
+        e,
+        s,
         d_emb,
         logits,
     } = ws;
-    // The demos' LSTM pass is the costly part and sequential in time; its two halves of
-    // the demos are independent sequences, so they run on two threads (the (s, a) MLP
-    // beside the first half), each with its own tape.
-    let k = batch.num_demos;
-    let half = if shape.lstm.is_some() { k / 2 } else { 0 };
+    let [side_a, side_b] = sides;
+
+    let forward = |side: &mut DiscSide, demos: &[f32], kd: usize, lo: usize, hi: usize| {
+        if let (Some(l), true) = (&shape.lstm, kd > 0) {
+            lstm_forward(l, lstm_p, demos, kd, l_steps, &mut side.lstm)?;
+        }
+        let m = hi - lo;
+        side.z.clear();
+        if m > 0 {
+            sa_net.forward(&batch.sa[lo * w..hi * w], m, &mut side.sa);
+            for _ in 0..m {
+                side.z.extend_from_slice(b3);
+            }
+            let h = side.sa.output();
+            gemm(m, hd, hd, h, (hd, 1), w3_h, (hd, 1), 1.0, &mut side.z, hd);
+        }
+        Ok::<(), RewardError>(())
+    };
+    let (fa, fb) = join_flushed(
+        || forward(side_a, demos_a, ka, 0, ra),
+        || forward(side_b, demos_b, kb, ra, n),
+    );
+    fa?;
+    fb?;
+
     emb.clear();
-    match &shape.lstm {
-        Some(l) => {
-            if batch.demo_idx.len() != n || batch.demo_idx.iter().any(|&i| i as usize >= k) {
-                return Err(RewardError::InvalidConfig(
-                    "demo indices do not fit the batch".into(),
-                ));
-            }
-            if half == 0 {
-                emb.extend_from_slice(lstm_forward(
-                    l,
-                    lstm_p,
-                    batch.demos,
-                    k,
-                    batch.demo_len,
-                    t_lstm,
-                )?);
-                sa_net.forward(batch.sa, n, t_sa);
-            } else {
-                let per = batch.demo_len * l.input;
-                if batch.demos.len() != k * per {
-                    return Err(RewardError::InvalidConfig(format!(
-                        "demos have {} values, not {k}×{}×{}",
-                        batch.demos.len(),
-                        batch.demo_len,
-                        l.input
-                    )));
-                }
-                let (da, db) = batch.demos.split_at(half * per);
-                let (ra, rb) = join_flushed(
-                    || {
-                        let e = lstm_forward(l, lstm_p, da, half, batch.demo_len, t_lstm);
-                        sa_net.forward(batch.sa, n, t_sa);
-                        e
-                    },
-                    || lstm_forward(l, lstm_p, db, k - half, batch.demo_len, t_lstm2),
-                );
-                emb.extend_from_slice(ra?);
-                emb.extend_from_slice(rb?);
-            }
+    if shape.lstm.is_some() {
+        if ka > 0 {
+            emb.extend_from_slice(side_a.lstm.final_hidden());
         }
-        None => sa_net.forward(batch.sa, n, t_sa),
+        emb.extend_from_slice(side_b.lstm.final_hidden());
     }
-    let xw = emb_w + hd;
-    x.clear();
-    for (r, h) in t_sa.output().chunks_exact(hd).enumerate() {
-        if emb_w > 0 {
-            let j = batch.demo_idx[r] as usize;
-            x.extend_from_slice(&emb[j * emb_w..(j + 1) * emb_w]);
-        }
-        x.extend_from_slice(h);
+    e.clear();
+    e.resize(k * hd, 0.0);
+    if emb_w > 0 {
+        gemm(k, emb_w, hd, emb, (emb_w, 1), w3_e, (hd, 1), 0.0, e, hd);
     }
-    head_net.forward(x, n, t_head);
-    logits.clear();
-    logits.extend_from_slice(t_head.output());
-    // Mean of relu(z) − z·y + ln(1 + e^−|z|); its derivative is σ(z) − y.
+    // The head's hidden layer, the logits and the loss: mean of relu(z) − z·y +
+    // ln(1 + e^−|z|), whose derivative is σ(z) − y.
     let mut loss = 0.0f64;
-    dz.clear();
-    for (&z, &y) in logits.iter().zip(batch.labels) {
-        loss += (z.max(0.0) - z * y + (-z.abs()).exp().ln_1p()) as f64;
-        dz.push((sigmoid(z) - y) / n as f32);
-    }
-    loss /= n as f64;
+    logits.clear();
+    s.clear();
+    s.resize(k * hd, 0.0);
     let (g_lstm, g_rest) = grads.split_at_mut(nl);
     let (g_sa, g_head) = g_rest.split_at_mut(4);
-    head_net.backward(t_head, dz, g_head, Some(dx));
-    d_sa.clear();
-    d_emb.clear();
-    d_emb.resize(k * emb_w, 0.0);
-    for (r, row) in dx.chunks_exact(xw).enumerate() {
-        if emb_w > 0 {
-            let j = batch.demo_idx[r] as usize;
-            let de = &mut d_emb[j * emb_w..(j + 1) * emb_w];
-            de.iter_mut().zip(&row[..emb_w]).for_each(|(a, &b)| *a += b);
+    let (g_w3, g_rest) = g_head.split_at_mut(1);
+    let (g_b3, g_rest) = g_rest.split_at_mut(1);
+    let (g_w4, g_b4) = g_rest.split_at_mut(1);
+    let (g_w3_e, g_w3_h) = g_w3[0].split_at_mut(emb_w * hd);
+    for (side, lo, hi) in [(&mut *side_a, 0, ra), (&mut *side_b, ra, n)] {
+        side.dpre.clear();
+        side.dpre.resize((hi - lo) * hd, 0.0);
+        for (i, r) in (lo..hi).enumerate() {
+            let j = if emb_w > 0 {
+                batch.demo_idx[r] as usize
+            } else {
+                0
+            };
+            let zr = &mut side.z[i * hd..(i + 1) * hd];
+            if emb_w > 0 {
+                zr.iter_mut()
+                    .zip(&e[j * hd..(j + 1) * hd])
+                    .for_each(|(a, &b)| *a += b);
+            }
+            tanh_inplace(zr);
+            let logit = zr
+                .iter()
+                .zip(w4.iter())
+                .fold(b4[0], |v, (&a, &b)| a.mul_add(b, v));
+            let y = batch.labels[r];
+            loss += (logit.max(0.0) - logit * y + (-logit.abs()).exp().ln_1p()) as f64;
+            let dz = (sigmoid(logit) - y) / n as f32;
+            logits.push(logit);
+            g_b4[0][0] += dz;
+            let dp = &mut side.dpre[i * hd..(i + 1) * hd];
+            for c in 0..hd {
+                g_w4[0][c] += zr[c] * dz;
+                dp[c] = dz * w4[c] * (1.0 - zr[c] * zr[c]);
+                g_b3[0][c] += dp[c];
+            }
+            if emb_w > 0 {
+                s[j * hd..(j + 1) * hd]
+                    .iter_mut()
+                    .zip(dp.iter())
+                    .for_each(|(a, &b)| *a += b);
+            }
         }
-        d_sa.extend_from_slice(&row[emb_w..]);
     }
-    match &shape.lstm {
-        Some(l) if half > 0 => {
-            g_lstm2.resize_with(g_lstm.len(), Vec::new);
-            for (g, src) in g_lstm2.iter_mut().zip(g_lstm.iter()) {
-                g.clear();
-                g.resize(src.len(), 0.0);
-            }
-            let (dea, deb) = d_emb.split_at(half * emb_w);
-            let (ra, rb) = join_flushed(
-                || {
-                    sa_net.backward(t_sa, d_sa, g_sa, None);
-                    lstm_backward(l, lstm_p, t_lstm, dea, g_lstm)
-                },
-                || lstm_backward(l, lstm_p, t_lstm2, deb, g_lstm2),
+    loss /= n as f64;
+    d_emb.clear();
+    if emb_w > 0 {
+        gemm(emb_w, k, hd, emb, (1, emb_w), s, (hd, 1), 1.0, g_w3_e, hd);
+        d_emb.resize(k * emb_w, 0.0);
+        gemm(k, hd, emb_w, s, (hd, 1), w3_e, (1, hd), 0.0, d_emb, emb_w);
+    }
+
+    g_side.resize_with(nl + 5, Vec::new);
+    for (i, g) in g_side.iter_mut().enumerate() {
+        let len = if i < nl + 4 { params[i].len() } else { hd * hd };
+        g.clear();
+        g.resize(len, 0.0);
+    }
+    let (dea, deb) = d_emb.split_at(ka * emb_w);
+    let backward = |side: &mut DiscSide,
+                    kd: usize,
+                    d_emb: &[f32],
+                    g_sa: &mut [Vec<f32>],
+                    g_w3_h: &mut [f32],
+                    g_lstm: &mut [Vec<f32>]| {
+        let DiscSide {
+            lstm,
+            sa,
+            dpre,
+            d_h,
+            ..
+        } = side;
+        let m = dpre.len() / hd.max(1);
+        if m > 0 {
+            gemm(
+                hd,
+                m,
+                hd,
+                sa.output(),
+                (1, hd),
+                dpre,
+                (hd, 1),
+                1.0,
+                g_w3_h,
+                hd,
             );
-            ra?;
-            rb?;
-            for (g, h) in g_lstm.iter_mut().zip(g_lstm2.iter()) {
-                for (a, b) in g.iter_mut().zip(h) {
-                    *a += b;
-                }
-            }
+            d_h.resize(m * hd, 0.0);
+            gemm(m, hd, hd, dpre, (hd, 1), w3_h, (1, hd), 0.0, d_h, hd);
+            sa_net.backward(sa, d_h, g_sa, None);
         }
-        Some(l) => {
-            sa_net.backward(t_sa, d_sa, g_sa, None);
-            lstm_backward(l, lstm_p, t_lstm, d_emb, g_lstm)?;
+        if let (Some(l), true) = (&shape.lstm, kd > 0) {
+            lstm_backward(l, lstm_p, lstm, d_emb, g_lstm)?;
         }
-        None => sa_net.backward(t_sa, d_sa, g_sa, None),
+        Ok::<(), RewardError>(())
+    };
+    let (gb_lstm, gb_rest) = g_side.split_at_mut(nl);
+    let (gb_sa, gb_w3_h) = gb_rest.split_at_mut(4);
+    let (ba, bb) = join_flushed(
+        || backward(side_a, ka, dea, g_sa, g_w3_h, g_lstm),
+        || backward(side_b, kb, deb, gb_sa, &mut gb_w3_h[0], gb_lstm),
+    );
+    ba?;
+    bb?;
+    let targets = g_lstm
+        .iter_mut()
+        .chain(g_sa.iter_mut())
+        .map(|g| g.as_mut_slice());
+    for (g, h) in targets.chain(std::iter::once(g_w3_h)).zip(g_side.iter()) {
+        g.iter_mut().zip(h).for_each(|(a, &b)| *a += b);
     }
     Ok(loss)
 }
@@ -1702,6 +2011,58 @@ mod tests {
             }
             let bits = |c: &[f32]| c.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(&c1), bits(&c2), "m={m} k={k} n={n}");
+        }
+    }
+
+    #[test]
+    fn panel_gemm_gives_the_small_m_bits_of_gemm() {
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        // n = 16·j, tails (17, 37, 130), k = 1, every row count of a 4-row tile and two.
+        for &(m, k, n) in &[
+            (1, 5, 16),
+            (2, 1, 17),
+            (3, 7, 37),
+            (4, 128, 512),
+            (4, 512, 128),
+            (7, 9, 130),
+            (8, 3, 48),
+        ] {
+            for transposed in [false, true] {
+                for beta in [0.0f32, 1.0, 0.5] {
+                    let rsa = k + 2;
+                    let a: Vec<f32> = (0..m * rsa).map(|_| rng.random_range(-1.0..1.0)).collect();
+                    // `b (k × n)` itself, and the `(n × k)` matrix whose transpose it is.
+                    let b: Vec<f32> = (0..k * n).map(|_| rng.random_range(-1.0..1.0)).collect();
+                    let mut bt = vec![0.0f32; n * k];
+                    for kk in 0..k {
+                        for j in 0..n {
+                            bt[j * k + kk] = b[kk * n + j];
+                        }
+                    }
+                    let mut p = Panels::default();
+                    if transposed {
+                        p.pack(&bt, k, k, n, true);
+                    } else {
+                        p.pack(&b, n, k, n, false);
+                    }
+                    let rsc = n + 3;
+                    let c0: Vec<f32> = (0..m * rsc).map(|_| rng.random_range(-1.0..1.0)).collect();
+                    let (mut want, mut got) = (c0.clone(), c0.clone());
+                    if beta == 0.0 {
+                        // Overwritten, not scaled: NaN does not survive (padding keeps it).
+                        got.iter_mut().for_each(|v| *v = f32::NAN);
+                        want.iter_mut().for_each(|v| *v = f32::NAN);
+                    }
+                    gemm(m, k, n, &a, (rsa, 1), &b, (n, 1), beta, &mut want, rsc);
+                    panel_gemm(m, &a, rsa, &p, beta, &mut got, rsc);
+                    let bits = |c: &[f32]| c.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(
+                        bits(&got),
+                        bits(&want),
+                        "m={m} k={k} n={n} t={transposed} beta={beta}"
+                    );
+                }
+            }
         }
     }
 
