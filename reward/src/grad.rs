@@ -605,8 +605,33 @@ impl<'a> Dense<'a> {
         tape: &mut Tape,
         d_out: &[f32],
         grads: &mut [Vec<f32>],
-        mut d_in: Option<&mut Vec<f32>>,
+        d_in: Option<&mut Vec<f32>>,
     ) {
+        self.backward_with(tape, d_out, grads, d_in, false)
+    }
+
+    /// [`Dense::backward`] writing the parameter gradients instead of adding them: the
+    /// buffers need no zeroing first (a PPO update zeroes 0.6 MB of them per minibatch
+    /// otherwise), and the values are those of adding into zeros.
+    pub fn backward_set(
+        &self,
+        tape: &mut Tape,
+        d_out: &[f32],
+        grads: &mut [Vec<f32>],
+        d_in: Option<&mut Vec<f32>>,
+    ) {
+        self.backward_with(tape, d_out, grads, d_in, true)
+    }
+
+    fn backward_with(
+        &self,
+        tape: &mut Tape,
+        d_out: &[f32],
+        grads: &mut [Vec<f32>],
+        mut d_in: Option<&mut Vec<f32>>,
+        overwrite: bool,
+    ) {
+        let beta = if overwrite { 0.0 } else { 1.0 };
         let layers = self.sizes.len() - 1;
         let batch = tape.batch;
         tape.grad.clear();
@@ -616,7 +641,7 @@ impl<'a> Dense<'a> {
             let (inp, out) = (self.sizes[l], self.sizes[l + 1]);
             self.acts[l].backward(&tape.acts[l + 1], &mut tape.grad);
             let (h, dz) = (&tape.acts[l], &tape.grad);
-            // d weight (in, out) += hᵀ · dz
+            // d weight (in, out) += hᵀ · dz (or = with `overwrite`)
             gemm(
                 inp,
                 batch,
@@ -625,11 +650,14 @@ impl<'a> Dense<'a> {
                 (1, inp),
                 dz,
                 (out, 1),
-                1.0,
+                beta,
                 &mut grads[2 * l],
                 out,
             );
             let db = &mut grads[2 * l + 1];
+            if overwrite {
+                db.fill(0.0);
+            }
             for row in dz.chunks_exact(out) {
                 db.iter_mut().zip(row).for_each(|(g, &d)| *g += d);
             }
@@ -1696,17 +1724,34 @@ impl Adam {
         let bc2 = 1.0 - 0.999f64.powi(t);
         let step = (self.lr / bc1) as f32;
         let inv_bc2 = (1.0 / bc2) as f32;
-        for (k, (w, g)) in params.iter_mut().zip(grads).enumerate() {
-            adam_update(
-                w,
-                g,
-                &mut self.m[k],
-                &mut self.v[k],
-                (b1, b2, eps),
-                step,
-                inv_bc2,
-                1.0,
-            );
+        let run = |params: &mut [Vec<f32>],
+                   grads: &[Vec<f32>],
+                   m: &mut [Vec<f32>],
+                   v: &mut [Vec<f32>]| {
+            for (((w, g), m), v) in params.iter_mut().zip(grads).zip(m).zip(v) {
+                adam_update(w, g, m, v, (b1, b2, eps), step, inv_bc2, 1.0);
+            }
+        };
+        // Each value's update is its own, so the buffers split across two threads at the
+        // first one that passes half the values, with the same bits as one thread. A
+        // discriminator's 400 000 values stream params and moments from L3: 0.4 ms a step.
+        let total: usize = grads.iter().map(|g| g.len()).sum();
+        let mut seen = 0;
+        let cut = grads
+            .iter()
+            .position(|g| {
+                seen += g.len();
+                2 * seen >= total
+            })
+            .map_or(0, |i| i + 1);
+        if total < PARALLEL_ADAM || cut == 0 || cut == grads.len() {
+            run(params, grads, &mut self.m, &mut self.v);
+        } else {
+            let (pa, pb) = params.split_at_mut(cut);
+            let (ga, gb) = grads.split_at(cut);
+            let (ma, mb) = self.m.split_at_mut(cut);
+            let (va, vb) = self.v.split_at_mut(cut);
+            join_flushed(|| run(pa, ga, ma, va), || run(pb, gb, mb, vb));
         }
         Ok(())
     }
@@ -1764,6 +1809,11 @@ pub fn adam_update(
             unsafe { adam_update_avx512(w, g, m, v, args) };
             return;
         }
+        if std::arch::is_x86_feature_detected!("avx") {
+            // SAFETY: as above.
+            unsafe { adam_update_avx(w, g, m, v, args) };
+            return;
+        }
     }
     adam_update_body(w, g, m, v, args)
 }
@@ -1775,6 +1825,17 @@ struct AdamArgs {
     step: f32,
     inv_bc2: f32,
     scale: f32,
+}
+
+/// Values an [`Adam::step`] needs before it splits across two threads.
+const PARALLEL_ADAM: usize = 1 << 15;
+
+/// Eight lanes instead of the baseline's four, for CPUs without AVX-512. The same
+/// correctly rounded operations (no fused multiply-add), so the same bits.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+fn adam_update_avx(w: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], a: AdamArgs) {
+    adam_update_body(w, g, m, v, a)
 }
 
 /// Sixteen lanes instead of the baseline's four. Every operation is a correctly rounded
@@ -1960,6 +2021,50 @@ mod tests {
         assert_eq!(bits(&w1), bits(&w2));
         assert_eq!(bits(&m1), bits(&m2));
         assert_eq!(bits(&v1), bits(&v2));
+    }
+
+    #[test]
+    fn adam_step_split_across_threads_gives_one_threads_bits() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        // Past the threshold, cut inside the buffer list: the two-thread path.
+        let lens = [30_000usize, 7, 20_000, 512];
+        let params: Vec<Vec<f32>> = lens
+            .iter()
+            .map(|&n| (0..n).map(|_| rng.random_range(-1.0f32..1.0)).collect())
+            .collect();
+        let mut split = params.clone();
+        let mut adam = Adam::new(lens, 1e-3);
+        let mut one = params.clone();
+        let (mut m, mut v): (Vec<Vec<f32>>, Vec<Vec<f32>>) = (
+            lens.iter().map(|&n| vec![0.0; n]).collect(),
+            lens.iter().map(|&n| vec![0.0; n]).collect(),
+        );
+        for t in 1..=3 {
+            let grads: Vec<Vec<f32>> = lens
+                .iter()
+                .map(|&n| (0..n).map(|_| rng.random_range(-1e-2f32..1e-2)).collect())
+                .collect();
+            adam.step(&mut split, &grads).unwrap();
+            let step = (1e-3 / (1.0 - 0.9f64.powi(t))) as f32;
+            let inv_bc2 = (1.0 / (1.0 - 0.999f64.powi(t))) as f32;
+            for k in 0..lens.len() {
+                adam_update_body(
+                    &mut one[k],
+                    &grads[k],
+                    &mut m[k],
+                    &mut v[k],
+                    AdamArgs {
+                        betas: (0.9, 0.999, 1e-8),
+                        step,
+                        inv_bc2,
+                        scale: 1.0,
+                    },
+                );
+            }
+        }
+        let bits = |x: &[Vec<f32>]| x.iter().flatten().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&split), bits(&one));
+        assert_ne!(bits(&split), bits(&params));
     }
 
     #[test]

@@ -132,8 +132,8 @@ fn log_softmax_rows(logits: &[f32], n: usize, logp: &mut [f32], p: &mut [f32]) {
 }
 
 /// The clipped-surrogate PPO loss with value loss, entropy bonus and the optional auxiliary
-/// BC term (the same loss as the trainer's candle graph), and its gradients, added into
-/// `g_actor` and `g_critic` (zero them first).
+/// BC term (the same loss as the trainer's candle graph), and its gradients, written into
+/// `g_actor` and `g_critic` (their previous contents are overwritten).
 pub(crate) fn ppo_grads(
     nets: &Nets<'_>,
     batch: &PpoBatch<'_>,
@@ -188,9 +188,9 @@ pub(crate) fn ppo_grads(
         None => None,
     };
     if halves.is_some() {
+        // Written, not added into, by the second half's BC pass: sized, not zeroed.
         g_bc.resize_with(layers_a, Vec::new);
         for (g, src) in g_bc.iter_mut().zip(g_actor.iter()) {
-            g.clear();
             g.resize(src.len(), 0.0);
         }
     }
@@ -199,7 +199,7 @@ pub(crate) fn ppo_grads(
             let st = actor_term(nets, &actor, batch, w, t_actor, d_head, probs, g_actor)?;
             let l = match &halves {
                 Some((h, _)) if !h.obs.is_empty() => {
-                    bc_grads(nets, &actor, h, bc_a, &mut g_actor[..layers_a])?
+                    bc_grads(nets, &actor, h, bc_a, &mut g_actor[..layers_a], false)?
                 }
                 _ => 0.0,
             };
@@ -208,7 +208,7 @@ pub(crate) fn ppo_grads(
         || -> Result<(f64, f64)> {
             let v = critic_term(nets, &critic, batch, w, t_critic, d_value, g_critic);
             let l = match &halves {
-                Some((_, h)) => bc_grads(nets, &actor, h, bc_b, g_bc)?,
+                Some((_, h)) => bc_grads(nets, &actor, h, bc_b, g_bc, true)?,
                 None => 0.0,
             };
             Ok((v, l))
@@ -329,11 +329,9 @@ fn actor_term(
     st.policy_loss = -pg_sum / m as f64;
     st.approx_kl = kl_sum / m as f64;
     st.clip_fraction = clipped as f64 / m as f64;
-    actor.backward(tape, d_head, &mut g_actor[..2 * layers], None);
+    actor.backward_set(tape, d_head, &mut g_actor[..2 * layers], None);
     if !d_log_std.is_empty() {
-        for (g, d) in g_actor[2 * layers].iter_mut().zip(&d_log_std) {
-            *g += d;
-        }
+        g_actor[2 * layers].copy_from_slice(&d_log_std);
     }
     Ok(st)
 }
@@ -359,7 +357,7 @@ fn critic_term(
         d_value.push(2.0 * w.value_coef * e * inv_m);
     }
     let critic_layers = nets.critic_sizes.len() - 1;
-    critic.backward(tape, d_value, &mut g_critic[..2 * critic_layers], None);
+    critic.backward_set(tape, d_value, &mut g_critic[..2 * critic_layers], None);
     vsum / m as f64
 }
 
@@ -397,7 +395,7 @@ pub(crate) fn bc_pretrain_grads(
         weight: 1.0,
         total: nb,
     };
-    bc_grads(nets, &actor, &rows, &mut ws.bc[0], g_actor)
+    bc_grads(nets, &actor, &rows, &mut ws.bc[0], g_actor, false)
 }
 
 /// Eq. 4's auxiliary loss over `rows`, `weight · mean ‖a − μ(s)‖²` for Box and
@@ -410,6 +408,7 @@ fn bc_grads(
     rows: &BcRows<'_>,
     ws: &mut BcScratch,
     g_actor: &mut [Vec<f32>],
+    overwrite: bool,
 ) -> Result<f64> {
     let od = nets.actor_sizes[0];
     let hd = *nets.actor_sizes.last().unwrap_or(&0);
@@ -450,7 +449,12 @@ fn bc_grads(
         }
     }
     let layers = nets.actor_sizes.len() - 1;
-    actor.backward(&mut ws.tape, &ws.d_head, &mut g_actor[..2 * layers], None);
+    let g = &mut g_actor[..2 * layers];
+    if overwrite {
+        actor.backward_set(&mut ws.tape, &ws.d_head, g, None);
+    } else {
+        actor.backward(&mut ws.tape, &ws.d_head, g, None);
+    }
     Ok(loss / rows.total as f64)
 }
 
@@ -582,29 +586,36 @@ mod tests {
             critic_sizes: &critic_sizes,
             critic: &cp,
         };
-        let mut ga: Vec<Vec<f32>> = ap.iter().map(|v| vec![0.0; v.len()]).collect();
-        let mut gc: Vec<Vec<f32>> = cp.iter().map(|v| vec![0.0; v.len()]).collect();
+        // Stale values in the buffers: `ppo_grads` must overwrite every one.
+        let mut ga: Vec<Vec<f32>> = ap.iter().map(|v| vec![7.0; v.len()]).collect();
+        let mut gc: Vec<Vec<f32>> = cp.iter().map(|v| vec![7.0; v.len()]).collect();
         let bc = BcBatch {
             obs: &bc_obs,
             actions: &bc_actions,
             weight: bc_weight,
         };
-        let st = ppo_grads(
-            &nets,
-            &PpoBatch {
-                obs: &obs,
-                actions: &actions,
-                old_log_prob: &old,
-                advantages: &advantages,
-                returns: &returns,
-            },
-            with_bc.then_some(&bc),
-            w,
-            &mut Workspace::default(),
-            &mut ga,
-            &mut gc,
-        )
-        .unwrap();
+        let batch = PpoBatch {
+            obs: &obs,
+            actions: &actions,
+            old_log_prob: &old,
+            advantages: &advantages,
+            returns: &returns,
+        };
+        // Twice on one workspace: the second call starts from the first one's buffers.
+        let mut ws = Workspace::default();
+        let mut st = MinibatchStats::default();
+        for _ in 0..2 {
+            st = ppo_grads(
+                &nets,
+                &batch,
+                with_bc.then_some(&bc),
+                w,
+                &mut ws,
+                &mut ga,
+                &mut gc,
+            )
+            .unwrap();
+        }
         let want_loss = loss.to_scalar::<f32>().unwrap() as f64;
         assert!(
             (st.loss - want_loss).abs() < 1e-4 * (1.0 + want_loss.abs()),

@@ -1057,9 +1057,7 @@ impl Trainer {
                     }
                     _ => None,
                 };
-                for g in ga.iter_mut().chain(gc.iter_mut()) {
-                    g.fill(0.0);
-                }
+                // `ppo_grads` overwrites `ga` and `gc`: no zeroing.
                 let nets = backprop::Nets {
                     kind: self.ac.kind(),
                     actor_sizes: &actor_sizes,
