@@ -539,9 +539,12 @@ fn npz_bytes(d: &Dataset, path: &Path) -> Result<Vec<u8>> {
         ("episode_seeds", npy(&d.episode_seeds, &[e]).map_err(io)?),
     ];
     let mut zw = zip::ZipWriter::new(Cursor::new(Vec::new()));
-    // A fixed timestamp keeps files byte-identical across runs.
+    // A fixed timestamp keeps files byte-identical across runs. Deflate at level 1: float
+    // arrays compress about as well as at the default 6, and a training checkpoint (the
+    // reward's 100 000-transition buffers) is written several times a run.
     let opts = zip::write::SimpleFileOptions::default()
         .compression_method(zip::CompressionMethod::Deflated)
+        .compression_level(Some(1))
         .last_modified_time(zip::DateTime::default())
         .unix_permissions(0o644);
     let zerr = |e: zip::result::ZipError| EnvError::format(path, format!("zip: {e}"));
