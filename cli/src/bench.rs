@@ -1,6 +1,6 @@
 //! `mpg bench`.
 
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use mpg_envs::{Policy, VecEnv, VecEnvConfig};
 use serde_json::json;
@@ -56,6 +56,10 @@ pub struct EnvArgs {
     /// Total env steps to time.
     #[arg(long, default_value_t = 1_000_000)]
     steps: u64,
+    /// Run the stepping loop on the VecEnv's own threads, as `mpg train` runs its rollouts
+    /// (otherwise from the main thread, as a plain caller of the library does).
+    #[arg(long)]
+    on_pool: bool,
     /// Seed of the env and the random actions.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -234,12 +238,21 @@ fn env(a: EnvArgs) -> CliResult {
         let batch = a.vec * ad;
         let windows = bank.len() / batch;
         let iters = a.steps.div_ceil(a.vec as u64).max(1);
-        let t0 = Instant::now();
-        for it in 0..iters {
-            let k = it as usize % windows;
-            v.step(&bank[k * batch..(k + 1) * batch])?;
-        }
-        (t0.elapsed(), iters * a.vec as u64, v.num_threads())
+        let pool = v.step_pool();
+        let mut stepping = || -> CliResult<Duration> {
+            let t0 = Instant::now();
+            for it in 0..iters {
+                let k = it as usize % windows;
+                v.step(&bank[k * batch..(k + 1) * batch])?;
+            }
+            Ok(t0.elapsed())
+        };
+        let elapsed = if a.on_pool {
+            pool.install(stepping)?
+        } else {
+            stepping()?
+        };
+        (elapsed, iters * a.vec as u64, v.num_threads())
     };
     let sps = steps as f64 / elapsed.as_secs_f64();
     if a.json {

@@ -49,7 +49,7 @@ pub use options::{EnvOptions, FactorOptions, Split};
 pub use registry::{ids, make, make_json};
 pub use space::Space;
 pub use spec::{EnvSpec, Family};
-pub use vec_env::{AutoReset, VecEnv, VecEnvConfig};
+pub use vec_env::{AutoReset, StepPool, VecEnv, VecEnvConfig};
 
 /// The crate version, recorded in dataset metadata.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");

@@ -78,6 +78,28 @@ struct Slot {
     pending_reset: bool,
 }
 
+/// The worker threads of a [`VecEnv`] (shared by every VecEnv of its thread count).
+///
+/// A parallel step from a thread outside the pool hands the pool its chunks and sleeps
+/// until they are done, about 10 µs a step more than from one of the pool's own threads,
+/// which steps its own chunk and offers the rest to the others (a plain rayon measurement:
+/// 11.7 against 2.3 µs over the work itself). A rollout of small steps pays that every
+/// step, so it runs on the pool: [`StepPool::install`].
+#[derive(Clone)]
+pub struct StepPool(Arc<rayon::ThreadPool>);
+
+impl StepPool {
+    /// Run `f` on one of the pool's threads (in place when already on one) and return its
+    /// result.
+    pub fn install<R: Send>(&self, f: impl FnOnce() -> R + Send) -> R {
+        if self.0.current_thread_index().is_some() {
+            f()
+        } else {
+            self.0.install(f)
+        }
+    }
+}
+
 /// N envs of one id, stepped together. See the module docs.
 pub struct VecEnv {
     slots: Vec<Slot>,
@@ -375,6 +397,11 @@ impl VecEnv {
         self.threads
     }
 
+    /// The threads that step this VecEnv, to run a whole rollout loop on.
+    pub fn step_pool(&self) -> StepPool {
+        StepPool(self.pool.clone())
+    }
+
     /// The outputs of the last reset or step.
     pub fn buffers(&self) -> &VecBuffers {
         &self.buf
@@ -525,6 +552,16 @@ mod tests {
     use super::*;
 
     fn run(mode: AutoReset, serial: Option<bool>, steps: usize) -> (Vec<f32>, Vec<bool>) {
+        run_where(mode, serial, steps, false)
+    }
+
+    /// `run`, from the calling thread or (`on_pool`) from one of the VecEnv's own.
+    fn run_where(
+        mode: AutoReset,
+        serial: Option<bool>,
+        steps: usize,
+        on_pool: bool,
+    ) -> (Vec<f32>, Vec<bool>) {
         let opts = EnvOptions {
             horizon: Some(7),
             ..Default::default()
@@ -536,20 +573,34 @@ mod tests {
         };
         let mut v = VecEnv::new("MPG-Maze2D-v0", &opts, 5, cfg).unwrap();
         v.reset(Some(3)).unwrap();
-        let mut trace = v.buffers().obs.clone();
-        let mut flags = vec![];
-        for t in 0..steps {
-            let a: Vec<f32> = (0..10)
-                .map(|k| ((k * 7 + t) % 5) as f32 / 2.0 - 1.0)
-                .collect();
-            let b = v.step(&a).unwrap();
-            trace.extend_from_slice(&b.obs);
-            trace.extend_from_slice(&b.final_obs);
-            flags.extend_from_slice(&b.truncated);
-            flags.extend_from_slice(&b.has_final);
-            flags.extend_from_slice(&b.was_reset);
+        let pool = v.step_pool();
+        let mut go = || {
+            let mut trace = v.buffers().obs.clone();
+            let mut flags = vec![];
+            for t in 0..steps {
+                let a: Vec<f32> = (0..10)
+                    .map(|k| ((k * 7 + t) % 5) as f32 / 2.0 - 1.0)
+                    .collect();
+                let b = v.step(&a).unwrap();
+                trace.extend_from_slice(&b.obs);
+                trace.extend_from_slice(&b.final_obs);
+                flags.extend_from_slice(&b.truncated);
+                flags.extend_from_slice(&b.has_final);
+                flags.extend_from_slice(&b.was_reset);
+            }
+            (trace, flags)
+        };
+        if on_pool { pool.install(go) } else { go() }
+    }
+
+    #[test]
+    fn stepping_from_the_pools_own_threads_gives_the_same_bits() {
+        let (a, fa) = run(AutoReset::NextStep, Some(true), 50);
+        for serial in [Some(false), None] {
+            let (b, fb) = run_where(AutoReset::NextStep, serial, 50, true);
+            assert_eq!(fa, fb);
+            assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()));
         }
-        (trace, flags)
     }
 
     #[test]

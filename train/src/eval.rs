@@ -74,15 +74,19 @@ impl Evaluator {
 
     /// Evaluate the deterministic policy (mean action, clipped; or the most likely choice).
     pub fn run(&mut self, policy: &mut PolicySnapshot) -> Result<EvalStats> {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-        let mut out = std::mem::take(&mut self.out);
-        let r = self.run_with(&mut |obs, n, actions| {
-            policy.act(obs, n, true, false, &mut rng, &mut out)?;
-            actions.copy_from_slice(&out.env);
-            Ok(())
-        });
-        self.out = out;
-        r
+        // On the envs' own threads: each parallel step then skips a hand-off to the pool.
+        let pool = self.venv.step_pool();
+        pool.install(|| {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+            let mut out = std::mem::take(&mut self.out);
+            let r = self.run_with(&mut |obs, n, actions| {
+                policy.act(obs, n, true, false, &mut rng, &mut out)?;
+                actions.copy_from_slice(&out.env);
+                Ok(())
+            });
+            self.out = out;
+            r
+        })
     }
 
     /// Evaluate any [`mpg_envs::Policy`], one env row at a time.

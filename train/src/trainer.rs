@@ -679,7 +679,8 @@ impl Trainer {
             }
             let mut rng = ChaCha8Rng::seed_from_u64(mix(self.config.seed, self.iteration));
             let t0 = Instant::now();
-            let (eps, succ, ret) = self.collect(&mut rng)?;
+            let pool = self.venv.step_pool();
+            let (eps, succ, ret) = pool.install(|| self.collect(&mut rng))?;
             let t1 = Instant::now();
             let reward_stats = on_pool(|| self.relabel())?;
             let t2 = Instant::now();
