@@ -333,6 +333,7 @@ impl ActorCritic {
             log_std,
             norm: norm.clone(),
             scratch: Scratch::default(),
+            scratch_critic: Scratch::default(),
             nobs: Vec::new(),
             head: Vec::new(),
             one_obs: Vec::new(),
@@ -363,6 +364,8 @@ pub struct PolicySnapshot {
     log_std: Vec<f32>,
     norm: ObsNormalizer,
     scratch: Scratch,
+    /// The critic's, so that `act` runs it beside the actor.
+    scratch_critic: Scratch,
     nobs: Vec<f32>,
     head: Vec<f32>,
     one_obs: Vec<f32>,
@@ -427,7 +430,52 @@ impl PolicySnapshot {
         rng: &mut impl rand::Rng,
         out: &mut ActOutput,
     ) -> Result<()> {
-        self.run_actor(obs, batch)?;
+        if with_values && rayon::current_thread_index().is_some() {
+            // Actor and critic read the same inputs and nothing of each other: one thread
+            // each (a rollout step's forward over 8 envs is ~25 µs; a join costs ~2 µs from a
+            // pool thread, as the trainer's rollout runs, but ~11 from outside one, so other
+            // callers keep one thread). The sampling below stays in order: the same bits.
+            let od = self.obs_dim();
+            if obs.len() != batch * od {
+                return Err(TrainError::InvalidInput(format!(
+                    "{} observation values for {batch} rows of {od}",
+                    obs.len()
+                )));
+            }
+            self.nobs.resize(batch * od, 0.0);
+            self.norm.apply(obs, &mut self.nobs);
+            self.head.resize(batch * self.kind.head_dim(), 0.0);
+            out.value.resize(batch, 0.0);
+            let PolicySnapshot {
+                actor,
+                critic,
+                scratch,
+                scratch_critic,
+                nobs,
+                head,
+                ..
+            } = self;
+            // A plain join: both halves keep the floating-point mode of a thread that does
+            // not flush subnormals, as the forward on one thread did.
+            let (a, c) = rayon::join(
+                || actor.forward(nobs, batch, head, scratch),
+                || critic.forward(nobs, batch, &mut out.value, scratch_critic),
+            );
+            a?;
+            c?;
+        } else {
+            self.run_actor(obs, batch)?;
+            if with_values {
+                out.value.resize(batch, 0.0);
+                let od = self.obs_dim();
+                self.critic.forward(
+                    &self.nobs[..batch * od],
+                    batch,
+                    &mut out.value,
+                    &mut self.scratch,
+                )?;
+            }
+        }
         let ad = self.kind.act_dim();
         out.raw.resize(batch * ad, 0.0);
         out.env.resize(batch * ad, 0.0);
@@ -485,16 +533,6 @@ impl PolicySnapshot {
                 }
             }
         }
-        if with_values {
-            out.value.resize(batch, 0.0);
-            let od = self.obs_dim();
-            self.critic.forward(
-                &self.nobs[..batch * od],
-                batch,
-                &mut out.value,
-                &mut self.scratch,
-            )?;
-        }
         Ok(())
     }
 }
@@ -543,6 +581,40 @@ mod tests {
         let h = gaussian_entropy(&ls);
         let want_h = 0.2f64.ln() + 1.0 + (2.0 * std::f64::consts::PI).ln();
         assert!((h as f64 - want_h).abs() < 1e-5);
+    }
+
+    #[test]
+    fn acting_on_a_pool_thread_gives_the_same_bits() {
+        let cfg = TrainConfig::default();
+        let spec = mpg_envs::registry::spec("MPG-DoorLock-v0", &Default::default()).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let ac = ActorCritic::new(&spec, &cfg, &mut rng).unwrap();
+        let norm = ObsNormalizer::new(cfg.obs_norm, &spec.observation_space).unwrap();
+        let od = spec.obs_dim();
+        let obs: Vec<f32> = (0..8 * od)
+            .map(|i| ((i * 37) % 11) as f32 / 5.0 - 1.0)
+            .collect();
+        let act = |on_pool: bool| {
+            let mut snap = ac.snapshot(&norm).unwrap();
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+            let mut out = ActOutput::default();
+            let mut go = || snap.act(&obs, 8, false, true, &mut rng, &mut out).unwrap();
+            if on_pool {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(2)
+                    .build()
+                    .unwrap()
+                    .install(go);
+            } else {
+                go();
+            }
+            [out.raw, out.env, out.log_prob, out.value]
+                .iter()
+                .flatten()
+                .map(|v| v.to_bits())
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(act(true), act(false));
     }
 
     #[test]
