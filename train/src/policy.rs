@@ -387,7 +387,8 @@ impl PolicySnapshot {
         &self.log_std
     }
 
-    fn run_actor(&mut self, obs: &[f32], batch: usize) -> Result<()> {
+    /// Check `obs`, scale it into `nobs`, size `head`.
+    fn prepare(&mut self, obs: &[f32], batch: usize) -> Result<()> {
         let od = self.obs_dim();
         if obs.len() != batch * od {
             return Err(TrainError::InvalidInput(format!(
@@ -398,6 +399,11 @@ impl PolicySnapshot {
         self.nobs.resize(batch * od, 0.0);
         self.norm.apply(obs, &mut self.nobs);
         self.head.resize(batch * self.kind.head_dim(), 0.0);
+        Ok(())
+    }
+
+    fn run_actor(&mut self, obs: &[f32], batch: usize) -> Result<()> {
+        self.prepare(obs, batch)?;
         self.actor
             .forward(&self.nobs, batch, &mut self.head, &mut self.scratch)
     }
@@ -435,16 +441,7 @@ impl PolicySnapshot {
             // each (a rollout step's forward over 8 envs is ~25 µs; a join costs ~2 µs from a
             // pool thread, as the trainer's rollout runs, but ~11 from outside one, so other
             // callers keep one thread). The sampling below stays in order: the same bits.
-            let od = self.obs_dim();
-            if obs.len() != batch * od {
-                return Err(TrainError::InvalidInput(format!(
-                    "{} observation values for {batch} rows of {od}",
-                    obs.len()
-                )));
-            }
-            self.nobs.resize(batch * od, 0.0);
-            self.norm.apply(obs, &mut self.nobs);
-            self.head.resize(batch * self.kind.head_dim(), 0.0);
+            self.prepare(obs, batch)?;
             out.value.resize(batch, 0.0);
             let PolicySnapshot {
                 actor,
