@@ -289,6 +289,9 @@ impl Panels {
         self.n = n;
         self.data.clear();
         self.data.resize(panels * k * SMALL_W, 0.0);
+        if k == 0 {
+            return;
+        }
         for (p, panel) in self.data.chunks_exact_mut(k * SMALL_W).enumerate() {
             let j0 = p * SMALL_W;
             let w = SMALL_W.min(n - j0);
@@ -329,6 +332,11 @@ pub fn panel_gemm(
     }
     let (k, n) = (b.k, b.n);
     assert!((m - 1) * rsa + k <= a.len() && (m - 1) * rsc + n <= c.len() && rsc >= n);
+    if k == 0 {
+        // An empty sum: only the scaling.
+        scale_rows(m, n, beta, c, rsc);
+        return;
+    }
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
@@ -886,12 +894,12 @@ pub fn lstm_backward(
         if steps > 1 {
             tape.panels.pack(w_hh, h4, h4, hd, true);
         }
+        fn row(v: &[f32], i: usize, hd: usize) -> &[f32] {
+            &v[i * hd..(i + 1) * hd]
+        }
         for t in (0..steps).rev() {
             for b in 0..batch {
                 let r = t * batch + b;
-                fn row(v: &[f32], i: usize, hd: usize) -> &[f32] {
-                    &v[i * hd..(i + 1) * hd]
-                }
                 let g = &lt.gates[r * h4..(r + 1) * h4];
                 let (gi, gf, gg, go) = (&g[..hd], &g[hd..2 * hd], &g[2 * hd..3 * hd], &g[3 * hd..]);
                 let (tc, d_seq, carry) = (
@@ -2169,6 +2177,15 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn panel_gemm_of_an_empty_sum_only_scales() {
+        let mut p = Panels::default();
+        p.pack(&[], 20, 0, 20, false);
+        let mut c = vec![2.0f32; 3 * 20];
+        panel_gemm(3, &[], 0, &p, 0.5, &mut c, 20);
+        assert!(c.iter().all(|&v| v == 1.0));
     }
 
     #[test]
