@@ -170,15 +170,7 @@ fn small_m_body<const FMA: bool, const W: usize>(
     c: &mut [f32],
     rsc: usize,
 ) {
-    for i in 0..op.m {
-        let row = &mut c[i * rsc..i * rsc + op.n];
-        if beta == 0.0 {
-            // As BLAS: beta = 0 overwrites, so NaN in `c` does not survive.
-            row.fill(0.0);
-        } else if beta != 1.0 {
-            row.iter_mut().for_each(|v| *v *= beta);
-        }
-    }
+    scale_rows(op.m, op.n, beta, c, rsc);
     for i0 in (0..op.m).step_by(4) {
         match op.m - i0 {
             1 => small_rows::<1, FMA, W>(i0, op, c, rsc),
