@@ -11,7 +11,9 @@
 //!
 //! Walls are solid at every speed: each step sweeps the ball against the wall cells around it
 //! with exact ray casts on the Minkowski sum of box and disk (parry2d), moves it to the first
-//! contact, removes the velocity into the wall and slides along it for the rest of the step.
+//! contact (a gap of 1e-4 off the wall), removes the velocity into the wall and slides along
+//! it for the rest of the step; a ball sliding along a face passes the face's end freely, as
+//! a sphere passes a box's edge in MuJoCo.
 //!
 //! ## Coordinates
 //! World position `(x, y)` = `(row, column)` of the map, D4RL's convention: cell `(i, j)` is the
@@ -272,11 +274,17 @@ impl Maze2D {
                     break;
                 }
                 Some((t, n)) => {
-                    // Stop a hair before the contact so the next cast starts outside.
+                    // Stop a hair before the contact along the motion, which keeps the ball
+                    // off every wall it was moving towards (two at once in a concave corner),
+                    // and a hair off the hit wall along its normal. The motion alone leaves
+                    // a ball sliding along a face within ~1e-7 of it (the motion is almost
+                    // parallel to the face), and at the face's end the corner disk, tangent
+                    // to that motion, stops it at t = 0 in every pass: the ball hung on
+                    // convex corners until an action pulled it off the face.
                     let back = (CONTACT_SKIN / len).min(t);
                     let t = t - back;
-                    self.pos[0] += remaining[0] * t;
-                    self.pos[1] += remaining[1] * t;
+                    self.pos[0] += remaining[0] * t + CONTACT_SKIN * n[0];
+                    self.pos[1] += remaining[1] * t + CONTACT_SKIN * n[1];
                     let rest = [remaining[0] * (1.0 - t), remaining[1] * (1.0 - t)];
                     let vn = self.vel[0] * n[0] + self.vel[1] * n[1];
                     if vn < 0.0 {
@@ -541,5 +549,32 @@ mod tests {
             t.pos
         );
         assert!(t.vel[1].abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_ball_sliding_along_a_wall_rounds_its_end() {
+        // Wall (16, 7) spans x 15.5–16.5, y 6.5–7.5; (16, 8) and (17, 8) are free. A ball
+        // pressed onto its top face (y = 7.5) and pushed along it in +x must pass its end at
+        // x = 16.5 as a sphere passes a box's edge in MuJoCo, not hang on the corner.
+        let m = MazeMap::get();
+        assert!(m.is_wall(16, 7) && !m.is_wall(16, 8) && !m.is_wall(17, 8));
+        for (push_y, start) in [
+            (-0.2, [15.7, 7.65]),
+            (0.0, [16.4998, 7.6]),
+            (-1.0, [16.0, 7.61]),
+        ] {
+            let mut t = Maze2D::new(0);
+            t.set_state(start, [0.0, 0.0]);
+            let mut obs = [0.0; 12];
+            for _ in 0..60 {
+                t.step(&[1.0, push_y], &mut obs);
+                assert!(
+                    m.clearance(t.pos) > BALL_RADIUS - 1e-5,
+                    "into the wall at {:?}",
+                    t.pos
+                );
+            }
+            assert!(t.pos[0] > 17.0, "push {push_y}: hung at {:?}", t.pos);
+        }
     }
 }
