@@ -1394,6 +1394,28 @@ impl RewardModel {
         }
     }
 
+    /// The mean of `R(s, a, s)` over the target demos' `(s, a)`: the reward per step of
+    /// staying in the expert's states, where a stationary step's shaping term vanishes
+    /// (MPG's `d`, GAIL's `−ln(1 − D)`, SQIL's 1). It is the trainer's value of the
+    /// absorbing state the demos end in (`mpg_train::Absorbing::Expert`).
+    pub fn stationary_demo_reward(&self) -> Result<f32> {
+        let t = &self.target;
+        let n = t.num_steps();
+        if n == 0 {
+            return Err(RewardError::Data("no target demo steps".into()));
+        }
+        let mut out = Scores::new();
+        self.score(
+            &t.observations,
+            &t.actions,
+            &t.observations,
+            &vec![0.0; n],
+            &mut out,
+        )?;
+        let mean = out.reward.iter().map(|&r| r as f64).sum::<f64>() / n as f64;
+        Ok(mean as f32)
+    }
+
     /// The same components as [`RewardModel::score`] computed by the autodiff library's
     /// forward (slower; it checks the fast path): `(discriminator, proximity,
     /// proximity_next)`, with zeros for components the method lacks. Not for SQIL.
@@ -1738,6 +1760,39 @@ mod tests {
         let (o, a, n2, d) = random_batch(40, 5);
         model.score(&o, &a, &n2, &d, &mut s).unwrap();
         assert!(s.reward.contains(&0.0));
+    }
+
+    #[test]
+    fn the_stationary_demo_reward_is_the_discriminator_part_on_the_demos() {
+        for method in [Method::Mpg, Method::Gail, Method::ProxOnly, Method::Sqil] {
+            let mut model = grid_model(method);
+            model.pretrain(30, &mut |_, _| {}).unwrap();
+            let t = model.target.clone();
+            let n = t.num_steps();
+            let mut s = Scores::new();
+            model
+                .score(
+                    &t.observations,
+                    &t.actions,
+                    &t.next_observations,
+                    &vec![0.0; n],
+                    &mut s,
+                )
+                .unwrap();
+            // What a demo step earns without its shaping term.
+            let part = |d: f32| match method {
+                Method::Mpg | Method::Sqil => d,
+                Method::Gail => -(1.0 - d.clamp(EPS, 1.0 - EPS)).ln(),
+                _ => 0.0,
+            };
+            let want = s.discriminator.iter().map(|&d| part(d) as f64).sum::<f64>() / n as f64;
+            let got = model.stationary_demo_reward().unwrap() as f64;
+            assert!((got - want).abs() < 1e-5, "{method:?}: {got} vs {want}");
+            if method == Method::Mpg {
+                // Not a constant: the trained discriminator puts the demos above a coin.
+                assert!(got > 0.5 && got < 1.0, "{got}");
+            }
+        }
     }
 
     #[test]

@@ -42,6 +42,28 @@ pub enum SuccessCriterion {
     Final,
 }
 
+/// The value of the state an episode reaches when it *terminates* (not when it is truncated:
+/// a truncated episode bootstraps from its last observation's value).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Absorbing {
+    /// 0: nothing follows a termination, the usual RL convention. Right for the env's own
+    /// reward; for a learned reward that is positive everywhere (MPG's `d`, GAIL's
+    /// `−ln(1 − D)`) it makes every termination the worst outcome, so an agent learns to
+    /// avoid the very end the demos reach (the survival bias of Kostrikov et al., 2019).
+    #[default]
+    Zero,
+    /// The demos' own end: every target demo ends in the termination, so the absorbing
+    /// state is one the expert stays in, and it is worth what staying in the expert's
+    /// states earns under the learned reward, `r / (1 − γ)` with `r` the mean of
+    /// `R(s, a, s)` over the target demos' `(s, a)` (the shaping term of a stationary step
+    /// is 0), recomputed after every reward update. The reward sources that are not learned
+    /// from demos (the env's reward) keep 0. DAC (Kostrikov et al., 2019) learns this
+    /// value with an absorbing-state input to the discriminator; this takes the value the
+    /// learned reward gives the expert's states instead, with no new input.
+    Expert,
+}
+
 /// The loss of BC pretraining for Box actions (Discrete actions always use cross-entropy).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -266,6 +288,8 @@ pub struct TrainConfig {
     /// the latest weights. Weight averaging along the RL trajectory (Nikishin et al., 2018)
     /// smooths out single updates that move a policy far.
     pub policy_average: f64,
+    /// The value of the state after a termination (see [`Absorbing`]).
+    pub absorbing: Absorbing,
 }
 
 impl Default for TrainConfig {
@@ -285,6 +309,7 @@ impl Default for TrainConfig {
             checkpoint_every: 10,
             stagger_episodes: false,
             policy_average: 0.0,
+            absorbing: Absorbing::Zero,
         }
     }
 }
@@ -354,6 +379,9 @@ impl TrainConfig {
             Ok(())
         };
         unit("ppo.gamma", p.gamma)?;
+        if self.absorbing == Absorbing::Expert && p.gamma >= 1.0 {
+            return bad("absorbing `expert` is worth r / (1 − γ): it needs ppo.gamma < 1".into());
+        }
         unit("ppo.gae_lambda", p.gae_lambda)?;
         unit("bc.aux_decay", self.bc.aux_decay)?;
         let positive = |name: &str, v: f64| -> Result<()> {

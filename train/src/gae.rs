@@ -4,7 +4,8 @@
 ///
 /// - `next_values[i]` is V(s_{t+1}) of step `i`'s next state: the value of the real last
 ///   observation when the episode was *truncated* there (bootstrapping, since the MDP goes on),
-///   ignored when it *terminated* (the next state has value 0).
+///   ignored when it *terminated*: the next state is then the absorbing state, of value
+///   `terminal_value` (0 in the usual convention; see [`crate::Absorbing`]).
 /// - `ended[i]`: the episode ended at step `i` (terminated or truncated), so no advantage flows
 ///   back across it from the next episode.
 ///
@@ -17,6 +18,7 @@ pub fn compute_gae(
     next_values: &[f32],
     terminated: &[bool],
     ended: &[bool],
+    terminal_value: f32,
     gamma: f32,
     lambda: f32,
     advantages: &mut [f32],
@@ -29,7 +31,11 @@ pub fn compute_gae(
         let mut last = 0.0f32;
         for t in (0..steps).rev() {
             let i = t * num_envs + e;
-            let nv = if terminated[i] { 0.0 } else { next_values[i] };
+            let nv = if terminated[i] {
+                terminal_value
+            } else {
+                next_values[i]
+            };
             let delta = rewards[i] + gamma * nv - values[i];
             let carry = if ended[i] { 0.0 } else { last };
             last = delta + gamma * lambda * carry;
@@ -62,6 +68,7 @@ mod tests {
             &next_values,
             &terminated,
             &ended,
+            0.0,
             0.5,
             0.5,
             &mut adv,
@@ -92,6 +99,7 @@ mod tests {
             &next_values,
             &terminated,
             &ended,
+            0.0,
             0.9,
             1.0,
             &mut adv,
@@ -101,5 +109,29 @@ mod tests {
         assert_eq!(adv[1], 5.0);
         assert_eq!(adv[2], 1.0);
         assert_eq!(adv[3], 0.0);
+    }
+
+    #[test]
+    fn a_termination_bootstraps_from_the_absorbing_value() {
+        // One env: t=0 r=1 v=0 terminated, t=1 r=0 v=0 (the next episode), cut with V=0.
+        let (rewards, values, next_values) = ([1.0, 0.0], [0.0, 0.0], [7.0, 0.0]);
+        let (terminated, ended) = ([true, false], [true, false]);
+        let mut adv = [0.0; 2];
+        let mut ret = [0.0; 2];
+        compute_gae(
+            1,
+            &rewards,
+            &values,
+            &next_values,
+            &terminated,
+            &ended,
+            10.0,
+            0.5,
+            1.0,
+            &mut adv,
+            &mut ret,
+        );
+        // δ0 = 1 + 0.5·10 − 0: the absorbing value, not the next_values entry (7).
+        assert_eq!(adv, [6.0, 0.0]);
     }
 }

@@ -265,6 +265,10 @@ impl RewardSource for LearnedReward {
         Ok(())
     }
 
+    fn absorbing_reward(&mut self) -> Result<Option<f32>> {
+        Ok(Some(self.model.stationary_demo_reward()?))
+    }
+
     fn save(&self, dir: &Path) -> Result<()> {
         self.model.save(&dir.join("model"))?;
         let st = AdapterState {

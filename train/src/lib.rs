@@ -42,7 +42,7 @@ pub mod trainer;
 
 pub use bc::{BcStats, Demos};
 pub use config::{
-    BcConfig, BcLoss, EVAL_SEED, EvalConfig, KlStop, LrSchedule, ObsNorm, PpoConfig,
+    Absorbing, BcConfig, BcLoss, EVAL_SEED, EvalConfig, KlStop, LrSchedule, ObsNorm, PpoConfig,
     SuccessCriterion, TrainConfig,
 };
 pub use error::{Result, TrainError};

@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::backprop;
 use crate::bc::{self, BcStats, Demos};
-use crate::config::{KlStop, ObsNorm, TrainConfig};
+use crate::config::{Absorbing, KlStop, ObsNorm, TrainConfig};
 use crate::error::{Result, TrainError};
 use crate::eval::{EvalStats, Evaluator};
 use crate::gae::compute_gae;
@@ -949,13 +949,27 @@ impl Trainer {
         let mut rewards = std::mem::take(&mut self.buf.rewards);
         let result = relabel_with(self.reward.as_mut(), &self.buf, od, ad, n, &mut rewards);
         self.buf.rewards = rewards;
-        let stats = result?;
+        let mut stats = result?;
         if let Some(i) = self.buf.rewards.iter().position(|r| !r.is_finite()) {
             return Err(TrainError::Diverged(format!(
                 "reward `{}` gave {} for transition {i}",
                 self.reward.name(),
                 self.buf.rewards[i]
             )));
+        }
+        let gamma = self.config.ppo.gamma as f32;
+        let mut terminal_value = 0.0f32;
+        if self.config.absorbing == Absorbing::Expert
+            && let Some(r) = self.reward.absorbing_reward()?
+        {
+            if !r.is_finite() {
+                return Err(TrainError::Diverged(format!(
+                    "reward `{}` gave {r} for the absorbing state",
+                    self.reward.name()
+                )));
+            }
+            terminal_value = r / (1.0 - gamma);
+            stats.insert("absorbing_reward".into(), r.into());
         }
         let b = &mut self.buf;
         compute_gae(
@@ -965,7 +979,8 @@ impl Trainer {
             &b.next_values,
             &b.terminated,
             &b.ended,
-            self.config.ppo.gamma as f32,
+            terminal_value,
+            gamma,
             self.config.ppo.gae_lambda as f32,
             &mut b.advantages,
             &mut b.returns,

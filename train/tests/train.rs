@@ -4,7 +4,9 @@
 
 use mpg_envs::EnvOptions;
 use mpg_envs::dataset::{GenerateConfig, generate};
-use mpg_train::{ActOutput, EnvReward, SavedPolicy, TrainConfig, Trainer};
+use mpg_train::{
+    ActOutput, EnvReward, RewardSource, RewardStats, SavedPolicy, TrainConfig, Trainer, Transitions,
+};
 use rand::SeedableRng;
 
 const GRID: &str = "MPG-GridCorners-BottomLeft-v0";
@@ -75,6 +77,72 @@ fn ppo_with_the_env_reward_improves_on_the_grid() {
     );
     let last = t.curve().last().unwrap();
     assert!(last.env_steps_per_s > 0.0 && last.update_s > 0.0);
+}
+
+/// Nothing per step; the absorbing state, when the trainer asks, 1 per step.
+struct OnlyTheEnd;
+
+impl RewardSource for OnlyTheEnd {
+    fn name(&self) -> &str {
+        "only-the-end"
+    }
+    fn observe(&mut self, batch: &Transitions<'_>) -> mpg_train::Result<()> {
+        batch.validate()
+    }
+    fn update(&mut self) -> mpg_train::Result<RewardStats> {
+        Ok(RewardStats::new())
+    }
+    fn relabel(&mut self, _batch: &Transitions<'_>, out: &mut [f32]) -> mpg_train::Result<()> {
+        out.fill(0.0);
+        Ok(())
+    }
+    fn absorbing_reward(&mut self) -> mpg_train::Result<Option<f32>> {
+        Ok(Some(1.0))
+    }
+    fn save(&self, _dir: &std::path::Path) -> mpg_train::Result<()> {
+        Ok(())
+    }
+    fn load(&mut self, _dir: &std::path::Path) -> mpg_train::Result<()> {
+        Ok(())
+    }
+}
+
+#[test]
+#[cfg_attr(debug_assertions, ignore = "run with --release")]
+fn a_termination_is_worth_the_absorbing_states_value() {
+    // The grid terminates at its goal and the per-step reward is 0: all the signal there is
+    // comes from the value of the state after a termination.
+    let options = EnvOptions {
+        terminate_on_success: true,
+        ..Default::default()
+    };
+    let run = |absorbing: &str| {
+        let json = format!(
+            r#"{{"total_env_steps": 40960, "num_envs": 8, "rollout_steps": 128,
+                "ppo": {{"entropy_coef": 0.01}}, "absorbing": "{absorbing}",
+                "eval": {{"episodes": 50, "every_iterations": 10}}}}"#
+        );
+        let mut t = Trainer::new(
+            TrainConfig::from_json(&json).unwrap(),
+            GRID,
+            &options,
+            None,
+            Box::new(OnlyTheEnd),
+        )
+        .unwrap();
+        let r = t.run(&mut |_| {}).unwrap();
+        let asked = t.curve()[1..]
+            .iter()
+            .all(|row| row.reward_stats.contains_key("absorbing_reward"));
+        (r.success_rate, asked)
+    };
+    let (expert, asked) = run("expert");
+    let (zero, not_asked) = run("zero");
+    assert!(asked && !not_asked);
+    assert!(
+        expert >= 0.9 && expert > zero,
+        "absorbing `expert`: {expert}, `zero`: {zero}"
+    );
 }
 
 #[test]
