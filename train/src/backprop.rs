@@ -58,6 +58,8 @@ pub(crate) struct BcBatch<'a> {
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct LossWeights {
     pub clip: f32,
+    /// Dual-clip bound `c` on negative advantages (`f32::INFINITY`: off).
+    pub dual_clip: f32,
     pub value_coef: f32,
     pub entropy_coef: f32,
 }
@@ -260,12 +262,21 @@ fn actor_term(
         let r = log_ratio.exp();
         let a = batch.advantages[i];
         let (s1, s2) = (r * a, r.clamp(lo, hi) * a);
-        pg_sum += s1.min(s2) as f64;
+        // Dual clip: with a < 0 the surrogate min(s1, s2) is r·a for every r > 1 + ε, so
+        // one sample far in the tail (r in the thousands, where the log-ratio of a Gaussian
+        // grows with the square of the mean's move) sets the minibatch's gradient alone.
+        // Bounded below by c·a, it stops pulling once r passes c.
+        let capped = a < 0.0 && s1 < w.dual_clip * a;
+        pg_sum += if capped { w.dual_clip * a } else { s1.min(s2) } as f64;
         kl_sum += ((r - 1.0) - log_ratio) as f64;
         if (r - 1.0).abs() > w.clip {
             clipped += 1;
         }
-        if s1 <= s2 { -a * r * inv_m } else { 0.0 }
+        if s1 <= s2 && !capped {
+            -a * r * inv_m
+        } else {
+            0.0
+        }
     };
     let mut d_log_std: Vec<f32> = Vec::new();
     match nets.kind {
@@ -472,7 +483,7 @@ mod tests {
 
     /// Candle's autodiff of the trainer's loss against [`ppo_grads`], for one random
     /// minibatch; every gradient must agree.
-    fn check(id: &str, with_bc: bool) {
+    fn check(id: &str, with_bc: bool, dual_clip: Option<f32>) {
         let spec = spec(id);
         let config = TrainConfig {
             policy_hidden: vec![32, 16],
@@ -507,7 +518,7 @@ mod tests {
         };
         let actions = draw_actions(&mut rng, m);
         let bc_actions = draw_actions(&mut rng, nb);
-        let advantages: Vec<f32> = (0..m).map(|_| rng.random_range(-2.0f32..2.0)).collect();
+        let mut advantages: Vec<f32> = (0..m).map(|_| rng.random_range(-2.0f32..2.0)).collect();
         let returns: Vec<f32> = (0..m).map(|_| rng.random_range(-1.0f32..3.0)).collect();
         // Old log-probs near the current ones, so some ratios fall inside the clip range and
         // some outside.
@@ -520,12 +531,20 @@ mod tests {
             .log_prob
             .to_vec1::<f32>()
             .unwrap();
+        // With a dual clip, ratios up to e: some negative-advantage samples pass it.
+        let lo = if dual_clip.is_some() { -1.0f32 } else { -0.5 };
         let old: Vec<f32> = lp_now
             .iter()
-            .map(|&l| l + rng.random_range(-0.5f32..0.5))
+            .map(|&l| l + rng.random_range(lo..0.5))
             .collect();
+        if dual_clip.is_some() {
+            for a in advantages.iter_mut().step_by(2) {
+                *a = -a.abs();
+            }
+        }
         let w = LossWeights {
             clip: 0.2,
+            dual_clip: dual_clip.unwrap_or(f32::INFINITY),
             value_coef: 0.5,
             entropy_coef: 0.01,
         };
@@ -539,7 +558,27 @@ mod tests {
         let ratio = ev.log_prob.sub(&old_t).unwrap().exp().unwrap();
         let s1 = ratio.mul(&adv_t).unwrap();
         let s2 = ratio.clamp(0.8f32, 1.2f32).unwrap().mul(&adv_t).unwrap();
-        let pg = s1.minimum(&s2).unwrap().mean_all().unwrap().neg().unwrap();
+        let mut obj = s1.minimum(&s2).unwrap();
+        if let Some(c) = dual_clip {
+            let capped = (0..m)
+                .filter(|&i| advantages[i] < 0.0 && (lp_now[i] - old[i]).exp() > c)
+                .count();
+            assert!(capped > 0, "{id}: no sample past the dual clip");
+            // Where a < 0: max(obj, c·a) = obj + relu(c·a − obj).
+            let neg: Vec<f32> = advantages.iter().map(|&a| (a < 0.0) as u8 as f32).collect();
+            let neg = Tensor::from_slice(&neg, m, &dev).unwrap();
+            let lift = adv_t
+                .affine(c as f64, 0.0)
+                .unwrap()
+                .sub(&obj)
+                .unwrap()
+                .relu()
+                .unwrap()
+                .mul(&neg)
+                .unwrap();
+            obj = obj.add(&lift).unwrap();
+        }
+        let pg = obj.mean_all().unwrap().neg().unwrap();
         let vloss = ev
             .value
             .sub(&ret_t)
@@ -637,13 +676,15 @@ mod tests {
 
     #[test]
     fn gaussian_gradients_match_candle() {
-        check("MPG-Maze2D-v0", false);
-        check("MPG-Maze2D-v0", true);
+        check("MPG-Maze2D-v0", false, None);
+        check("MPG-Maze2D-v0", true, None);
+        check("MPG-Maze2D-v0", false, Some(1.3));
     }
 
     #[test]
     fn categorical_gradients_match_candle() {
-        check("MPG-GridCorners-BottomLeft-v0", false);
-        check("MPG-GridCorners-BottomLeft-v0", true);
+        check("MPG-GridCorners-BottomLeft-v0", false, None);
+        check("MPG-GridCorners-BottomLeft-v0", true, None);
+        check("MPG-GridCorners-BottomLeft-v0", false, Some(1.3));
     }
 }

@@ -121,6 +121,10 @@ pub struct PpoConfig {
     pub gae_lambda: f64,
     /// Clip range of the probability ratio.
     pub clip: f64,
+    /// Dual-clip PPO (Ye et al., 2020): for a negative advantage `A` the surrogate is
+    /// bounded below by `c·A`, so a sample whose ratio is past `c` adds no gradient; `null`
+    /// (the default) for PPO's surrogate alone. Must be above `1 + clip`; the authors use 3.
+    pub dual_clip: Option<f64>,
     /// Passes over each rollout.
     pub epochs: usize,
     /// Minibatch size.
@@ -157,6 +161,7 @@ impl Default for PpoConfig {
             gamma: 0.99,
             gae_lambda: 0.95,
             clip: 0.2,
+            dual_clip: None,
             epochs: 5,
             minibatch_size: 128,
             policy_lr: 3e-4,
@@ -397,6 +402,13 @@ impl TrainConfig {
         positive("ppo.critic_lr", p.critic_lr)?;
         positive("ppo.init_std", p.init_std)?;
         positive("bc.lr", self.bc.lr)?;
+        if let Some(c) = p.dual_clip
+            && !(c.is_finite() && c > 1.0 + p.clip)
+        {
+            return bad(format!(
+                "ppo.dual_clip must be finite and above 1 + ppo.clip, got {c}"
+            ));
+        }
         if let Some(g) = p.max_grad_norm {
             positive("ppo.max_grad_norm", g)?;
         }

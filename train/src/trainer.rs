@@ -1030,6 +1030,7 @@ impl Trainer {
         let mut ws = backprop::Workspace::default();
         let weights = backprop::LossWeights {
             clip: cfg.clip as f32,
+            dual_clip: cfg.dual_clip.map_or(f32::INFINITY, |c| c as f32),
             value_coef: cfg.value_coef as f32,
             entropy_coef: cfg.entropy_coef as f32,
         };
