@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::{ObsNorm, TrainConfig};
+use crate::config::{Absorbing, ObsNorm, TrainConfig};
 use crate::democond::{self, DemoCondConfig};
 use crate::error::{Result, TrainError};
 use crate::eval::Evaluator;
@@ -54,6 +54,7 @@ impl RunConfig {
         let mut train = TrainConfig::default();
         let mut reward = RewardConfig::default();
         let loop_ = LoopConfig::default();
+        let mut options = EnvOptions::default();
         match family {
             Family::GridCorners => {
                 // Horizon 50: short rollouts, small budget, frequent cheap evaluations.
@@ -85,6 +86,14 @@ impl RunConfig {
                 // +4.0); 0.1 is worse (MPG 43.8%). Those were seeds 0–9, where it was chosen;
                 // on seeds 10–19 MPG reaches 51.6% with it (BC 74.8%).
                 train.ppo.init_std = 0.2;
+                // SkiLD's maze, the paper's, ends an episode at the goal, and so do the demos:
+                // the goal is the absorbing state the expert stays in, worth what the learned
+                // reward gives the expert's states. Without that value a termination is worth
+                // 0 against a reward positive everywhere, and terminating alone made MPG
+                // worse (20 seeds, docs/RESULTS.md); with it MPG went 58.4% → 66.6% and GAIL
+                // 41.6% → 54.1%.
+                options.terminate_on_success = true;
+                train.absorbing = Absorbing::Expert;
                 train.eval.episodes = 10;
                 // Evaluation does not touch the training stream, so its cadence changes no
                 // result: every 3 of the 37 iterations gives a curve of 14 points.
@@ -110,7 +119,7 @@ impl RunConfig {
             train,
             reward,
             loop_,
-            options: EnvOptions::default(),
+            options,
             democond: DemoCondConfig::default(),
         }
     }
