@@ -90,8 +90,9 @@ impl RunConfig {
                 // the goal is the absorbing state the expert stays in, worth what the learned
                 // reward gives the expert's states. Without that value a termination is worth
                 // 0 against a reward positive everywhere, and terminating alone made MPG
-                // worse (20 seeds, docs/RESULTS.md); with it MPG went 58.4% → 66.6% and GAIL
-                // 41.6% → 54.1%.
+                // worse (20 seeds, docs/RESULTS.md: 47.0% against 58.4%); with it MPG went
+                // 58.4% → 66.6% (paired +8.2 ± 17.0) and GAIL 60.2% → 54.1% (−6.1 ± 20.0),
+                // neither interval excluding 0.
                 options.terminate_on_success = true;
                 train.absorbing = Absorbing::Expert;
                 train.eval.episodes = 10;
