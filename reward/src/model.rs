@@ -1741,9 +1741,8 @@ mod tests {
         assert!((s.reward[0] + (1.0 - s.discriminator[0]).ln()).abs() < 1e-4);
     }
 
-    #[test]
-    fn sqil_labels_demo_transitions() {
-        let model = grid_model(Method::Sqil);
+    /// The model's scores of its own target demos' transitions.
+    fn score_demos(model: &RewardModel) -> Scores {
         let t = &model.target;
         let mut s = Scores::new();
         let n = t.num_steps();
@@ -1756,6 +1755,13 @@ mod tests {
                 &mut s,
             )
             .unwrap();
+        s
+    }
+
+    #[test]
+    fn sqil_labels_demo_transitions() {
+        let model = grid_model(Method::Sqil);
+        let mut s = score_demos(&model);
         assert!(s.reward.iter().all(|&r| r == 1.0));
         let (o, a, n2, d) = random_batch(40, 5);
         model.score(&o, &a, &n2, &d, &mut s).unwrap();
@@ -1767,18 +1773,8 @@ mod tests {
         for method in [Method::Mpg, Method::Gail, Method::ProxOnly, Method::Sqil] {
             let mut model = grid_model(method);
             model.pretrain(30, &mut |_, _| {}).unwrap();
-            let t = model.target.clone();
-            let n = t.num_steps();
-            let mut s = Scores::new();
-            model
-                .score(
-                    &t.observations,
-                    &t.actions,
-                    &t.next_observations,
-                    &vec![0.0; n],
-                    &mut s,
-                )
-                .unwrap();
+            let n = model.target.num_steps();
+            let s = score_demos(&model);
             // What a demo step earns without its shaping term.
             let part = |d: f32| match method {
                 Method::Mpg | Method::Sqil => d,

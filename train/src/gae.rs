@@ -54,32 +54,34 @@ mod tests {
         // One env, four steps, γ = 0.5, λ = 0.5 (so γλ = 0.25):
         // t=0 r=1 v=1, t=1 r=0 v=2 truncated with V(final)=4, t=2 r=2 v=1 terminated,
         // t=3 r=1 v=0, rollout cut with V(s_4)=2.
-        let rewards = [1.0, 0.0, 2.0, 1.0];
-        let values = [1.0, 2.0, 1.0, 0.0];
-        let next_values = [2.0, 4.0, 123.0, 2.0];
-        let terminated = [false, false, true, false];
-        let ended = [false, true, true, false];
-        let mut adv = [0.0; 4];
-        let mut ret = [0.0; 4];
-        compute_gae(
-            1,
-            &rewards,
-            &values,
-            &next_values,
-            &terminated,
-            &ended,
-            0.0,
-            0.5,
-            0.5,
-            &mut adv,
-            &mut ret,
-        );
+        let gae = |terminal_value: f32| {
+            let mut adv = [0.0; 4];
+            let mut ret = [0.0; 4];
+            compute_gae(
+                1,
+                &[1.0, 0.0, 2.0, 1.0],
+                &[1.0, 2.0, 1.0, 0.0],
+                &[2.0, 4.0, 123.0, 2.0],
+                &[false, false, true, false],
+                &[false, true, true, false],
+                terminal_value,
+                0.5,
+                0.5,
+                &mut adv,
+                &mut ret,
+            );
+            (adv, ret)
+        };
         // δ3 = 1 + 0.5·2 − 0 = 2           A3 = 2
         // δ2 = 2 + 0 − 1 = 1 (terminal)    A2 = 1 (episode ends: no carry)
         // δ1 = 0 + 0.5·4 − 2 = 0 (trunc.)  A1 = 0 (no carry across the end)
         // δ0 = 1 + 0.5·2 − 1 = 1           A0 = 1 + 0.25·0 = 1
+        let (adv, ret) = gae(0.0);
         assert_eq!(adv, [1.0, 0.0, 1.0, 2.0]);
         assert_eq!(ret, [2.0, 2.0, 2.0, 2.0]);
+        // An absorbing state worth 10 after the termination, not the next_values entry
+        // (123): δ2 = 2 + 0.5·10 − 1 = 6, and nothing else moves.
+        assert_eq!(gae(10.0).0, [1.0, 0.0, 6.0, 2.0]);
     }
 
     #[test]
@@ -109,29 +111,5 @@ mod tests {
         assert_eq!(adv[1], 5.0);
         assert_eq!(adv[2], 1.0);
         assert_eq!(adv[3], 0.0);
-    }
-
-    #[test]
-    fn a_termination_bootstraps_from_the_absorbing_value() {
-        // One env: t=0 r=1 v=0 terminated, t=1 r=0 v=0 (the next episode), cut with V=0.
-        let (rewards, values, next_values) = ([1.0, 0.0], [0.0, 0.0], [7.0, 0.0]);
-        let (terminated, ended) = ([true, false], [true, false]);
-        let mut adv = [0.0; 2];
-        let mut ret = [0.0; 2];
-        compute_gae(
-            1,
-            &rewards,
-            &values,
-            &next_values,
-            &terminated,
-            &ended,
-            10.0,
-            0.5,
-            1.0,
-            &mut adv,
-            &mut ret,
-        );
-        // δ0 = 1 + 0.5·10 − 0: the absorbing value, not the next_values entry (7).
-        assert_eq!(adv, [6.0, 0.0]);
     }
 }
