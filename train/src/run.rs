@@ -95,6 +95,14 @@ impl RunConfig {
                 // neither interval excluding 0.
                 options.terminate_on_success = true;
                 train.absorbing = Absorbing::Expert;
+                // Runs swing by tens of points from one update to the next (a deterministic
+                // policy from starts within ±2 of one cell: one path decides every episode).
+                // Evaluating an average of the weights along the run and fitting the critic
+                // alone for the first 3 iterations steadied them, on two independent sets of
+                // 20 seeds: MPG 66.1% → 72.8% (the earlier physics, no termination) and 66.6%
+                // → 72.6% (with the absorbing value; docs/RESULTS.md).
+                train.policy_average = 0.8;
+                train.ppo.critic_warmup_iterations = 3;
                 train.eval.episodes = 10;
                 // Evaluation does not touch the training stream, so its cadence changes no
                 // result: every 3 of the 37 iterations gives a curve of 14 points.
