@@ -40,8 +40,21 @@ pub fn mean_ci(xs: &[f64]) -> (f64, f64) {
         return (mean, 0.0);
     }
     let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
-    let t = T975.get(n - 2).copied().unwrap_or(1.96);
-    (mean, t * (var / n as f64).sqrt())
+    (mean, t975(n - 1) * (var / n as f64).sqrt())
+}
+
+/// Student's t two-sided 95% quantile for `df` degrees of freedom: the table to 30, then the
+/// Cornish–Fisher expansion around the normal's 1.959964 (within 1e-4 of the exact value
+/// there, where the normal quantile alone is 4% short at 30 and 3% at 40).
+fn t975(df: usize) -> f64 {
+    if let Some(&t) = df.checked_sub(1).and_then(|i| T975.get(i)) {
+        return t;
+    }
+    let (z, v) = (1.959_964f64, df as f64);
+    let (z3, z5, z7) = (z.powi(3), z.powi(5), z.powi(7));
+    z + (z3 + z) / (4.0 * v)
+        + (5.0 * z5 + 16.0 * z3 + 3.0 * z) / (96.0 * v * v)
+        + (3.0 * z7 + 19.0 * z5 + 17.0 * z3 - 15.0 * z) / (384.0 * v * v * v)
 }
 
 fn find_results(dir: &Path, out: &mut Vec<PathBuf>) {
@@ -286,6 +299,15 @@ mod tests {
         // sd 0.2, n 3: 4.303 · 0.2 / √3.
         assert!((c - 4.303 * 0.2 / 3f64.sqrt()).abs() < 1e-9);
         assert_eq!(mean_ci(&[0.5]), (0.5, 0.0));
+    }
+
+    #[test]
+    fn t_quantiles_past_the_table_continue_it() {
+        // Published values past the table's 30 degrees of freedom.
+        assert!((t975(31) - 2.0395).abs() < 2e-4, "{}", t975(31));
+        assert!((t975(39) - 2.0227).abs() < 2e-4, "{}", t975(39));
+        assert!((t975(120) - 1.9799).abs() < 2e-4, "{}", t975(120));
+        assert!(t975(31) < t975(30) && t975(31) > t975(32));
     }
 
     #[test]
