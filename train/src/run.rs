@@ -90,7 +90,8 @@ impl RunConfig {
                 // the goal is the absorbing state the expert stays in, worth what the learned
                 // reward gives the expert's states. Without that value a termination is worth
                 // 0 against a reward positive everywhere, and terminating alone made MPG
-                // worse (20 seeds, docs/RESULTS.md: 47.0% against 58.4%); with it MPG went
+                // worse (20 seeds, docs/RESULTS.md: 47.0% against 59.7% on the physics before
+                // the wall-contact fix); on the fixed physics, with the value, MPG went
                 // 58.4% → 66.6% (paired +8.2 ± 17.0) and GAIL 60.2% → 54.1% (−6.1 ± 20.0),
                 // neither interval excluding 0.
                 options.terminate_on_success = true;
