@@ -1394,11 +1394,11 @@ impl RewardModel {
         }
     }
 
-    /// The mean of `R(s, a, s)` over the target demos' `(s, a)`: the reward per step of
-    /// staying in the expert's states, where a stationary step's shaping term vanishes
-    /// (MPG's `d`, GAIL's `−ln(1 − D)`, SQIL's 1). It is the trainer's value of the
-    /// absorbing state the demos end in (`mpg_train::Absorbing::Expert`).
-    pub fn stationary_demo_reward(&self) -> Result<f32> {
+    /// `R(s, a, s)` for every step `(s, a)` of the target demos: the reward per step of
+    /// staying in that expert state, where a stationary step's shaping term vanishes (MPG's
+    /// `d`, GAIL's `−ln(1 − D)`, SQIL's 1). The trainer values the absorbing state the
+    /// demos end in from these (`mpg_train::Absorbing`).
+    pub fn stationary_demo_rewards(&self) -> Result<Vec<f32>> {
         let t = &self.target;
         let n = t.num_steps();
         if n == 0 {
@@ -1412,8 +1412,13 @@ impl RewardModel {
             &vec![0.0; n],
             &mut out,
         )?;
-        let mean = out.reward.iter().map(|&r| r as f64).sum::<f64>() / n as f64;
-        Ok(mean as f32)
+        Ok(out.reward)
+    }
+
+    /// The mean of [`RewardModel::stationary_demo_rewards`] (`mpg_train::Absorbing::Expert`).
+    pub fn stationary_demo_reward(&self) -> Result<f32> {
+        let r = self.stationary_demo_rewards()?;
+        Ok((r.iter().map(|&r| r as f64).sum::<f64>() / r.len() as f64) as f32)
     }
 
     /// The same components as [`RewardModel::score`] computed by the autodiff library's
@@ -1784,6 +1789,11 @@ mod tests {
             let want = s.discriminator.iter().map(|&d| part(d) as f64).sum::<f64>() / n as f64;
             let got = model.stationary_demo_reward().unwrap() as f64;
             assert!((got - want).abs() < 1e-5, "{method:?}: {got} vs {want}");
+            let each = model.stationary_demo_rewards().unwrap();
+            assert_eq!(each.len(), n);
+            for (r, &d) in each.iter().zip(&s.discriminator) {
+                assert!((r - part(d)).abs() < 1e-5, "{method:?}: {r} vs {}", part(d));
+            }
             if method == Method::Mpg {
                 // Not a constant: the trained discriminator puts the demos above a coin.
                 assert!(got > 0.5 && got < 1.0, "{got}");

@@ -62,6 +62,8 @@ pub(crate) struct LossWeights {
     pub dual_clip: f32,
     pub value_coef: f32,
     pub entropy_coef: f32,
+    /// Weight of the penalty on Gaussian means outside the action bounds (0: off).
+    pub bound_coef: f32,
 }
 
 /// What one minibatch's loss came to.
@@ -72,6 +74,7 @@ pub(crate) struct MinibatchStats {
     pub value_loss: f64,
     pub entropy: f64,
     pub bc_loss: f64,
+    pub bound_loss: f64,
     pub approx_kl: f64,
     pub clip_fraction: f64,
 }
@@ -219,8 +222,9 @@ pub(crate) fn ppo_grads(
     let (mut st, bc_1) = ra?;
     let (value_loss, bc_2) = rb?;
     st.value_loss = value_loss;
-    st.loss =
-        st.policy_loss + w.value_coef as f64 * st.value_loss - w.entropy_coef as f64 * st.entropy;
+    st.loss = st.policy_loss + w.value_coef as f64 * st.value_loss
+        - w.entropy_coef as f64 * st.entropy
+        + w.bound_coef as f64 * st.bound_loss;
     if let Some(bc) = bc {
         for (g, h) in g_actor.iter_mut().zip(g_bc.iter()) {
             for (a, b) in g.iter_mut().zip(h) {
@@ -280,16 +284,17 @@ fn actor_term(
     };
     let mut d_log_std: Vec<f32> = Vec::new();
     match nets.kind {
-        ActionKind::Continuous { .. } => {
+        ActionKind::Continuous { low, high } => {
             let ls = &nets.actor[2 * layers];
             let ad = ls.len();
-            if hd != ad || batch.actions.len() != m * ad {
+            if hd != ad || batch.actions.len() != m * ad || low.len() != ad || high.len() != ad {
                 return Err(TrainError::InvalidInput(
                     "Box action widths disagree".into(),
                 ));
             }
             d_log_std.resize(ad, 0.0);
             let inv_std: Vec<f32> = ls.iter().map(|&l| (-l).exp()).collect();
+            let mut bound_sum = 0.0f64;
             let ls_sum: f32 = ls.iter().sum();
             let head = tape.output();
             for i in 0..m {
@@ -303,10 +308,16 @@ fn actor_term(
                 let g = surrogate(i, lp);
                 for j in 0..ad {
                     let z = (act[j] - mu[j]) * inv_std[j];
-                    d_head[i * ad + j] = g * z * inv_std[j];
+                    // The env clips every action to the bounds, so past them the mean moves
+                    // nothing the env sees: noise is absorbed by the clip and the surrogate's
+                    // gradient there is noise too. The penalty pulls such means back.
+                    let out = mu[j] - mu[j].clamp(low[j], high[j]);
+                    bound_sum += (out * out) as f64;
+                    d_head[i * ad + j] = g * z * inv_std[j] + 2.0 * w.bound_coef * out * inv_m;
                     d_log_std[j] += g * (z * z - 1.0);
                 }
             }
+            st.bound_loss = bound_sum / m as f64;
             // Entropy Σ log σ + const is the same for every sample.
             let ent = ls_sum + 0.5 * (1.0 + LN_2PI) * ad as f32;
             st.entropy = ent as f64;
@@ -483,7 +494,7 @@ mod tests {
 
     /// Candle's autodiff of the trainer's loss against [`ppo_grads`], for one random
     /// minibatch; every gradient must agree.
-    fn check(id: &str, with_bc: bool, dual_clip: Option<f32>) {
+    fn check(id: &str, with_bc: bool, dual_clip: Option<f32>, bound_coef: f32) {
         let spec = spec(id);
         let config = TrainConfig {
             policy_hidden: vec![32, 16],
@@ -547,6 +558,7 @@ mod tests {
             dual_clip: dual_clip.unwrap_or(f32::INFINITY),
             value_coef: 0.5,
             entropy_coef: 0.01,
+            bound_coef,
         };
         let bc_weight = 0.7;
 
@@ -593,6 +605,36 @@ mod tests {
             .unwrap()
             .sub(&ent.affine(0.01, 0.0).unwrap())
             .unwrap();
+        if bound_coef > 0.0 {
+            let mu = ac.actor_head(&obs_t).unwrap();
+            if let ActionKind::Continuous { low, high } = ac.kind() {
+                let lo = Tensor::from_slice(low, (1, ad), &dev).unwrap();
+                let hi = Tensor::from_slice(high, (1, ad), &dev).unwrap();
+                let over = mu.broadcast_sub(&hi).unwrap().relu().unwrap();
+                let under = lo.broadcast_sub(&mu).unwrap().relu().unwrap();
+                let pen = over
+                    .sqr()
+                    .unwrap()
+                    .add(&under.sqr().unwrap())
+                    .unwrap()
+                    .sum(1)
+                    .unwrap()
+                    .mean_all()
+                    .unwrap();
+                let n_out = mu
+                    .flatten_all()
+                    .unwrap()
+                    .to_vec1::<f32>()
+                    .unwrap()
+                    .iter()
+                    .filter(|v| v.abs() > 1.0)
+                    .count();
+                assert!(n_out > 0, "{id}: no mean outside the bounds");
+                loss = loss
+                    .add(&pen.affine(bound_coef as f64, 0.0).unwrap())
+                    .unwrap();
+            }
+        }
         if with_bc {
             let bo = Tensor::from_slice(&bc_obs, (nb, od), &dev).unwrap();
             let ba = ac.action_tensor(&bc_actions, nb).unwrap();
@@ -676,15 +718,90 @@ mod tests {
 
     #[test]
     fn gaussian_gradients_match_candle() {
-        check("MPG-Maze2D-v0", false, None);
-        check("MPG-Maze2D-v0", true, None);
-        check("MPG-Maze2D-v0", false, Some(1.3));
+        check("MPG-Maze2D-v0", false, None, 0.0);
+        check("MPG-Maze2D-v0", true, None, 0.0);
+        check("MPG-Maze2D-v0", false, Some(1.3), 0.0);
+        check("MPG-Maze2D-v0", true, None, 0.7);
     }
 
     #[test]
     fn categorical_gradients_match_candle() {
-        check("MPG-GridCorners-BottomLeft-v0", false, None);
-        check("MPG-GridCorners-BottomLeft-v0", true, None);
-        check("MPG-GridCorners-BottomLeft-v0", false, Some(1.3));
+        check("MPG-GridCorners-BottomLeft-v0", false, None, 0.0);
+        check("MPG-GridCorners-BottomLeft-v0", true, None, 0.0);
+        // No bounds on a categorical head: the coefficient must change nothing.
+        check("MPG-GridCorners-BottomLeft-v0", false, Some(1.3), 0.7);
+    }
+
+    /// With advantages of 0 the surrogate has no gradient, so the bound penalty alone moves
+    /// the head: a mean of 3 on a box of [-1, 1] descends to the bound and stops there.
+    #[test]
+    fn the_bound_penalty_pulls_means_back_to_the_bounds_and_no_further() {
+        let spec = spec("MPG-Maze2D-v0");
+        let config = TrainConfig {
+            policy_hidden: vec![8],
+            critic_hidden: vec![8],
+            ..Default::default()
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let ac = ActorCritic::new(&spec, &config, &mut rng).unwrap();
+        let (od, m) = (spec.obs_dim(), 16usize);
+        let mut ap: Vec<Vec<f32>> = ac
+            .actor_vars()
+            .iter()
+            .map(|v| v.as_tensor().flatten_all().unwrap().to_vec1().unwrap())
+            .collect();
+        let cp: Vec<Vec<f32>> = ac
+            .critic_vars()
+            .iter()
+            .map(|v| v.as_tensor().flatten_all().unwrap().to_vec1().unwrap())
+            .collect();
+        // Zero output weights: the head is its bias, 3 and −0.5 for every state.
+        ap[2].fill(0.0);
+        ap[3].copy_from_slice(&[3.0, -0.5]);
+        let obs: Vec<f32> = (0..m * od)
+            .map(|_| rng.random_range(-1.0f32..1.0))
+            .collect();
+        let actions: Vec<f32> = (0..m * 2).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+        let (old, adv, ret) = (vec![0.0f32; m], vec![0.0f32; m], vec![0.0f32; m]);
+        let batch = PpoBatch {
+            obs: &obs,
+            actions: &actions,
+            old_log_prob: &old,
+            advantages: &adv,
+            returns: &ret,
+        };
+        let w = LossWeights {
+            clip: 0.2,
+            dual_clip: f32::INFINITY,
+            value_coef: 0.5,
+            entropy_coef: 0.0,
+            bound_coef: 1.0,
+        };
+        let sizes = [od, 8, 2];
+        let csizes = [od, 8, 1];
+        let mut ws = Workspace::default();
+        let mut first = 0.0;
+        for step in 0..400 {
+            let mut ga: Vec<Vec<f32>> = ap.iter().map(|v| vec![0.0; v.len()]).collect();
+            let mut gc: Vec<Vec<f32>> = cp.iter().map(|v| vec![0.0; v.len()]).collect();
+            let nets = Nets {
+                kind: ac.kind(),
+                actor_sizes: &sizes,
+                actor: &ap,
+                critic_sizes: &csizes,
+                critic: &cp,
+            };
+            let st = ppo_grads(&nets, &batch, None, w, &mut ws, &mut ga, &mut gc).unwrap();
+            if step == 0 {
+                first = st.bound_loss;
+            }
+            // Plain gradient descent on the output bias only.
+            for (p, g) in ap[3].iter_mut().zip(&ga[3]) {
+                *p -= 0.05 * g;
+            }
+        }
+        assert!((first - 4.0).abs() < 1e-5, "(3 − 1)² = 4, got {first}");
+        assert!((ap[3][0] - 1.0).abs() < 1e-3, "mean at {}", ap[3][0]);
+        assert_eq!(ap[3][1], -0.5, "a mean inside the bounds is left alone");
     }
 }

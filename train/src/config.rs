@@ -62,6 +62,21 @@ pub enum Absorbing {
     /// value with an absorbing-state input to the discriminator; this takes the value the
     /// learned reward gives the expert's states instead, with no new input.
     Expert,
+    /// As `Expert` with `r` the *largest* `R(s, a, s)` over the target demos: ending is
+    /// then worth at least as much as staying forever in any one of the expert's states.
+    /// With the mean, a policy that circles through the demos' best-scored stretch earns
+    /// more than one that finishes whenever the reward near the goal is below its mean (on
+    /// Maze2D the learned `d` fell to 0.2–0.4 over the demos' last steps against a mean of
+    /// 0.5–0.6, and policies that reached the ball at first learned to shuttle along a
+    /// corridor instead).
+    ExpertBest,
+}
+
+impl Absorbing {
+    /// Whether the value comes from the learned reward on the demos (`r / (1 − γ)`).
+    pub fn from_demos(self) -> bool {
+        matches!(self, Absorbing::Expert | Absorbing::ExpertBest)
+    }
 }
 
 /// The loss of BC pretraining for Box actions (Discrete actions always use cross-entropy).
@@ -153,6 +168,12 @@ pub struct PpoConfig {
     /// BC left it (0): a fresh critic's advantages are noise, and normalised noise moves a
     /// good BC start as far as a real signal would.
     pub critic_warmup_iterations: usize,
+    /// Weight of a penalty `Σ (μ − clamp(μ, low, high))²` on the Gaussian means that leave
+    /// the action bounds (rl_games' bounds loss; 0, the default: off). The env clips every
+    /// action, so a mean past a bound turns all of its exploration noise into one action and
+    /// gets a gradient of noise: on Maze2D a policy pushing into a wall drifts to means of 4–5
+    /// (20 standard deviations past the bound) and never tries another direction there.
+    pub bound_coef: f64,
 }
 
 impl Default for PpoConfig {
@@ -176,6 +197,7 @@ impl Default for PpoConfig {
             // robot-learning's `target_init_std`.
             init_std: 0.5,
             critic_warmup_iterations: 0,
+            bound_coef: 0.0,
         }
     }
 }
@@ -384,8 +406,12 @@ impl TrainConfig {
             Ok(())
         };
         unit("ppo.gamma", p.gamma)?;
-        if self.absorbing == Absorbing::Expert && p.gamma >= 1.0 {
-            return bad("absorbing `expert` is worth r / (1 − γ): it needs ppo.gamma < 1".into());
+        if self.absorbing.from_demos() && p.gamma >= 1.0 {
+            return bad(
+                "absorbing `expert` and `expert_best` are worth r / (1 − γ): they need \
+                 ppo.gamma < 1"
+                    .into(),
+            );
         }
         unit("ppo.gae_lambda", p.gae_lambda)?;
         unit("bc.aux_decay", self.bc.aux_decay)?;
@@ -407,6 +433,12 @@ impl TrainConfig {
         {
             return bad(format!(
                 "ppo.dual_clip must be finite and above 1 + ppo.clip, got {c}"
+            ));
+        }
+        if !(p.bound_coef.is_finite() && p.bound_coef >= 0.0) {
+            return bad(format!(
+                "ppo.bound_coef must be finite and non-negative, got {}",
+                p.bound_coef
             ));
         }
         if let Some(g) = p.max_grad_norm {
@@ -469,6 +501,8 @@ mod tests {
             r#"{"bc": {"batch_size": 0}}"#,
             r#"{"obs_norm": "whiten"}"#,
             r#"{"policy_average": 1.0}"#,
+            r#"{"ppo": {"bound_coef": -1.0}}"#,
+            r#"{"ppo": {"dual_clip": 1.1}}"#,
             r#"{"unknown": 1}"#,
         ] {
             assert!(TrainConfig::from_json(s).is_err(), "{s}");

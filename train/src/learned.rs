@@ -13,6 +13,7 @@ use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
 
+use crate::config::Absorbing;
 use crate::error::{Result, TrainError};
 use crate::reward::{RewardSource, RewardStats, Transitions};
 use mpg_envs::EnvSpec;
@@ -265,8 +266,21 @@ impl RewardSource for LearnedReward {
         Ok(())
     }
 
-    fn absorbing_reward(&mut self) -> Result<Option<f32>> {
-        Ok(Some(self.model.stationary_demo_reward()?))
+    fn absorbing_reward(&mut self, kind: Absorbing) -> Result<Option<f32>> {
+        Ok(match kind {
+            Absorbing::Zero => None,
+            Absorbing::Expert => Some(self.model.stationary_demo_reward()?),
+            Absorbing::ExpertBest => {
+                let r = self.model.stationary_demo_rewards()?;
+                let best = r.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                // `f32::max` drops NaN; a diverged reward must reach the trainer's check.
+                Some(if r.iter().any(|v| v.is_nan()) {
+                    f32::NAN
+                } else {
+                    best
+                })
+            }
+        })
     }
 
     fn save(&self, dir: &Path) -> Result<()> {
@@ -423,6 +437,14 @@ mod tests {
             .unwrap();
         assert_eq!(out.to_vec(), want.reward);
         assert!(out.iter().zip(&env_rewards).all(|(a, b)| a != b));
+
+        // The absorbing state's reward: the mean or the best of the demos' stationary steps.
+        let each = r.model().stationary_demo_rewards().unwrap();
+        let mean = r.absorbing_reward(Absorbing::Expert).unwrap().unwrap();
+        let best = r.absorbing_reward(Absorbing::ExpertBest).unwrap().unwrap();
+        assert_eq!(best, each.iter().copied().fold(f32::NEG_INFINITY, f32::max));
+        assert!(best > mean, "the demos' steps differ: {best} vs {mean}");
+        assert_eq!(r.absorbing_reward(Absorbing::Zero).unwrap(), None);
 
         // A checkpoint restores the same reward.
         let dir = tempfile::tempdir().unwrap();

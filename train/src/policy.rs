@@ -251,6 +251,12 @@ impl ActorCritic {
         })
     }
 
+    /// The actor's output on normalised `obs`: Gaussian means (Box) or logits (Discrete).
+    #[cfg(test)]
+    pub(crate) fn actor_head(&self, obs: &Tensor) -> Result<Tensor> {
+        self.actor.forward(obs)
+    }
+
     /// The behaviour-cloning loss on normalised `obs` and demo `actions`: Eq. 4's
     /// `‖a − μ(s)‖²` (or the Gaussian NLL) for Box, cross-entropy for Discrete.
     pub fn bc_loss(&self, obs: &Tensor, actions: &Tensor, loss: BcLoss) -> Result<Tensor> {

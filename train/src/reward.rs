@@ -75,10 +75,11 @@ pub trait RewardSource: Send {
     fn update(&mut self) -> Result<RewardStats>;
     /// Write one reward per transition into `out` (`batch.len` values).
     fn relabel(&mut self, batch: &Transitions<'_>, out: &mut [f32]) -> Result<()>;
-    /// The reward per step of staying in the expert's states, `r` of
-    /// [`crate::Absorbing::Expert`], under the reward as it is now; `None` (the default)
-    /// for a reward that is not learned from demos, whose terminations keep the value 0.
-    fn absorbing_reward(&mut self) -> Result<Option<f32>> {
+    /// The reward per step of staying in the expert's states, `r` of `kind` (one of
+    /// [`crate::Absorbing::from_demos`]), under the reward as it is now; `None` (the
+    /// default) for a reward that is not learned from demos, whose terminations keep the
+    /// value 0.
+    fn absorbing_reward(&mut self, _kind: crate::Absorbing) -> Result<Option<f32>> {
         Ok(None)
     }
     /// Save the reward's learned state into `dir` (created by the caller) for resuming.

@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::backprop;
 use crate::bc::{self, BcStats, Demos};
-use crate::config::{Absorbing, KlStop, ObsNorm, TrainConfig};
+use crate::config::{KlStop, ObsNorm, TrainConfig};
 use crate::error::{Result, TrainError};
 use crate::eval::{EvalStats, Evaluator};
 use crate::gae::compute_gae;
@@ -63,6 +63,10 @@ pub struct CurveRow {
     pub bc_loss: f64,
     /// Weight of the auxiliary BC loss in this iteration.
     pub bc_weight: f64,
+    /// Mean squared excess of the Gaussian means over the action bounds (see
+    /// [`crate::PpoConfig::bound_coef`]; computed whether or not it is penalised).
+    #[serde(default)]
+    pub bound_loss: f64,
     /// Mean approximate KL between the rollout policy and the updated one.
     pub approx_kl: f64,
     /// Fraction of samples whose ratio was clipped.
@@ -207,6 +211,7 @@ struct UpdateStats {
     value_loss: f64,
     entropy: f64,
     bc_loss: f64,
+    bound_loss: f64,
     approx_kl: f64,
     clip_fraction: f64,
     grad_norm_policy: f64,
@@ -730,6 +735,7 @@ impl Trainer {
                 entropy: upd.entropy,
                 bc_loss: upd.bc_loss,
                 bc_weight,
+                bound_loss: upd.bound_loss,
                 approx_kl: upd.approx_kl,
                 clip_fraction: upd.clip_fraction,
                 grad_norm_policy: upd.grad_norm_policy,
@@ -959,8 +965,8 @@ impl Trainer {
         }
         let gamma = self.config.ppo.gamma as f32;
         let mut terminal_value = 0.0f32;
-        if self.config.absorbing == Absorbing::Expert
-            && let Some(r) = self.reward.absorbing_reward()?
+        if self.config.absorbing.from_demos()
+            && let Some(r) = self.reward.absorbing_reward(self.config.absorbing)?
         {
             if !r.is_finite() {
                 return Err(TrainError::Diverged(format!(
@@ -1033,6 +1039,7 @@ impl Trainer {
             dual_clip: cfg.dual_clip.map_or(f32::INFINITY, |c| c as f32),
             value_coef: cfg.value_coef as f32,
             entropy_coef: cfg.entropy_coef as f32,
+            bound_coef: cfg.bound_coef as f32,
         };
         'epochs: for _ in 0..cfg.epochs {
             for i in (1..total).rev() {
@@ -1125,6 +1132,7 @@ impl Trainer {
                 st.value_loss += mbs.value_loss;
                 st.entropy += mbs.entropy;
                 st.bc_loss += mbs.bc_loss;
+                st.bound_loss += mbs.bound_loss;
                 st.approx_kl += mbs.approx_kl;
                 st.clip_fraction += mbs.clip_fraction;
                 epoch_kl += mbs.approx_kl;
@@ -1147,6 +1155,7 @@ impl Trainer {
             &mut st.value_loss,
             &mut st.entropy,
             &mut st.bc_loss,
+            &mut st.bound_loss,
             &mut st.approx_kl,
             &mut st.clip_fraction,
             &mut st.grad_norm_policy,

@@ -4,6 +4,7 @@
 
 use mpg_envs::EnvOptions;
 use mpg_envs::dataset::{GenerateConfig, generate};
+use mpg_train::Absorbing;
 use mpg_train::{
     ActOutput, EnvReward, RewardSource, RewardStats, SavedPolicy, TrainConfig, Trainer, Transitions,
 };
@@ -96,7 +97,7 @@ impl RewardSource for OnlyTheEnd {
         out.fill(0.0);
         Ok(())
     }
-    fn absorbing_reward(&mut self) -> mpg_train::Result<Option<f32>> {
+    fn absorbing_reward(&mut self, _kind: Absorbing) -> mpg_train::Result<Option<f32>> {
         Ok(Some(1.0))
     }
     fn save(&self, _dir: &std::path::Path) -> mpg_train::Result<()> {
@@ -137,8 +138,9 @@ fn a_termination_is_worth_the_absorbing_states_value() {
         (r.success_rate, asked)
     };
     let (expert, asked) = run("expert");
+    let (_, best_asked) = run("expert_best");
     let (zero, not_asked) = run("zero");
-    assert!(asked && !not_asked);
+    assert!(asked && best_asked && !not_asked);
     assert!(
         expert >= 0.9 && expert > zero,
         "absorbing `expert`: {expert}, `zero`: {zero}"
