@@ -169,10 +169,12 @@ pub struct PpoConfig {
     /// good BC start as far as a real signal would.
     pub critic_warmup_iterations: usize,
     /// Weight of a penalty `Σ (μ − clamp(μ, low, high))²` on the Gaussian means that leave
-    /// the action bounds (rl_games' bounds loss; 0, the default: off). The env clips every
-    /// action, so a mean past a bound turns all of its exploration noise into one action and
-    /// gets a gradient of noise: on Maze2D a policy pushing into a wall drifts to means of 4–5
-    /// (20 standard deviations past the bound) and never tries another direction there.
+    /// the action bounds, averaged over the minibatch (rl_games' bounds loss; 0: off). The
+    /// env clips every action, so a mean past a bound turns all of its exploration noise
+    /// into one action and gets a gradient of noise: on Maze2D a policy pushing into a wall
+    /// drifted to means of 4–5 (20 standard deviations past the bound) and never tried
+    /// another direction there. With 1 (the default), on 40 seeds of Maze2D MPG 71.2% →
+    /// 75.9% and GAIL 61.9% → 56.3%, on 20 of DoorLock MPG 25.7% → 31.8% (docs/RESULTS.md).
     pub bound_coef: f64,
 }
 
@@ -197,7 +199,7 @@ impl Default for PpoConfig {
             // robot-learning's `target_init_std`.
             init_std: 0.5,
             critic_warmup_iterations: 0,
-            bound_coef: 0.0,
+            bound_coef: 1.0,
         }
     }
 }

@@ -496,6 +496,7 @@ mod tests {
         let fw = RunConfig::defaults_for(Family::FactorWorld);
         assert_eq!(fw.reward.c_thresh, 0.8);
         assert_eq!(fw.train.ppo.init_std, 0.5);
+        assert_eq!(fw.train.ppo.bound_coef, 1.0);
         let maze = RunConfig::defaults_for(Family::Maze2D);
         assert_eq!(
             (maze.train.ppo.init_std, maze.train.rollout_steps),

@@ -469,7 +469,18 @@ impl Trainer {
             return Ok(false);
         }
         let bytes = std::fs::read(&state_path).map_err(|e| TrainError::io(&state_path, e))?;
-        let st: State = serde_json::from_slice(&bytes)
+        let mut raw: serde_json::Value = serde_json::from_slice(&bytes)
+            .map_err(|e| TrainError::format(&state_path, e.to_string()))?;
+        // A field that is missing from a checkpoint's config would take today's default,
+        // which for one whose default changed is not what that run trained with.
+        if let Some(ppo) = raw
+            .pointer_mut("/config/ppo")
+            .and_then(|v| v.as_object_mut())
+        {
+            // Written before `ppo.bound_coef` existed: trained without the penalty.
+            ppo.entry("bound_coef").or_insert(0.0.into());
+        }
+        let st: State = serde_json::from_value(raw)
             .map_err(|e| TrainError::format(&state_path, e.to_string()))?;
         if st.version != CHECKPOINT_VERSION {
             return Err(TrainError::format(

@@ -267,6 +267,22 @@ fn checkpoints_resume_where_they_stopped() {
     // A different config is refused.
     let mut c = grid_trainer(r#"{"num_envs": 2}"#, None).with_output_dir(dir.path());
     assert!(c.resume().is_err());
+
+    // A checkpoint written before `ppo.bound_coef` existed trained without the penalty: it
+    // resumes only with the penalty off, not with today's default.
+    let state = dir.path().join("checkpoint").join("state.json");
+    let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&state).unwrap()).unwrap();
+    let ppo = v
+        .pointer_mut("/config/ppo")
+        .unwrap()
+        .as_object_mut()
+        .unwrap();
+    assert_eq!(ppo.remove("bound_coef"), Some(1.0.into()));
+    std::fs::write(&state, serde_json::to_vec(&v).unwrap()).unwrap();
+    assert!(make(384).resume().is_err());
+    let off = json(384).replacen("{", r#"{"ppo": {"bound_coef": 0.0}, "#, 1);
+    let mut e = grid_trainer(&off, Some(&d)).with_output_dir(dir.path());
+    assert!(e.resume().unwrap());
 }
 
 #[test]
