@@ -68,7 +68,8 @@ pub enum Absorbing {
     /// more than one that finishes whenever the reward near the goal is below its mean (on
     /// Maze2D the learned `d` fell to 0.2–0.4 over the demos' last steps against a mean of
     /// 0.5–0.6, and policies that reached the ball at first learned to shuttle along a
-    /// corridor instead).
+    /// corridor instead). Measured there (20 seeds, docs/RESULTS.md) it does not help: MPG
+    /// 74.5% against the mean's 79.0%, the shuttling seed still at 0%.
     ExpertBest,
 }
 
@@ -174,7 +175,8 @@ pub struct PpoConfig {
     /// into one action and gets a gradient of noise: on Maze2D a policy pushing into a wall
     /// drifted to means of 4–5 (20 standard deviations past the bound) and never tried
     /// another direction there. With 1 (the default), on 40 seeds of Maze2D MPG 71.2% →
-    /// 75.9% and GAIL 61.9% → 56.3%, on 20 of DoorLock MPG 25.7% → 31.8% (docs/RESULTS.md).
+    /// 75.9% and GAIL 61.9% → 56.3%, on 20 of DoorLock MPG 25.7% → 31.8% and GAIL 8.6% →
+    /// 14.4% (docs/RESULTS.md).
     pub bound_coef: f64,
 }
 
