@@ -1,6 +1,12 @@
-//! `mpg report DIR`: the paper-style table (mean success ± 95% confidence interval over
-//! seeds, Student's t) of every run under DIR, as report.md / report.json, and the mean
-//! learning curves as PNG.
+//! `mpg report DIR...`: the paper-style table (mean success ± 95% confidence interval over
+//! seeds, Student's t) of every run under the directories, the paired differences between
+//! its rows on the seeds they share, as report.md / report.json, and the mean learning
+//! curves as PNG.
+//!
+//! Why paired differences: two methods run on the same seeds share the seed's BC start and
+//! its demos, and on Maze2D the spread between seeds (0% to 98% for one method) dwarfs the
+//! spread between methods; the interval of the per-seed difference is the one that says
+//! whether one method is above another.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -15,8 +21,14 @@ use crate::{CliError, CliResult};
 /// Arguments of `mpg report`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Directory searched (recursively) for runs' `result.json`.
-    dir: PathBuf,
+    /// Directories searched (recursively) for runs' `result.json`. With more than one, a
+    /// row is a method of one directory (the same method in two directories is two rows,
+    /// compared on the seeds they share).
+    #[arg(required = true)]
+    dirs: Vec<PathBuf>,
+    /// Where report.md, report.json and the curves go [default: the first directory].
+    #[arg(long)]
+    out: Option<PathBuf>,
     /// Print JSON.
     #[arg(long)]
     json: bool,
@@ -106,18 +118,31 @@ pub const TAIL_EVALS: usize = 5;
 /// Collect every run under `dir`, write report.json, report.md and curves PNGs there, and
 /// return the report.
 pub fn build(dir: &Path) -> CliResult<Value> {
+    build_many(&[dir.to_path_buf()], dir)
+}
+
+/// Collect every run under `dirs`, write report.json, report.md and curves PNGs into `out`,
+/// and return the report. A row is (env, method) of one directory; with one directory its
+/// label is the method, with several `method (dir)`.
+pub fn build_many(dirs: &[PathBuf], out: &Path) -> CliResult<Value> {
     let mut files = Vec::new();
-    find_results(dir, &mut files);
-    if files.is_empty() {
-        return Err(CliError::Usage(format!(
-            "no result.json under {}",
-            dir.display()
-        )));
+    for (k, dir) in dirs.iter().enumerate() {
+        let mut found = Vec::new();
+        find_results(dir, &mut found);
+        if found.is_empty() {
+            return Err(CliError::Usage(format!(
+                "no result.json under {}",
+                dir.display()
+            )));
+        }
+        files.extend(found.into_iter().map(|f| (k, f)));
     }
-    // (env, method) → runs (seed, success, steps, wall, curve, final evaluation's episodes)
+    let source = |k: usize| (dirs.len() > 1).then(|| dirs[k].display().to_string());
+    // (env, method, source) → runs (seed, success, steps, wall, curve, final evaluation's
+    // episodes)
     type Run = (u64, f64, u64, f64, Vec<(f64, f64)>, u64);
-    let mut groups: BTreeMap<(String, String), Vec<Run>> = BTreeMap::new();
-    for f in &files {
+    let mut groups: BTreeMap<(String, String, Option<String>), Vec<Run>> = BTreeMap::new();
+    for (k, f) in &files {
         let v: Value = std::fs::read(f)
             .ok()
             .and_then(|b| serde_json::from_slice(&b).ok())
@@ -136,9 +161,9 @@ pub fn build(dir: &Path) -> CliResult<Value> {
             .as_f64()
             .or(v["wall_clock_s"].as_f64())
             .unwrap_or(0.0);
-        let run_dir = f.parent().unwrap_or(dir);
+        let run_dir = f.parent().unwrap_or(&dirs[*k]);
         groups
-            .entry((env.to_string(), method.to_string()))
+            .entry((env.to_string(), method.to_string(), source(*k)))
             .or_default()
             .push((
                 v["seed"].as_u64().unwrap_or(0),
@@ -151,7 +176,11 @@ pub fn build(dir: &Path) -> CliResult<Value> {
     }
     let mut rows = Vec::new();
     let mut by_env: BTreeMap<String, Vec<Series>> = BTreeMap::new();
-    for ((env, method), runs) in &groups {
+    for ((env, method, source), runs) in &groups {
+        let label = match source {
+            Some(d) => format!("{method} ({d})"),
+            None => method.clone(),
+        };
         let succ: Vec<f64> = runs.iter().map(|r| r.1).collect();
         let (mean, ci) = mean_ci(&succ);
         let tail: Vec<f64> = runs.iter().map(|r| tail_mean(&r.4, r.1)).collect();
@@ -173,13 +202,15 @@ pub fn build(dir: &Path) -> CliResult<Value> {
         }
         let colour = PALETTE[by_env.get(env).map_or(0, |v| v.len()) % PALETTE.len()].0;
         by_env.entry(env.clone()).or_default().push(Series {
-            label: method.clone(),
+            label: label.clone(),
             points,
             band,
         });
         rows.push(json!({
             "env": env,
             "method": method,
+            "source": source,
+            "label": label,
             "seeds": runs.iter().map(|r| r.0).collect::<Vec<_>>(),
             "success": succ,
             "mean": mean,
@@ -196,19 +227,75 @@ pub fn build(dir: &Path) -> CliResult<Value> {
             "colour": colour,
         }));
     }
+    let paired = paired_rows(&rows);
+    std::fs::create_dir_all(out)?;
     let mut plots = Vec::new();
     for (env, series) in &by_env {
-        let p = dir.join(format!("curves-{env}.png"));
+        let p = out.join(format!("curves-{env}.png"));
         line_chart(&p, series, 0.0, 1.0).map_err(train_err)?;
         plots.push(json!({"env": env, "png": p}));
     }
-    let report = json!({"dir": dir, "rows": rows, "plots": plots});
+    let report = json!({"dir": out, "dirs": dirs, "rows": rows, "paired": paired, "plots": plots});
     let mut bytes =
         serde_json::to_vec_pretty(&report).map_err(|e| CliError::Usage(e.to_string()))?;
     bytes.push(b'\n');
-    mpg_envs::dataset::write_atomic(&dir.join("report.json"), &bytes)?;
-    mpg_envs::dataset::write_atomic(&dir.join("report.md"), markdown(&report).as_bytes())?;
+    mpg_envs::dataset::write_atomic(&out.join("report.json"), &bytes)?;
+    mpg_envs::dataset::write_atomic(&out.join("report.md"), markdown(&report).as_bytes())?;
     Ok(report)
+}
+
+/// Every pair of rows of one env with at least two seeds in common: the per-seed difference
+/// of their final success, its mean ± 95% interval (Student's t over the shared seeds), and
+/// on how many seeds the first is ahead, level and behind. Each pair is written with the
+/// row of the higher mean first, so a difference reads as a lead.
+pub fn paired_rows(rows: &[Value]) -> Vec<Value> {
+    let per_seed = |r: &Value| -> BTreeMap<u64, f64> {
+        let seeds = r["seeds"].as_array().cloned().unwrap_or_default();
+        let succ = r["success"].as_array().cloned().unwrap_or_default();
+        let mut m = BTreeMap::new();
+        for (s, v) in seeds.iter().zip(&succ) {
+            if let (Some(s), Some(v)) = (s.as_u64(), v.as_f64()) {
+                // A seed found twice under one row (two copies of a run) counts once.
+                m.entry(s).or_insert(v);
+            }
+        }
+        m
+    };
+    let mut out = Vec::new();
+    for (i, a) in rows.iter().enumerate() {
+        for b in &rows[i + 1..] {
+            if a["env"] != b["env"] {
+                continue;
+            }
+            let (sa, sb) = (per_seed(a), per_seed(b));
+            let shared: Vec<u64> = sa.keys().filter(|s| sb.contains_key(s)).copied().collect();
+            if shared.len() < 2 {
+                continue;
+            }
+            let mut diff: Vec<f64> = shared.iter().map(|s| sa[s] - sb[s]).collect();
+            let (mut first, mut second) = (a, b);
+            if diff.iter().sum::<f64>() < 0.0 {
+                diff.iter_mut().for_each(|d| *d = -*d);
+                (first, second) = (b, a);
+            }
+            let (mean, ci) = mean_ci(&diff);
+            let count = |f: fn(f64) -> bool| diff.iter().filter(|&&d| f(d)).count();
+            out.push(json!({
+                "env": a["env"],
+                "a": first["label"],
+                "b": second["label"],
+                "seeds": shared,
+                "mean": mean,
+                "ci95": ci,
+                "ahead": count(|d| d > 0.0),
+                "tied": count(|d| d == 0.0),
+                "behind": count(|d| d < 0.0),
+                // The interval excludes 0: the lead is clear at the 95% level.
+                "clear": mean - ci > 0.0,
+            }));
+        }
+    }
+    out
 }
 
 /// The report as a markdown table (success in %, mean ± 95% CI half-width).
@@ -247,7 +334,7 @@ pub fn markdown(report: &Value) -> String {
         s.push_str(&format!(
             "| {} | {} | {} | {} | {} | {} | {} | {:.0} | {} |\n",
             r["env"].as_str().unwrap_or(""),
-            r["method"].as_str().unwrap_or(""),
+            r["label"].as_str().or(r["method"].as_str()).unwrap_or(""),
             success,
             episodes,
             tail,
@@ -263,6 +350,37 @@ pub fn markdown(report: &Value) -> String {
          final one alone for runs without a curve, such as BC); ± is the 95% confidence \
          interval over seeds (Student's t). Curves: mean success vs env steps, shaded 95% CI.\n",
     );
+    let paired = report["paired"].as_array().cloned().unwrap_or_default();
+    if !paired.is_empty() {
+        s.push_str(
+            "\n| env | a − b | shared seeds | difference (points) | a ahead / level / behind | clear |\n\
+             |---|---|---|---|---|---|\n",
+        );
+        for p in &paired {
+            s.push_str(&format!(
+                "| {} | {} − {} | {} | {:+.1} ± {:.1} | {} / {} / {} | {} |\n",
+                p["env"].as_str().unwrap_or(""),
+                p["a"].as_str().unwrap_or(""),
+                p["b"].as_str().unwrap_or(""),
+                p["seeds"].as_array().map_or(0, |v| v.len()),
+                100.0 * p["mean"].as_f64().unwrap_or(f64::NAN),
+                100.0 * p["ci95"].as_f64().unwrap_or(f64::NAN),
+                p["ahead"],
+                p["tied"],
+                p["behind"],
+                if p["clear"].as_bool() == Some(true) {
+                    "yes"
+                } else {
+                    "no"
+                },
+            ));
+        }
+        s.push_str(
+            "\nPaired: the per-seed difference of the final success of two rows, on the seeds \
+             both have; ± is its 95% confidence interval (Student's t); clear: the interval \
+             excludes 0.\n",
+        );
+    }
     for p in report["plots"].as_array().into_iter().flatten() {
         s.push_str(&format!(
             "\n![{}]({})\n",
@@ -278,12 +396,13 @@ pub fn markdown(report: &Value) -> String {
 
 /// Run `mpg report`.
 pub fn run(a: Args) -> CliResult {
-    let r = build(&a.dir)?;
+    let out = a.out.clone().unwrap_or_else(|| a.dirs[0].clone());
+    let r = build_many(&a.dirs, &out)?;
     if a.json {
         crate::print_json(&r);
     } else {
         print!("{}", markdown(&r));
-        println!("written: {}", a.dir.join("report.md").display());
+        println!("written: {}", out.join("report.md").display());
     }
     Ok(())
 }
@@ -323,6 +442,70 @@ mod tests {
         assert!(markdown(&r).contains("| 50.0 ± 0.0 | 50 | – | 2 |"));
         r["rows"][0]["final_episodes"] = serde_json::json!([10, 50]);
         assert!(markdown(&r).contains("| 50.0 ± 0.0 | 10–50 | – | 2 |"));
+    }
+
+    fn row(env: &str, label: &str, seeds: &[u64], success: &[f64]) -> Value {
+        serde_json::json!({"env": env, "method": label, "label": label, "seeds": seeds,
+            "success": success})
+    }
+
+    #[test]
+    fn paired_differences_use_the_shared_seeds_and_read_as_a_lead() {
+        let rows = [
+            row("E", "bc", &[0, 1, 2, 3], &[0.5, 0.2, 0.9, 0.4]),
+            row("E", "mpg", &[1, 2, 3, 4], &[0.6, 0.9, 0.8, 0.0]),
+            // Another env's row is never paired with these.
+            row("F", "mpg", &[0, 1, 2, 3], &[1.0, 1.0, 1.0, 1.0]),
+        ];
+        let p = paired_rows(&rows);
+        assert_eq!(p.len(), 1, "{p:?}");
+        let p = &p[0];
+        // Seeds 1–3: mpg − bc = +0.4, 0, +0.4 → mpg first.
+        assert_eq!(
+            (p["a"].as_str(), p["b"].as_str()),
+            (Some("mpg"), Some("bc"))
+        );
+        assert_eq!(p["seeds"], serde_json::json!([1, 2, 3]));
+        let (m, c) = mean_ci(&[0.4, 0.0, 0.4]);
+        assert!((p["mean"].as_f64().unwrap() - m).abs() < 1e-12);
+        assert!((p["ci95"].as_f64().unwrap() - c).abs() < 1e-12);
+        assert_eq!(
+            (
+                p["ahead"].as_u64(),
+                p["tied"].as_u64(),
+                p["behind"].as_u64()
+            ),
+            (Some(2), Some(1), Some(0))
+        );
+        // 4.303 · sd / √3 is wider than the mean here: not clear.
+        assert_eq!(p["clear"].as_bool(), Some(false));
+        let md = markdown(&serde_json::json!({"rows": [], "paired": [p]}));
+        assert!(md.contains("| E | mpg − bc | 3 | +26.7 ± "), "{md}");
+    }
+
+    #[test]
+    fn a_consistent_lead_is_clear_and_one_shared_seed_is_no_comparison() {
+        let rows = [
+            row("E", "a", &[0, 1, 2, 3, 4], &[0.9, 0.8, 0.95, 0.85, 0.9]),
+            row("E", "b", &[0, 1, 2, 3, 4], &[0.5, 0.45, 0.6, 0.5, 0.55]),
+            row("E", "c", &[4, 9], &[0.1, 0.2]),
+        ];
+        let p = paired_rows(&rows);
+        // a−b (5 seeds); a−c and b−c share only seed 4.
+        assert_eq!(p.len(), 1);
+        assert_eq!(p[0]["clear"].as_bool(), Some(true));
+        assert_eq!(p[0]["ahead"].as_u64(), Some(5));
+    }
+
+    #[test]
+    fn a_seed_found_twice_counts_once() {
+        let rows = [
+            row("E", "a", &[0, 0, 1], &[1.0, 0.0, 1.0]),
+            row("E", "b", &[0, 1], &[0.5, 0.5]),
+        ];
+        let p = paired_rows(&rows);
+        assert_eq!(p[0]["seeds"], serde_json::json!([0, 1]));
+        assert!((p[0]["mean"].as_f64().unwrap() - 0.5).abs() < 1e-12);
     }
 
     #[test]

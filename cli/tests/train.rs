@@ -187,6 +187,36 @@ fn experiment_runs_the_grid_and_reports_it() {
     assert_eq!(code, 0, "{stderr}");
     let r: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
     assert_eq!(r["rows"], v["report"]["rows"]);
+    // The two methods ran on the same seeds: one paired comparison, over both.
+    let paired = r["paired"].as_array().unwrap();
+    assert_eq!(paired.len(), 1, "{r}");
+    assert_eq!(paired[0]["seeds"], serde_json::json!([0, 1]));
+    // Two directories: a row per method and directory, the report written where asked.
+    let both = dir.path().join("both");
+    let (code, stdout, stderr) = mpg(&[
+        "report",
+        out.join("bc").to_str().unwrap(),
+        out.join("gail").to_str().unwrap(),
+        "--out",
+        both.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    let b: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    let labels: Vec<&str> = b["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["label"].as_str().unwrap())
+        .collect();
+    assert_eq!(labels.len(), 2);
+    assert!(labels.iter().all(|l| l.contains('(')), "{labels:?}");
+    assert_eq!(b["paired"][0]["mean"], paired[0]["mean"]);
+    assert!(both.join("report.md").exists());
+    // A directory without runs is an error, not an empty report.
+    let (code, _, stderr) = mpg(&["report", o, d]);
+    assert_ne!(code, 0);
+    assert!(stderr.contains("no result.json"), "{stderr}");
 }
 
 #[test]
