@@ -2077,6 +2077,45 @@ mod tests {
         assert!(product() > 0.0);
     }
 
+    /// A product with one output column (the critic's value head, every logit) goes through
+    /// the `gemm` crate's horizontal kernels, whose partial sums are as many as a vector has
+    /// lanes. Built without its `x86-v4` feature the crate runs its AVX2 kernels on every
+    /// x86-64 host with AVX2 + FMA, AVX-512 or not: 8 lanes everywhere. With the AVX-512
+    /// kernels (16 lanes) a run on an AVX-512 host rounds differently from the same run on
+    /// an AVX2 host and becomes another run (docs/RESULTS.md); this holds the 8.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn one_column_products_reduce_in_eight_lanes_on_every_avx2_host() {
+        if !(std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma"))
+        {
+            eprintln!("skipped: this CPU lacks AVX2 or FMA");
+            return;
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        for &(m, k) in &[(128usize, 256usize), (40, 64), (256, 128)] {
+            let a: Vec<f32> = (0..m * k).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let b: Vec<f32> = (0..k).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let mut c = vec![0.0f32; m];
+            gemm(m, k, 1, &a, (k, 1), &b, (1, 1), 0.0, &mut c, 1);
+            for (row, &got) in a.chunks_exact(k).zip(&c) {
+                let mut acc = [0.0f32; 8];
+                for (j, (&x, &y)) in row.iter().zip(&b).enumerate() {
+                    acc[j % 8] = x.mul_add(y, acc[j % 8]);
+                }
+                // The lanes summed pairwise, halves first, as the kernels do.
+                let mut w = 8;
+                while w > 1 {
+                    w /= 2;
+                    for t in 0..w {
+                        acc[t] += acc[t + w];
+                    }
+                }
+                assert_eq!(got.to_bits(), acc[0].to_bits(), "m {m}, k {k}");
+            }
+        }
+    }
+
     /// The 512-bit and 256-bit small-`m` kernels give the same bits (each element is the
     /// same FMA chain), so a run does not depend on which one the CPU picks.
     #[cfg(target_arch = "x86_64")]
