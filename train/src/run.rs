@@ -86,6 +86,13 @@ impl RunConfig {
                 // +4.0); 0.1 is worse (MPG 43.8%). Those were seeds 0–9, where it was chosen;
                 // on seeds 10–19 MPG reaches 51.6% with it (BC 74.8%).
                 train.ppo.init_std = 0.2;
+                // PPO's per-sample gradient on a Gaussian mean scales with 1/σ, so σ 0.2 made
+                // the surrogate 2.5× louder against Eq. 4's BC term than the weight of 1 was
+                // set against at σ 0.5; 2.5 restores the balance. The runs that ended at 0%
+                // had left the demos' route for a straight line into a wall. On 60 seeds
+                // (docs/RESULTS.md) MPG goes from 74.6% to 80.1%, one run at <= 5% against
+                // five, and GAIL, which shares the weight, from 57.8% to 59.7%.
+                train.bc.aux_weight = 2.5;
                 // SkiLD's maze, the paper's, ends an episode at the goal, and so do the demos:
                 // the goal is the absorbing state the expert stays in, worth what the learned
                 // reward gives the expert's states. Without that value a termination is worth
@@ -502,5 +509,9 @@ mod tests {
             (maze.train.ppo.init_std, maze.train.rollout_steps),
             (0.2, 1024)
         );
+        // The heavier BC term answers Maze2D's smaller exploration noise; FactorWorld keeps
+        // robot-learning's σ and with it the weight of 1.
+        assert_eq!(maze.train.bc.aux_weight, 2.5);
+        assert_eq!(fw.train.bc.aux_weight, 1.0);
     }
 }
