@@ -39,6 +39,7 @@ pub mod grid;
 pub mod maze;
 mod options;
 pub mod registry;
+pub mod sim;
 mod space;
 mod spec;
 pub mod vec_env;

@@ -1,14 +1,21 @@
 //! Factors of variation (FactorWorld's ranges, `cfgs/data.yaml`): arm position, table
-//! position, and distractor objects.
+//! position, the free object's position and size, and distractor objects.
+//!
+//! Which factors apply to a task is the task's to say: the object factors act only where
+//! its definition has a free object.
+
+use std::f32::consts::TAU;
 
 use rand::{RngExt, SeedableRng};
 use rapier3d::prelude::*;
 
-use super::scene::{Scene, TABLE_HALF_XY};
-use super::tasks::{Aabb3, TaskKind};
+use super::kind::TaskKind;
+use super::parts::TABLE_HALF_XY;
+use super::task::{Aabb3, ObjectInit};
 use crate::env::Rng;
 use crate::error::{EnvError, Result};
 use crate::options::{FactorOptions, Split};
+use crate::sim::Scene;
 
 /// Table offset range, FactorWorld's `table_pos`: x ±0.025, y ±0.1, z −0.08–0.
 pub const TABLE_RANGE: (Vector, Vector) = (
@@ -30,6 +37,11 @@ pub const EVAL_SHAPES: u32 = 70;
 pub const DISTRACTOR_SCALE: (f32, f32) = (0.3, 0.8);
 /// Nominal half-size of a prototype before scaling, metres.
 const PROTOTYPE_SIZE: f32 = 0.06;
+/// Object position factor range (FactorWorld's `object_pos`): x ±0.3, y −0.1–0.2, z 0.
+pub const OBJECT_RANGE: (Vector, Vector) =
+    (Vector::new(-0.3, -0.1, 0.0), Vector::new(0.3, 0.2, 0.0));
+/// Object size factor range (FactorWorld's `object_size`).
+pub const OBJECT_SCALE: (f32, f32) = (0.7, 1.6);
 
 /// The factor settings of one env, resolved against its task.
 #[derive(Debug, Clone, PartialEq)]
@@ -80,6 +92,38 @@ impl Factors {
     }
 }
 
+/// Draw the free object's start for `kind` under `factors`: an offset in [`OBJECT_RANGE`]
+/// drawn again (up to 50 times) while too near the goal, a random yaw where the object may
+/// turn, and a scale in [`OBJECT_SCALE`]. Draws nothing (and leaves the random stream as it
+/// is) for tasks without a free object, so their episodes do not change.
+pub fn sample_object(kind: TaskKind, factors: &Factors, rng: &mut Rng) -> ObjectInit {
+    let Some(free) = kind.task().free_object() else {
+        return ObjectInit::default();
+    };
+    let mut init = ObjectInit::default();
+    if factors.object_pos {
+        let (obj, goal) = (free.start, free.goal);
+        for _ in 0..50 {
+            let d = uniform_in(rng, OBJECT_RANGE);
+            let s = obj + d;
+            if free
+                .min_start_to_goal
+                .is_none_or(|min| (s.x - goal.x).hypot(s.y - goal.y) >= min)
+            {
+                init.offset = d;
+                break;
+            }
+        }
+        if free.turns {
+            init.yaw = rng.random_range(0.0..TAU);
+        }
+    }
+    if factors.object_size {
+        init.scale = rng.random_range(OBJECT_SCALE.0..OBJECT_SCALE.1);
+    }
+    init
+}
+
 /// Uniform sample in a box.
 pub fn uniform_in(rng: &mut Rng, (lo, hi): (Vector, Vector)) -> Vector {
     let mut s = |a: f32, b: f32| if b > a { rng.random_range(a..b) } else { a };
@@ -112,7 +156,7 @@ pub struct Prototype {
     pub dims: [f32; 3],
     /// Hull points at scale 1 (hulls only), with the lowest at z = 0.
     pub points: Vec<Vector>,
-    /// Colour, packed as in [`super::scene::rgb`].
+    /// Colour, packed as in [`crate::sim::rgb`].
     pub colour: u128,
 }
 
@@ -144,7 +188,7 @@ impl Prototype {
                 p.z -= zmin;
             }
         }
-        let colour = super::scene::rgb(
+        let colour = crate::sim::rgb(
             u(40.0, 240.0) as u8,
             u(40.0, 240.0) as u8,
             u(40.0, 240.0) as u8,
@@ -261,7 +305,7 @@ pub fn obstacle_aabbs(scene: &Scene, margin: f32) -> Vec<Aabb3> {
 /// Whether the gripper, at its current pose, keeps `margin` from every fixture collider.
 pub fn gripper_is_clear(scene: &Scene, margin: f32) -> bool {
     let g = scene.gripper_aabb();
-    let own: Vec<ColliderHandle> = scene.gripper_colliders.to_vec();
+    let own: Vec<ColliderHandle> = scene.gripper.colliders.to_vec();
     scene
         .world
         .colliders
@@ -369,5 +413,42 @@ mod tests {
         assert!(Factors::resolve(TaskKind::DoorLock, Some(&o)).is_err());
         let f = Factors::resolve(TaskKind::DoorLock, None).unwrap();
         assert!(f.arm_pos && f.table_pos && f.distractors == 2);
+    }
+
+    #[test]
+    fn object_factors_default_on_free_objects_and_are_errors_elsewhere() {
+        use super::super::kind::PoolTask;
+        let f = Factors::resolve(TaskKind::Pool(PoolTask::Push), None).unwrap();
+        assert!(f.object_pos && !f.object_size);
+        let f = Factors::resolve(TaskKind::Pool(PoolTask::DrawerClose), None).unwrap();
+        assert!(!f.object_pos && !f.object_size);
+        let on = FactorOptions {
+            object_size: Some(true),
+            ..FactorOptions::default()
+        };
+        assert!(Factors::resolve(TaskKind::Pool(PoolTask::DialTurn), Some(&on)).is_err());
+        let f = Factors::resolve(TaskKind::Pool(PoolTask::PickPlace), Some(&on)).unwrap();
+        assert!(f.object_pos && f.object_size);
+        // The draw moves and scales the object within FactorWorld's ranges, and never starts
+        // Push within reach of its goal.
+        let mut rng = Rng::seed_from_u64(4);
+        let push = TaskKind::Pool(PoolTask::Push).task().free_object().unwrap();
+        let (obj, goal) = (push.start, push.goal);
+        let min = push.min_start_to_goal.unwrap();
+        let mut moved = 0;
+        for _ in 0..200 {
+            let i = sample_object(TaskKind::Pool(PoolTask::Push), &f, &mut rng);
+            let (lo, hi) = OBJECT_RANGE;
+            assert!(i.offset.cmpge(lo).all() && i.offset.cmple(hi).all());
+            assert!((OBJECT_SCALE.0..OBJECT_SCALE.1).contains(&i.scale));
+            let s = obj + i.offset;
+            assert!((s.x - goal.x).hypot(s.y - goal.y) >= min);
+            moved += usize::from(i.offset.length() > 0.01);
+        }
+        assert!(moved > 190);
+        // Tasks without a free object draw nothing, so their episodes do not change.
+        let before = rng.clone();
+        let _ = sample_object(TaskKind::DoorLock, &f, &mut rng);
+        assert_eq!(before, rng);
     }
 }

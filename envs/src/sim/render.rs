@@ -1,32 +1,59 @@
 //! A software ray caster: one ray per pixel from a fixed camera against every collider
 //! (parry's exact ray casts), Lambert shading with one directional light. No GPU, no
-//! dependencies; a 128×128 frame of a FactorWorld scene takes a few milliseconds.
+//! dependencies; a 128×128 frame of a table-top scene takes a few milliseconds.
+//!
+//! Colliders carry their colour in `user_data` ([`rgb`]), so a scene needs no separate
+//! material table and every collider added to it is drawn.
 
 use rapier3d::parry::query::{Ray, RayCast};
 use rapier3d::prelude::*;
 
-use super::scene::{Scene, unpack_rgb};
+/// RGB colours, packed into a collider's `user_data` for the renderer.
+pub fn rgb(r: u8, g: u8, b: u8) -> u128 {
+    ((r as u128) << 16) | ((g as u128) << 8) | b as u128
+}
 
-/// Camera position (fixed in the world, like Meta-World's `corner` cameras).
-pub const EYE: Vector = Vector::new(0.62, 0.18, 0.55);
-/// The point the camera looks at.
-pub const LOOK_AT: Vector = Vector::new(0.0, 0.72, 0.12);
-/// Vertical field of view, radians.
-pub const FOV_Y: f32 = 0.85;
+/// Unpack a colour from a collider's `user_data`.
+pub fn unpack_rgb(data: u128) -> [u8; 3] {
+    [(data >> 16) as u8, (data >> 8) as u8, data as u8]
+}
+
+/// Colours of the rig's own parts.
+pub mod colours {
+    /// Table top.
+    pub const TABLE: u128 = 0x8a_6a_4a;
+    /// Floor.
+    pub const FLOOR: u128 = 0x50_50_58;
+    /// Gripper palm.
+    pub const PALM: u128 = 0x30_30_38;
+    /// Gripper fingers.
+    pub const FINGER: u128 = 0xc8_c8_d0;
+}
+
+/// A pinhole camera fixed in the world, looking at a point with z up.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Camera {
+    /// Camera position.
+    pub eye: Vector,
+    /// The point the camera looks at.
+    pub look_at: Vector,
+    /// Vertical field of view, radians.
+    pub fov_y: f32,
+}
 
 const SKY: [u8; 3] = [200, 210, 225];
 
-/// Draw `scene` into `out` (`width * height * 3` bytes, row-major from the top-left).
-pub fn draw(scene: &Scene, width: u32, height: u32, out: &mut [u8]) {
-    let fwd = (LOOK_AT - EYE).normalize();
+/// Draw every collider of `colliders` as `camera` sees it into `out` (`width * height * 3`
+/// bytes, row-major from the top-left).
+pub fn draw(colliders: &ColliderSet, camera: &Camera, width: u32, height: u32, out: &mut [u8]) {
+    let eye = camera.eye;
+    let fwd = (camera.look_at - eye).normalize();
     let right = fwd.cross(Vector::Z).normalize();
     let up = right.cross(fwd);
     let light = Vector::new(0.3, -0.5, 1.0).normalize();
-    let tan = (FOV_Y * 0.5).tan();
+    let tan = (camera.fov_y * 0.5).tan();
     let aspect = width as f32 / height as f32;
-    let shapes: Vec<(&Collider, rapier3d::parry::bounding_volume::Aabb)> = scene
-        .world
-        .colliders
+    let shapes: Vec<(&Collider, rapier3d::parry::bounding_volume::Aabb)> = colliders
         .iter()
         .map(|(_, c)| (c, c.compute_aabb()))
         .collect();
@@ -35,7 +62,7 @@ pub fn draw(scene: &Scene, width: u32, height: u32, out: &mut [u8]) {
         for px in 0..width {
             let sx = (2.0 * (px as f32 + 0.5) / width as f32 - 1.0) * tan * aspect;
             let dir = (fwd + right * sx + up * sy).normalize();
-            let ray = Ray::new(EYE, dir);
+            let ray = Ray::new(eye, dir);
             let mut best = f32::MAX;
             let mut hit: Option<([u8; 3], Vector)> = None;
             for (c, aabb) in &shapes {
