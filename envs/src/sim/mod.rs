@@ -28,8 +28,8 @@
 //!   pushing with 20 N the default lets them sink centimetres into what they hold.
 //! - **Substeps**: one pipeline step per 12.5 ms control step ([`PIPELINE_STEPS`]) with
 //!   [`SOLVER_ITERATIONS`] = 4 TGS substeps, the cheapest setting that still holds a
-//!   grasped cube (one or two substeps drop it or let it slide); eight cost about twice as
-//!   much and hold it more tightly. The cost of a step is dominated by substeps, and an
+//!   grasped cube (one or two substeps drop it or let it slide); eight hold it more tightly
+//!   at a higher cost. The cost of a step is dominated by substeps, and an
 //!   extra pipeline step would also re-run collision detection, so the substeps are solver
 //!   iterations. The unit test `grasps_lifts_and_holds_a_cube` checks the grasp at this
 //!   setting.
