@@ -1,6 +1,6 @@
 //! FactorWorld's tasks, one file each: the seven targets of the paper and the eighteen tasks
-//! of its multi-task pool, each a [`TaskDef`] with its fixtures, reference point, success
-//! test and scripted expert.
+//! of its multi-task pool, each a task definition (the crate's `TaskDef` trait) with its
+//! fixtures, reference point, success test and scripted expert.
 //!
 //! Positions are written in Meta-World's world frame (table top centre at (0, 0.6, 0)) and
 //! shifted by the table factor's offset, so every fixture and goal moves with the table.
@@ -8,7 +8,7 @@
 //! button box, the puck on two slides) by calling the target file's builder.
 //!
 //! This module maps [`TaskKind`] and [`PoolTask`] to their definitions; everything the env
-//! and the expert need of a task goes through [`TaskKind::task`].
+//! and the expert need of a task goes through `TaskKind::task`.
 
 mod basketball;
 mod button_press;
