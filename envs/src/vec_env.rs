@@ -5,9 +5,8 @@
 //! in one contiguous chunk per thread (the caller's thread takes the first, a persistent rayon
 //! pool the others), or all serially on the caller's thread, whichever the VecEnv has measured
 //! to be faster for this env on this machine: the pool's wake-ups cost tens of microseconds
-//! per step on a virtual machine, which may be more than the batch saves (8 FactorWorld envs
-//! stepped 1.6× faster serially on one 2-core VM, 1.6× faster in parallel on another). Both
-//! modes are timed as the VecEnv runs — the slower one in short bursts now and then, so a
+//! per step on a virtual machine, which may be more than the batch saves, and which mode wins
+//! differs from one machine to the next. Both modes are timed as the VecEnv runs — the slower one in short bursts now and then, so a
 //! change of load is noticed — and give bit-identical results.
 
 use std::sync::{Arc, Mutex, OnceLock};
@@ -81,10 +80,9 @@ struct Slot {
 /// The worker threads of a [`VecEnv`] (shared by every VecEnv of its thread count).
 ///
 /// A parallel step from a thread outside the pool hands the pool its chunks and sleeps
-/// until they are done, about 10 µs a step more than from one of the pool's own threads,
-/// which steps its own chunk and offers the rest to the others (a plain rayon measurement:
-/// 11.7 against 2.3 µs over the work itself). A rollout of small steps pays that every
-/// step, so it runs on the pool: [`StepPool::install`].
+/// until they are done, which costs more per step than a step from one of the pool's own
+/// threads, which steps its own chunk and offers the rest to the others. A rollout of small
+/// steps pays that every step, so it runs on the pool: [`StepPool::install`].
 #[derive(Clone)]
 pub struct StepPool(Arc<rayon::ThreadPool>);
 
