@@ -4,10 +4,21 @@
 //! arguments, HTTP bodies, the CLI's `--options`), so an option means the same thing
 //! everywhere. Unknown fields are rejected, and an option that does not apply to the chosen
 //! family is an error rather than silently ignored.
+//!
+//! The JSON is flat (`{"horizon": 100, "success_radius": 2.0}`), so every field lives in
+//! [`EnvOptions`]; what a field means and which values it takes belongs to its family. Each
+//! family's `options` module checks and resolves the fields that concern it
+//! (`maze::options`, `grid::options`, `factorworld::options`), and
+//! [`EnvOptions::check_family`] rejects the fields of every other family from one table, so
+//! a new family adds its fields and a table line here and its own `options` module, and
+//! touches no other family.
 
 use serde::{Deserialize, Serialize};
 
 use crate::error::{EnvError, Result};
+use crate::spec::Family;
+
+pub use crate::factorworld::options::{FactorOptions, Split};
 
 /// Options for [`crate::make`]. Every field has a default; `{}` is valid JSON for the defaults.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -27,51 +38,6 @@ pub struct EnvOptions {
     /// the suite's 0.5 (Farama's D4RL); the SPiRL/SkiLD maze the paper's Maze2D comes from
     /// counts 2.0.
     pub success_radius: Option<f32>,
-}
-
-/// FactorWorld's factors of variation. Each is on by default for the target tasks and can be
-/// switched off one by one.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct FactorOptions {
-    /// Randomise the hand's start position.
-    pub arm_pos: bool,
-    /// Randomise the table position (moves the whole scene and workspace).
-    pub table_pos: bool,
-    /// Randomise the position of free objects. Unset means "on where the task has a free
-    /// object"; `true` on a task whose objects are all on joints is an error.
-    pub object_pos: Option<bool>,
-    /// Randomise the size of free objects. Unset means off; `true` on a task without a free
-    /// object is an error.
-    pub object_size: Option<bool>,
-    /// Number of distractor objects on the table (at most 8).
-    pub distractors: u32,
-    /// Which shape set the distractors are drawn from; train and eval are disjoint.
-    pub distractor_split: Split,
-}
-
-impl Default for FactorOptions {
-    fn default() -> Self {
-        FactorOptions {
-            arm_pos: true,
-            table_pos: true,
-            object_pos: None,
-            object_size: None,
-            distractors: 2,
-            distractor_split: Split::Train,
-        }
-    }
-}
-
-/// A train/eval split of a discrete factor.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Split {
-    /// The training set.
-    #[default]
-    Train,
-    /// The held-out evaluation set.
-    Eval,
 }
 
 impl EnvOptions {
@@ -108,39 +74,37 @@ impl EnvOptions {
         }
     }
 
-    /// The success radius to use (Maze2D), checking a user-given one is sensible.
-    pub(crate) fn success_radius_or(&self, default: f32) -> Result<f32> {
-        match self.success_radius {
-            None => Ok(default),
-            Some(r) if r.is_finite() && r > 0.0 && r <= 64.0 => Ok(r),
-            Some(r) => Err(EnvError::InvalidOptions(format!(
-                "success_radius must be in (0, 64], got {r}"
+    /// The family-specific fields, in field order: name, owning family, whether it is set.
+    /// The order is the order in which [`EnvOptions::check_family`] reports them.
+    fn family_fields(&self) -> [(&'static str, Family, bool); 3] {
+        [
+            (
+                "observe_goal",
+                Family::FactorWorld,
+                self.observe_goal.is_some(),
+            ),
+            ("factors", Family::FactorWorld, self.factors.is_some()),
+            (
+                "success_radius",
+                Family::Maze2D,
+                self.success_radius.is_some(),
+            ),
+        ]
+    }
+
+    /// Reject every set option that belongs to a family other than `family`: an option that
+    /// does not apply is an error, never silently ignored.
+    pub(crate) fn check_family(&self, family: Family) -> Result<()> {
+        match self
+            .family_fields()
+            .into_iter()
+            .find(|&(_, owner, set)| set && owner != family)
+        {
+            Some((name, _, _)) => Err(EnvError::InvalidOptions(format!(
+                "option `{name}` does not apply to {} environments",
+                family.name()
             ))),
+            None => Ok(()),
         }
-    }
-
-    /// Reject the Maze2D-only options for a family that has none of them.
-    pub(crate) fn reject_maze_fields(&self, family: &str) -> Result<()> {
-        if self.success_radius.is_some() {
-            return Err(EnvError::InvalidOptions(format!(
-                "option `success_radius` does not apply to {family} environments"
-            )));
-        }
-        Ok(())
-    }
-
-    /// Reject the FactorWorld-only options for a family that has none of them.
-    pub(crate) fn reject_factorworld_fields(&self, family: &str) -> Result<()> {
-        if self.observe_goal.is_some() {
-            return Err(EnvError::InvalidOptions(format!(
-                "option `observe_goal` does not apply to {family} environments"
-            )));
-        }
-        if self.factors.is_some() {
-            return Err(EnvError::InvalidOptions(format!(
-                "option `factors` does not apply to {family} environments"
-            )));
-        }
-        Ok(())
     }
 }

@@ -28,6 +28,16 @@ impl Family {
             Family::BlockStacking => "blockstacking",
         }
     }
+
+    /// The family's name in messages (`Maze2D`, `GridCorners`, ...).
+    pub(crate) fn name(self) -> &'static str {
+        match self {
+            Family::Maze2D => "Maze2D",
+            Family::GridCorners => "GridCorners",
+            Family::FactorWorld => "FactorWorld",
+            Family::BlockStacking => "BlockStacking",
+        }
+    }
 }
 
 /// The description of one registered environment, with the options it was made with.

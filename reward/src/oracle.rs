@@ -13,8 +13,8 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus, ZeroConeT,
 };
-use mpg_envs::grid::{GridCorners, SIZE};
-use mpg_envs::maze::{MazeMap, TARGETS as MAZE_TARGETS};
+use mpg_envs::grid::{self, GridCorners, SIZE};
+use mpg_envs::maze::{self, MazeMap};
 
 use crate::error::{Result, RewardError};
 
@@ -244,7 +244,7 @@ pub struct GridMaps {
 /// Evaluate `model` (built for a grid-corners env) on every cell.
 pub fn grid_maps(model: &crate::RewardModel) -> Result<GridMaps> {
     let spec = model.spec();
-    if spec.obs_dim() != 3 || !spec.action_space.is_discrete() {
+    if spec.obs_dim() != grid::OBS_DIM || !spec.action_space.is_discrete() {
         return Err(RewardError::InvalidConfig(format!(
             "{} is not a grid-corners env",
             spec.id
@@ -252,9 +252,9 @@ pub fn grid_maps(model: &crate::RewardModel) -> Result<GridMaps> {
     }
     let (mut obs, mut act) = (Vec::new(), Vec::new());
     for (x, y) in GridCorners::cells() {
-        for h in 0..4 {
+        for h in 0..4u8 {
             for a in 0..4 {
-                obs.extend([x as f32, y as f32, h as f32]);
+                obs.extend(grid::observation(x, y, h));
                 act.push(a as f32);
             }
         }
@@ -297,28 +297,22 @@ const MAZE_PUSHES: [[f32; 2]; 8] = [
 /// rise towards 1 there; a map that is ≈ 0 everywhere is a proximity that has collapsed.
 pub fn maze_maps(model: &crate::RewardModel) -> Result<GridMaps> {
     let spec = model.spec();
-    if spec.family != mpg_envs::Family::Maze2D || spec.obs_dim() != 12 || spec.act_dim() != 2 {
+    if spec.family != mpg_envs::Family::Maze2D
+        || spec.obs_dim() != maze::OBS_DIM
+        || spec.act_dim() != maze::ACT_DIM
+    {
         return Err(RewardError::InvalidConfig(format!(
             "{} is not a Maze2D env",
             spec.id
         )));
     }
     let map = MazeMap::get();
-    let mut balls = [0.0f32; 8];
-    for (k, (_, (r, c), _)) in MAZE_TARGETS.iter().enumerate() {
-        balls[2 * k] = *r as f32;
-        balls[2 * k + 1] = *c as f32;
-    }
-    let cells: Vec<(usize, usize)> = (0..map.rows)
-        .flat_map(|r| (0..map.cols).map(move |c| (r, c)))
-        .filter(|&(r, c)| !map.is_wall(r as i64, c as i64))
-        .collect();
+    let cells: Vec<(usize, usize)> = map.free_cells().collect();
     let k = MAZE_PUSHES.len();
     let (mut obs, mut act) = (Vec::new(), Vec::new());
     for &(r, c) in &cells {
         for push in MAZE_PUSHES {
-            obs.extend([r as f32, c as f32, 0.0, 0.0]);
-            obs.extend(balls);
+            obs.extend(maze::observation([r as f32, c as f32], [0.0, 0.0]));
             act.extend(push);
         }
     }

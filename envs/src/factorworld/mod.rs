@@ -111,7 +111,9 @@
 
 pub mod experts;
 pub mod factors;
+pub(crate) mod options;
 pub mod pool;
+pub(crate) mod preset;
 mod render;
 pub mod scene;
 pub mod tasks;

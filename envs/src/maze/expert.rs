@@ -3,7 +3,9 @@
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 
-use super::{DAMPING, GEAR, MASS, MazeMap, UNREACHABLE, VMAX, cell_of};
+use super::{
+    DAMPING, GEAR, MASS, MazeMap, UNREACHABLE, VMAX, cell_of, observed_position, observed_velocity,
+};
 use crate::env::{Policy, Rng};
 use crate::error::{EnvError, Result};
 
@@ -72,8 +74,8 @@ impl Policy for MazeExpert {
             });
         }
         let map = MazeMap::get();
-        let pos = [obs[0], obs[1]];
-        let vel = [obs[2], obs[3]];
+        let pos = observed_position(obs);
+        let vel = observed_velocity(obs);
         let (r, c) = cell_of(pos);
         if map.distance(self.target, r, c) == UNREACHABLE {
             return Err(EnvError::Expert(format!(

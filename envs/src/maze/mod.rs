@@ -44,6 +44,9 @@
 //! `horizon`, `terminate_on_success`, `success_radius` (see [`crate::EnvOptions`]).
 
 mod expert;
+mod observation;
+mod options;
+pub(crate) mod preset;
 mod render;
 
 use std::sync::OnceLock;
@@ -62,6 +65,11 @@ use crate::space::Space;
 use crate::spec::{EnvSpec, Family};
 
 pub use expert::MazeExpert;
+pub use observation::{
+    ACT_DIM, OBS_DIM, observation, observed_cell, observed_position, observed_velocity,
+    write_observation,
+};
+use options::MazeOptions;
 
 /// Radius of the agent ball.
 pub const BALL_RADIUS: f32 = 0.1;
@@ -170,6 +178,13 @@ impl MazeMap {
         self.distance_field(k)[r as usize * self.cols + c as usize]
     }
 
+    /// Every free cell `(row, column)`, row by row.
+    pub fn free_cells(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
+        (0..self.rows)
+            .flat_map(|r| (0..self.cols).map(move |c| (r, c)))
+            .filter(|&(r, c)| !self.is_wall(r as i64, c as i64))
+    }
+
     /// The smallest distance from point `p` to any wall cell near it (only the 5×5 cells
     /// around `p` are looked at, which covers every distance below 1.5).
     pub fn clearance(&self, p: [f32; 2]) -> f32 {
@@ -248,14 +263,7 @@ impl Maze2D {
     }
 
     fn write_obs(&self, obs: &mut [f32]) {
-        obs[0] = self.pos[0];
-        obs[1] = self.pos[1];
-        obs[2] = self.vel[0];
-        obs[3] = self.vel[1];
-        for (k, (_, (r, c), _)) in TARGETS.iter().enumerate() {
-            obs[4 + 2 * k] = *r as f32;
-            obs[5 + 2 * k] = *c as f32;
-        }
+        write_observation(self.pos, self.vel, obs);
     }
 
     /// Move the ball by `d` this step, stopping at walls and sliding along them.
@@ -397,28 +405,20 @@ impl Task for Maze2D {
     }
 }
 
-fn spec(id: &str, target: usize, options: &EnvOptions) -> Result<EnvSpec> {
-    options.reject_factorworld_fields("Maze2D")?;
-    let success_radius = options.success_radius_or(SUCCESS_RADIUS)?;
+fn spec(id: &str, target: usize, resolved: MazeOptions, options: &EnvOptions) -> EnvSpec {
     let map = MazeMap::get();
-    let hi = (map.rows.max(map.cols) - 1) as f32;
-    let mut low = vec![0.0; 12];
-    let mut high = vec![hi; 12];
-    for k in 2..4 {
-        low[k] = -VMAX;
-        high[k] = VMAX;
-    }
+    let (low, high) = observation::bounds((map.rows.max(map.cols) - 1) as f32);
     let balls: Vec<serde_json::Value> = TARGETS
         .iter()
         .map(|(name, (r, c), rgb)| serde_json::json!({"name": name, "cell": [r, c], "rgb": rgb}))
         .collect();
-    Ok(EnvSpec {
+    EnvSpec {
         id: id.to_string(),
         family: Family::Maze2D,
         task: TARGETS[target].0.to_string(),
         observation_space: Space::Box { low, high },
-        action_space: Space::uniform_box(2, -1.0, 1.0),
-        horizon: options.horizon_or(HORIZON)?,
+        action_space: Space::uniform_box(ACT_DIM, -1.0, 1.0),
+        horizon: resolved.horizon,
         info_keys: vec!["distance".into()],
         expert: "maze-planner".into(),
         renders: true,
@@ -429,11 +429,11 @@ fn spec(id: &str, target: usize, options: &EnvOptions) -> Result<EnvSpec> {
             "target": TARGETS[target].0,
             "target_cell": [TARGETS[target].1.0, TARGETS[target].1.1],
             "balls": balls,
-            "success_radius": success_radius,
+            "success_radius": resolved.success_radius,
             "coordinates": "x = row, y = column; cell (i, j) is the unit square centred at (i, j)",
         }),
         options: options.clone(),
-    })
+    }
 }
 
 impl Maze2D {
@@ -445,11 +445,11 @@ impl Maze2D {
 
 /// Make the Maze2D task with target index `k` under the id `id`.
 pub fn make(id: &str, k: usize, options: &EnvOptions) -> Result<Box<dyn Env>> {
-    let spec = crate::spec::shared_spec(id, options, || spec(id, k, options))?;
-    let r = options.success_radius_or(SUCCESS_RADIUS)?;
+    let resolved = MazeOptions::parse(options)?;
+    let spec = crate::spec::shared_spec(id, options, || Ok(spec(id, k, resolved, options)))?;
     Ok(Box::new(TaskEnv::new(
         spec,
-        Maze2D::new(k).with_success_radius(r),
+        Maze2D::new(k).with_success_radius(resolved.success_radius),
     )))
 }
 

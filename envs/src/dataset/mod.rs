@@ -1,0 +1,115 @@
+//! Demonstration datasets: generation with the scripted experts, `.npz` files with D4RL-style
+//! keys plus a JSON metadata file, validated loading, and the paper's presets.
+//!
+//! ## Files
+//! `NAME.npz` holds, for `T` steps over `E` episodes:
+//!
+//! | key | dtype | shape | meaning |
+//! |---|---|---|---|
+//! | `observations` | f32 | (T, obs_dim) | observation before the action |
+//! | `next_observations` | f32 | (T, obs_dim) | observation after it |
+//! | `actions` | f32 | (T, act_dim) | the action |
+//! | `rewards` | f32 | (T,) | the env's reward |
+//! | `terminals` | bool | (T,) | the step terminated the episode |
+//! | `timeouts` | bool | (T,) | the step truncated the episode |
+//! | `successes` | bool | (T,) | the state reached is a success |
+//! | `task_ids` | i32 | (T,) | index into the metadata's `tasks` |
+//! | `episode_starts` | i64 | (E,) | first step of each episode |
+//! | `episode_lengths` | i64 | (E,) | steps of each episode |
+//! | `episode_seeds` | u64 | (E,) | the reset seed that produced each episode |
+//!
+//! `NAME.json` holds [`DatasetMeta`]: env id, options, seeds, expert, format version, sizes and
+//! the CRC-32 of the `.npz` bytes, so a file that was truncated or swapped is caught on load.
+//! Nothing host- or time-dependent is stored (zip entries carry the fixed 1980-01-01 time), so
+//! the same seed gives byte-identical files. Both files are written atomically (temporary
+//! file, fsync, rename), the `.npz` first.
+//!
+//! ## Seeds
+//! Episode attempt `j` of a generation with seed `s` resets the env and the expert with
+//! `s + j`. With `only_successful` (the default for demos) failed attempts are skipped and the
+//! next seed is tried; `episode_seeds` lists exactly the seeds kept.
+//!
+//! ## Where things are
+//! [`Dataset`] and [`Episode`] with their layout check live in `episodes`, the `.npz` + JSON
+//! files in `io`, generation with the experts in `generate`, and the presets, each defined in
+//! its family's folder, are dispatched from `preset`.
+
+mod episodes;
+mod generate;
+mod io;
+mod preset;
+
+use std::io::Write;
+use std::path::Path;
+
+use crate::error::{EnvError, Result};
+
+pub use episodes::{Dataset, Episode};
+pub use generate::{GenerateConfig, generate};
+pub use io::{DatasetMeta, FORMAT_VERSION, load, paths, save};
+pub use preset::{Preset, preset, preset_stem};
+
+/// Write `bytes` to `path` atomically: a temporary file in the same directory, fsync, rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).map_err(|e| EnvError::io(dir, e))?;
+    let mut tmp = tempfile::NamedTempFile::new_in(dir).map_err(|e| EnvError::io(dir, e))?;
+    tmp.write_all(bytes).map_err(|e| EnvError::io(path, e))?;
+    tmp.as_file()
+        .sync_all()
+        .map_err(|e| EnvError::io(path, e))?;
+    tmp.persist(path).map_err(|e| EnvError::io(path, e.error))?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::options::EnvOptions;
+
+    #[test]
+    fn roundtrip_and_truncation() {
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = GenerateConfig {
+            episodes: 3,
+            seed: 5,
+            ..Default::default()
+        };
+        let o = EnvOptions::default();
+        let d = generate("MPG-GridCorners-TopLeft-v0", &o, &cfg, &|_| {}).unwrap();
+        assert_eq!(d.num_episodes(), 3);
+        assert_eq!(d.success_rate(), 1.0);
+        let stem = dir.path().join("demo");
+        save(&d, &stem, &o, "expert", 5, true).unwrap();
+        let (back, meta) = load(&stem).unwrap();
+        assert_eq!(back, d);
+        assert_eq!(meta.num_steps, d.num_steps());
+        let (npz, _) = paths(&stem);
+        let bytes = std::fs::read(&npz).unwrap();
+        std::fs::write(&npz, &bytes[..bytes.len() - 10]).unwrap();
+        let err = load(&stem).unwrap_err().to_string();
+        assert!(err.contains("demo.npz"), "{err}");
+    }
+
+    #[test]
+    fn same_seed_same_bytes() {
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = GenerateConfig {
+            episodes: 2,
+            seed: 9,
+            ..Default::default()
+        };
+        let o = EnvOptions::default();
+        let mut files = vec![];
+        for k in 0..2 {
+            let d = generate("MPG-Maze2D-Blue-v0", &o, &cfg, &|_| {}).unwrap();
+            let stem = dir.path().join(format!("run{k}"));
+            save(&d, &stem, &o, "expert", 9, true).unwrap();
+            files.push(std::fs::read(paths(&stem).0).unwrap());
+        }
+        assert_eq!(files[0], files[1]);
+    }
+}

@@ -1,0 +1,69 @@
+//! FactorWorld's options: the factors of variation a user may switch, and the check of the
+//! family's fields in [`EnvOptions`].
+//!
+//! The factor settings are resolved against a task (which objects are free) by
+//! `factors::Factors::resolve`; here live the user-facing types and the family-level check.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::Result;
+use crate::options::EnvOptions;
+use crate::spec::Family;
+
+/// FactorWorld's factors of variation. Each is on by default for the target tasks and can be
+/// switched off one by one.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FactorOptions {
+    /// Randomise the hand's start position.
+    pub arm_pos: bool,
+    /// Randomise the table position (moves the whole scene and workspace).
+    pub table_pos: bool,
+    /// Randomise the position of free objects. Unset means "on where the task has a free
+    /// object"; `true` on a task whose objects are all on joints is an error.
+    pub object_pos: Option<bool>,
+    /// Randomise the size of free objects. Unset means off; `true` on a task without a free
+    /// object is an error.
+    pub object_size: Option<bool>,
+    /// Number of distractor objects on the table (at most 8).
+    pub distractors: u32,
+    /// Which shape set the distractors are drawn from; train and eval are disjoint.
+    pub distractor_split: Split,
+}
+
+impl Default for FactorOptions {
+    fn default() -> Self {
+        FactorOptions {
+            arm_pos: true,
+            table_pos: true,
+            object_pos: None,
+            object_size: None,
+            distractors: 2,
+            distractor_split: Split::Train,
+        }
+    }
+}
+
+/// A train/eval split of a discrete factor.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Split {
+    /// The training set.
+    #[default]
+    Train,
+    /// The held-out evaluation set.
+    Eval,
+}
+
+/// Check that `options` sets no field of another family.
+pub(crate) fn check(options: &EnvOptions) -> Result<()> {
+    options.check_family(Family::FactorWorld)
+}
+
+impl EnvOptions {
+    /// The name `factorworld/mod.rs` calls [`check`] by; its `_family` is always
+    /// `"FactorWorld"`, which [`check`] knows. Goes when that call site names [`check`].
+    pub(crate) fn reject_maze_fields(&self, _family: &str) -> Result<()> {
+        check(self)
+    }
+}
