@@ -2,7 +2,7 @@
 #![allow(clippy::unwrap_used)]
 
 use mpg_envs::maze::{BALL_RADIUS, MazeMap};
-use mpg_envs::{AutoReset, EnvOptions, VecEnv, VecEnvConfig, make, registry};
+use mpg_envs::{AutoReset, EnvOptions, VecEnv, VecEnvConfig, make, make_json, registry};
 use rand::{RngExt, SeedableRng};
 
 fn expert_success(id: &str, episodes: u64) -> f64 {
@@ -173,6 +173,76 @@ fn bad_input_is_a_clear_error() {
     g.reset(Some(0), &mut o).unwrap();
     assert!(g.step(&[4.0], &mut o).is_err());
     assert!(g.step(&[0.5], &mut o).is_err());
+}
+
+#[test]
+fn an_option_of_another_family_is_refused_by_name() {
+    let cases = [
+        (
+            "MPG-Maze2D-v0",
+            r#"{"observe_goal": true}"#,
+            "observe_goal",
+            "Maze2D",
+        ),
+        ("MPG-Maze2D-v0", r#"{"factors": {}}"#, "factors", "Maze2D"),
+        (
+            "MPG-GridCorners-TopLeft-v0",
+            r#"{"observe_goal": false}"#,
+            "observe_goal",
+            "GridCorners",
+        ),
+        (
+            "MPG-GridCorners-TopLeft-v0",
+            r#"{"factors": {}}"#,
+            "factors",
+            "GridCorners",
+        ),
+        (
+            "MPG-GridCorners-TopLeft-v0",
+            r#"{"success_radius": 1.0}"#,
+            "success_radius",
+            "GridCorners",
+        ),
+        // Two foreign fields: the first in field order is named.
+        (
+            "MPG-GridCorners-TopLeft-v0",
+            r#"{"success_radius": 1.0, "observe_goal": true}"#,
+            "observe_goal",
+            "GridCorners",
+        ),
+        (
+            "MPG-DoorLock-v0",
+            r#"{"success_radius": 1.0}"#,
+            "success_radius",
+            "FactorWorld",
+        ),
+    ];
+    for (id, json, field, family) in cases {
+        let e = make_json(id, json).err().unwrap().to_string();
+        let want = format!("option `{field}` does not apply to {family} environments");
+        assert!(e.contains(&want), "{id} {json}: {e}");
+    }
+    for (id, json) in [
+        ("MPG-Maze2D-v0", r#"{"success_radius": 2.0, "horizon": 10}"#),
+        (
+            "MPG-DoorLock-v0",
+            r#"{"observe_goal": true, "factors": {"distractors": 0}}"#,
+        ),
+        (
+            "MPG-GridCorners-TopLeft-v0",
+            r#"{"horizon": 10, "terminate_on_success": true}"#,
+        ),
+    ] {
+        make_json(id, json).unwrap();
+    }
+    let e = make_json("MPG-Maze2D-v0", r#"{"success_radius": 0, "horizon": 0}"#)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("success_radius must be in (0, 64], got 0"),
+        "{e}"
+    );
 }
 
 #[test]
