@@ -235,7 +235,7 @@ impl Task for FactorWorld {
 }
 
 fn spec(kind: TaskKind, options: &EnvOptions, factors: &Factors) -> Result<EnvSpec> {
-    options.reject_maze_fields("FactorWorld")?;
+    super::options::check(options)?;
     let (low, high) = obs_bounds();
     let (hlo, hhi) = kind.hand_bounds();
     Ok(EnvSpec {

@@ -155,7 +155,9 @@ pub mod factors;
 mod kind;
 mod moves;
 mod obs;
+pub(crate) mod options;
 mod parts;
+pub(crate) mod preset;
 mod task;
 pub mod tasks;
 
