@@ -24,7 +24,7 @@ use serde::de::{self, Deserializer, Visitor};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
-use crate::error::ErrorBody;
+use crate::error::{ErrorBody, io_error, task_failed};
 use crate::{ApiError, AppState, parse_body, valid_name};
 
 /// Most stored datasets.
@@ -87,7 +87,7 @@ impl Datasets {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
                 return Err(not_found(name));
             }
-            Err(e) => return Err(ApiError::Internal(format!("{}: {e}", path.display()))),
+            Err(e) => return Err(io_error(&path)(e)),
         };
         serde_json::from_slice(&bytes)
             .map_err(|e| ApiError::Internal(format!("{}: {e}", path.display())))
@@ -113,14 +113,10 @@ fn not_found(name: &str) -> ApiError {
     ))
 }
 
-fn io_err(path: &Path) -> impl Fn(std::io::Error) -> ApiError + '_ {
-    move |e| ApiError::Internal(format!("{}: {e}", path.display()))
-}
-
 fn fsync_dir(path: &Path) -> Result<(), ApiError> {
     std::fs::File::open(path)
         .and_then(|f| f.sync_all())
-        .map_err(io_err(path))
+        .map_err(io_error(path))
 }
 
 /// A finite number that fits an `f32`; JSON has no NaN, but `1e39` would overflow to infinity.
@@ -422,7 +418,7 @@ pub(crate) async fn upload(
             std::process::id(),
             ds.staged.fetch_add(1, Ordering::Relaxed)
         ));
-        std::fs::create_dir_all(&staging).map_err(io_err(&staging))?;
+        std::fs::create_dir_all(&staging).map_err(io_error(&staging))?;
         let stored = (|| {
             let meta = dataset::save(
                 &d,
@@ -446,7 +442,7 @@ pub(crate) async fn upload(
                     "{MAX_DATASETS} datasets are stored, the limit; delete some"
                 )));
             }
-            std::fs::rename(&staging, &target).map_err(io_err(&target))?;
+            std::fs::rename(&staging, &target).map_err(io_error(&target))?;
             fsync_dir(&ds.dir)?;
             Ok(meta)
         })();
@@ -459,7 +455,7 @@ pub(crate) async fn upload(
         }
     })
     .await
-    .map_err(|e| ApiError::Internal(format!("upload task failed: {e}")))??;
+    .map_err(task_failed("upload"))??;
     tracing::info!(dataset = %info.name, episodes = info.num_episodes, steps = info.num_steps, "stored dataset");
     Ok((StatusCode::CREATED, Json(info)).into_response())
 }
@@ -508,7 +504,7 @@ pub(crate) async fn delete(
         std::process::id(),
         ds.staged.fetch_add(1, Ordering::Relaxed)
     ));
-    std::fs::rename(&dir, &doomed).map_err(io_err(&dir))?;
+    std::fs::rename(&dir, &doomed).map_err(io_error(&dir))?;
     fsync_dir(&ds.dir)?;
     let _ = std::fs::remove_dir_all(&doomed);
     Ok(StatusCode::NO_CONTENT)

@@ -1,6 +1,10 @@
-//! The one error type of the server, and its JSON body.
+//! The one error type of the server, its JSON body, and every conversion into it: the core's
+//! errors, rejected bodies and queries, I/O failures and blocking tasks that died.
+
+use std::path::Path;
 
 use axum::Json;
+use axum::extract::rejection::{BytesRejection, QueryRejection};
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use serde::Serialize;
@@ -79,6 +83,48 @@ impl From<mpg_envs::EnvError> for ApiError {
             E::Expert(_) | E::Io { .. } => ApiError::Internal(e.to_string()),
         }
     }
+}
+
+impl From<mpg_reward::RewardError> for ApiError {
+    fn from(e: mpg_reward::RewardError) -> Self {
+        use mpg_reward::RewardError as E;
+        match &e {
+            E::Shape { .. }
+            | E::InvalidValue(_)
+            | E::InvalidConfig(_)
+            | E::UnknownMethod(_)
+            | E::Data(_) => ApiError::BadRequest(e.to_string()),
+            E::NotImplemented(_) => ApiError::NotImplemented(e.to_string()),
+            _ => ApiError::Internal(e.to_string()),
+        }
+    }
+}
+
+/// A body axum could not read: over the size limit is a 413, anything else a 400.
+impl From<BytesRejection> for ApiError {
+    fn from(e: BytesRejection) -> Self {
+        if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+            ApiError::PayloadTooLarge(e.body_text())
+        } else {
+            ApiError::BadRequest(e.body_text())
+        }
+    }
+}
+
+impl From<QueryRejection> for ApiError {
+    fn from(e: QueryRejection) -> Self {
+        ApiError::BadRequest(e.body_text())
+    }
+}
+
+/// An I/O failure on `path`: the server's own files, so a 500 naming the file.
+pub(crate) fn io_error(path: &Path) -> impl Fn(std::io::Error) -> ApiError + '_ {
+    move |e| ApiError::Internal(format!("{}: {e}", path.display()))
+}
+
+/// A blocking task (`what`: create, training, scoring...) that died before it answered.
+pub(crate) fn task_failed(what: &'static str) -> impl Fn(tokio::task::JoinError) -> ApiError {
+    move |e| ApiError::Internal(format!("{what} task failed: {e}"))
 }
 
 impl IntoResponse for ApiError {

@@ -130,15 +130,16 @@ fn routes() -> (OpenApiRouter<Arc<AppState>>, OpenApiRouter<Arc<AppState>>) {
         .routes(routes!(sessions::render))
         .routes(routes!(datasets::list, datasets::upload))
         .routes(routes!(datasets::get, datasets::delete))
-        .routes(routes!(models::list, models::create))
-        .routes(routes!(models::get, models::delete))
-        .routes(routes!(models::pretrain))
-        .routes(routes!(models::observe))
-        .routes(routes!(models::update))
-        .routes(routes!(models::checkpoint))
-        .routes(routes!(models::metadata))
-        .routes(routes!(models::model_ready))
-        .routes(routes!(models::infer));
+        .routes(routes!(models::routes::methods))
+        .routes(routes!(models::routes::list, models::routes::create))
+        .routes(routes!(models::routes::get, models::routes::delete))
+        .routes(routes!(models::routes::pretrain))
+        .routes(routes!(models::routes::observe))
+        .routes(routes!(models::routes::update))
+        .routes(routes!(models::routes::checkpoint))
+        .routes(routes!(models::routes::metadata))
+        .routes(routes!(models::routes::model_ready))
+        .routes(routes!(models::routes::infer));
     (public, protected)
 }
 
@@ -273,13 +274,7 @@ pub(crate) fn valid_name(kind: &str, name: &str) -> Result<(), ApiError> {
 pub(crate) fn parse_body<T: serde::de::DeserializeOwned>(
     body: Result<axum::body::Bytes, axum::extract::rejection::BytesRejection>,
 ) -> Result<T, ApiError> {
-    let bytes = body.map_err(|e| {
-        if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
-            ApiError::PayloadTooLarge(e.body_text())
-        } else {
-            ApiError::BadRequest(e.body_text())
-        }
-    })?;
+    let bytes = body?;
     if bytes.is_empty() {
         return serde_json::from_slice(b"{}")
             .map_err(|e| ApiError::BadRequest(format!("empty body: {e}")));
@@ -293,11 +288,11 @@ pub(crate) fn parse_body<T: serde::de::DeserializeOwned>(
 /// start, from a binary that runs the server (`mpg serve` does). No-op off glibc.
 ///
 /// By default glibc raises both thresholds each time a large mmapped block is freed; under a
-/// steady mix of 1024-row batches and single transitions the server's RSS then crept up by
-/// 20-30% over two minutes and kept going (measured: docs/BENCHMARKS.md, "HTTP server").
-/// Fixing the mmap threshold at glibc's initial 128 KiB stopped the creep but cost a page
-/// fault storm per request (the SGEMM packing buffers of a score are ~256 KiB: single-request
-/// latency went from 0.12 to 0.33 ms); these values keep both the latency and a flat RSS.
+/// steady mix of large batches and single transitions the server's RSS then kept creeping up
+/// (docs/BENCHMARKS.md, "HTTP server"). Fixing the mmap threshold at glibc's initial 128 KiB
+/// stopped the creep but cost a page fault storm per request (the SGEMM packing buffers of a
+/// score are larger than that), which made single requests markedly slower; these values keep
+/// both the latency and a flat RSS.
 pub fn tune_malloc() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     // SAFETY: mallopt only sets an allocator parameter; glibc documents it as safe to call at

@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 use utoipa::{IntoParams, ToSchema};
 
-use crate::error::ErrorBody;
+use crate::error::{ErrorBody, task_failed};
 use crate::{ApiError, AppState, parse_body};
 
 struct Session {
@@ -443,7 +443,7 @@ pub(crate) async fn render(
     Path(id): Path<String>,
     q: Result<Query<RenderQuery>, axum::extract::rejection::QueryRejection>,
 ) -> Result<Response, ApiError> {
-    let Query(q) = q.map_err(|e| ApiError::BadRequest(e.body_text()))?;
+    let Query(q) = q?;
     let (w, h) = (q.width.unwrap_or(256), q.height.unwrap_or(256));
     if w == 0 || h == 0 || w > 2048 || h > 2048 {
         return Err(ApiError::BadRequest(format!(
@@ -472,6 +472,6 @@ pub(crate) async fn render(
         Ok(out)
     })
     .await
-    .map_err(|e| ApiError::Internal(format!("render task failed: {e}")))??;
+    .map_err(task_failed("render"))??;
     Ok(([(header::CONTENT_TYPE, "image/png")], png).into_response())
 }

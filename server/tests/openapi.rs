@@ -207,3 +207,35 @@ fn http_md_has_a_curl_example_for_every_operation() {
         "docs/HTTP.md has no curl for: {missing:?}"
     );
 }
+
+/// The reward methods are the core's one list (`mpg_reward::Method::ALL`): `GET /v1/methods`
+/// serves it, and the hand-written lists of the document and the guide say the same.
+#[tokio::test]
+async fn methods_are_the_cores_list() {
+    let names: Vec<&str> = mpg_reward::Method::ALL.iter().map(|m| m.name()).collect();
+    let (s, body) = send(&router(), Method::GET, "/v1/methods").await;
+    assert_eq!(s, StatusCode::OK);
+    let v: Value = serde_json::from_slice(&body).unwrap();
+    assert_eq!(v["methods"], serde_json::json!(names));
+    assert_eq!(
+        v["default"],
+        mpg_reward::RewardConfig::default().method.name()
+    );
+    let listed = format!("`{}`", names.join(", "));
+    let doc: Value = serde_json::from_str(mpg_server::openapi_json()).unwrap();
+    let desc = doc["components"]["schemas"]["CreateModel"]["properties"]["method"]["description"]
+        .as_str()
+        .unwrap();
+    assert!(
+        desc.starts_with(&listed),
+        "CreateModel.method says {desc:?}, the core has {listed}"
+    );
+    let md =
+        std::fs::read_to_string(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../docs/HTTP.md"))
+            .unwrap();
+    assert!(
+        md.replace('\n', " ")
+            .contains(&format!("`method` is one of {listed}")),
+        "docs/HTTP.md's list of methods is not {listed}"
+    );
+}
