@@ -5,19 +5,26 @@ use std::path::Path;
 
 use mpg_envs::dataset::{self, Dataset, DatasetMeta, GenerateConfig};
 
+use crate::handle::{Castable, OwnershipBox, free_box, set_boxed, try_ref};
 use crate::{FfiError, FfiResult, MpgStatus, opt_str_arg, out_arg, slice_out, str_arg};
 
 /// A dataset in memory. Immutable after creation: safe to read from several threads at once.
 pub struct MpgDataset {
+    _private: [u8; 0],
+}
+
+/// What an [`MpgDataset`] points to.
+pub(crate) struct DatasetInner {
     pub(crate) data: Dataset,
     options: mpg_envs::EnvOptions,
     policy: String,
     seed: u64,
 }
 
-pub(crate) fn ds_ref<'a>(p: *const MpgDataset) -> FfiResult<&'a MpgDataset> {
-    // SAFETY: a non-NULL handle from mpg_dataset_generate/load, not freed (caller's promise).
-    unsafe { p.as_ref() }.ok_or_else(|| FfiError::new(MpgStatus::NullParameter, "dataset is NULL"))
+impl Castable for MpgDataset {
+    type RustType = DatasetInner;
+    type Ownership = OwnershipBox;
+    const NAME: &'static str = "dataset";
 }
 
 /// Generate `episodes` successful expert episodes of `id` (options JSON may be NULL); attempt
@@ -39,7 +46,7 @@ pub unsafe extern "C" fn mpg_dataset_generate(
         let data = dataset::generate(id, &options, &cfg, &|_| {})?;
         options.terminate_on_success = true;
         let spec = mpg_envs::registry::spec(id, &options)?;
-        *out = Box::into_raw(Box::new(MpgDataset { data, options, policy: format!("expert:{}", spec.expert), seed }));
+        set_boxed(out, DatasetInner { data, options, policy: format!("expert:{}", spec.expert), seed });
         Ok(())
     }}
 }
@@ -55,7 +62,7 @@ pub unsafe extern "C" fn mpg_dataset_load(
         // SAFETY: forwarded caller promises.
         let path = unsafe { str_arg(path, "path")? };
         let (data, meta): (Dataset, DatasetMeta) = dataset::load(Path::new(path))?;
-        *out = Box::into_raw(Box::new(MpgDataset { data, options: meta.options, policy: meta.policy, seed: meta.seed }));
+        set_boxed(out, DatasetInner { data, options: meta.options, policy: meta.policy, seed: meta.seed });
         Ok(())
     }}
 }
@@ -64,7 +71,7 @@ pub unsafe extern "C" fn mpg_dataset_load(
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn mpg_dataset_save(ds: *const MpgDataset, path: *const c_char) -> MpgStatus {
     ffi_boundary! {{
-        let d = ds_ref(ds)?;
+        let d = try_ref(ds)?;
         // SAFETY: forwarded caller promises.
         let path = unsafe { str_arg(path, "path")? };
         dataset::save(&d.data, Path::new(path), &d.options, &d.policy, d.seed, true)?;
@@ -93,7 +100,7 @@ pub unsafe extern "C" fn mpg_dataset_dims(
     out: *mut MpgDatasetDims,
 ) -> MpgStatus {
     ffi_boundary! {{
-        let d = ds_ref(ds)?;
+        let d = try_ref(ds)?;
         let out = out_arg(out, "out")?;
         *out = MpgDatasetDims {
             num_episodes: d.data.num_episodes(),
@@ -114,7 +121,7 @@ pub unsafe extern "C" fn mpg_dataset_episode_len(
     seed: *mut u64,
 ) -> MpgStatus {
     ffi_boundary! {{
-        let d = ds_ref(ds)?;
+        let d = try_ref(ds)?;
         let len = out_arg(len, "len")?;
         if index >= d.data.num_episodes() {
             return Err(FfiError::new(MpgStatus::InvalidArgument, format!("episode {index} is past the {} episodes", d.data.num_episodes())));
@@ -143,7 +150,7 @@ pub unsafe extern "C" fn mpg_dataset_episode_read(
     next_obs_len: usize,
 ) -> MpgStatus {
     ffi_boundary! {{
-        let d = ds_ref(ds)?;
+        let d = try_ref(ds)?;
         if index >= d.data.num_episodes() {
             return Err(FfiError::new(MpgStatus::InvalidArgument, format!("episode {index} is past the {} episodes", d.data.num_episodes())));
         }
@@ -174,10 +181,6 @@ pub unsafe extern "C" fn mpg_dataset_episode_read(
 /// Free a dataset. NULL is a no-op.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn mpg_dataset_free(ds: *mut MpgDataset) {
-    if !ds.is_null() {
-        // SAFETY: from Box::into_raw, freed once.
-        let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            drop(unsafe { Box::from_raw(ds) })
-        }));
-    }
+    // SAFETY: the handle came from mpg_dataset_generate/load and is freed once (caller's promise).
+    unsafe { free_box(ds) }
 }

@@ -4,15 +4,27 @@ use std::ffi::c_char;
 
 use mpg_envs::{Env, Policy};
 
+use crate::handle::{Castable, OwnershipBox, free_box, set_boxed, try_mut, try_ref};
 use crate::{
-    FfiError, FfiResult, MpgStatus, opt_str_arg, out_arg, slice_arg, slice_out, str_arg, write_str,
+    FfiError, MpgStatus, check_len, opt_str_arg, out_arg, slice_arg, slice_out, str_arg, write_str,
 };
 
 /// One environment. Not safe for concurrent use: one thread at a time per handle.
 pub struct MpgEnv {
+    _private: [u8; 0],
+}
+
+/// What an [`MpgEnv`] points to.
+pub(crate) struct EnvInner {
     env: Box<dyn Env>,
     /// Steps are computed here first, so the caller's buffer is written only on success.
     scratch: Vec<f32>,
+}
+
+impl Castable for MpgEnv {
+    type RustType = EnvInner;
+    type Ownership = OwnershipBox;
+    const NAME: &'static str = "env";
 }
 
 /// What a step returned besides the observation.
@@ -31,31 +43,20 @@ pub struct MpgStepInfo {
 
 /// A policy acting on observations. Not safe for concurrent use.
 pub struct MpgPolicy {
+    _private: [u8; 0],
+}
+
+/// What an [`MpgPolicy`] points to.
+pub(crate) struct PolicyInner {
     policy: Box<dyn Policy>,
     obs_dim: usize,
     act_dim: usize,
 }
 
-pub(crate) fn env_ref<'a>(p: *const MpgEnv) -> FfiResult<&'a MpgEnv> {
-    // SAFETY: a non-NULL handle came from mpg_env_new and was not freed (caller's promise).
-    unsafe { p.as_ref() }.ok_or_else(|| FfiError::new(MpgStatus::NullParameter, "env is NULL"))
-}
-
-fn env_mut<'a>(p: *mut MpgEnv) -> FfiResult<&'a mut MpgEnv> {
-    // SAFETY: as env_ref.
-    unsafe { p.as_mut() }.ok_or_else(|| FfiError::new(MpgStatus::NullParameter, "env is NULL"))
-}
-
-fn check_len(what: &'static str, expected: usize, got: usize) -> FfiResult {
-    if expected != got {
-        return Err(mpg_envs::EnvError::Shape {
-            what,
-            expected,
-            got,
-        }
-        .into());
-    }
-    Ok(())
+impl Castable for MpgPolicy {
+    type RustType = PolicyInner;
+    type Ownership = OwnershipBox;
+    const NAME: &'static str = "policy";
 }
 
 /// Make environment `id` with options as JSON (`options_json` may be NULL or "" for the
@@ -74,7 +75,7 @@ pub unsafe extern "C" fn mpg_env_new(
         let opts = unsafe { opt_str_arg(options_json, "options_json")? };
         let env = mpg_envs::make_json(id, opts)?;
         let scratch = vec![0.0; env.spec().obs_dim()];
-        *out = Box::into_raw(Box::new(MpgEnv { env, scratch }));
+        set_boxed(out, EnvInner { env, scratch });
         Ok(())
     }}
 }
@@ -82,12 +83,8 @@ pub unsafe extern "C" fn mpg_env_new(
 /// Free an env made by [`mpg_env_new`]. NULL is a no-op.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn mpg_env_free(env: *mut MpgEnv) {
-    if !env.is_null() {
-        // SAFETY: the pointer came from Box::into_raw in mpg_env_new and is freed once.
-        let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            drop(unsafe { Box::from_raw(env) })
-        }));
-    }
+    // SAFETY: the handle came from mpg_env_new and is freed once (caller's promise).
+    unsafe { free_box(env) }
 }
 
 /// Sizes of an env's buffers.
@@ -110,7 +107,7 @@ pub struct MpgEnvDims {
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn mpg_env_dims(env: *const MpgEnv, out: *mut MpgEnvDims) -> MpgStatus {
     ffi_boundary! {{
-        let e = env_ref(env)?;
+        let e = try_ref(env)?;
         let out = out_arg(out, "out")?;
         let s = e.env.spec();
         *out = MpgEnvDims {
@@ -136,7 +133,7 @@ pub unsafe extern "C" fn mpg_env_spec_json(
     out_len: *mut usize,
 ) -> MpgStatus {
     ffi_boundary! {{
-        let e = env_ref(env)?;
+        let e = try_ref(env)?;
         let json = serde_json::to_string(e.env.spec())
             .map_err(|err| FfiError::new(MpgStatus::Format, err.to_string()))?;
         // SAFETY: forwarded caller promises.
@@ -170,7 +167,7 @@ pub unsafe extern "C" fn mpg_env_reset_unseeded(
 
 unsafe fn reset(env: *mut MpgEnv, seed: Option<u64>, obs: *mut f32, obs_len: usize) -> MpgStatus {
     ffi_boundary! {{
-        let e = env_mut(env)?;
+        let e = try_mut(env)?;
         check_len("obs_len", e.scratch.len(), obs_len)?;
         // SAFETY: forwarded caller promises.
         let obs = unsafe { slice_out(obs, obs_len, "obs")? };
@@ -193,7 +190,7 @@ pub unsafe extern "C" fn mpg_env_step(
     info: *mut MpgStepInfo,
 ) -> MpgStatus {
     ffi_boundary! {{
-        let e = env_mut(env)?;
+        let e = try_mut(env)?;
         let info = out_arg(info, "info")?;
         check_len("obs_len", e.scratch.len(), obs_len)?;
         // SAFETY: forwarded caller promises.
@@ -216,7 +213,7 @@ pub unsafe extern "C" fn mpg_env_step(
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn mpg_env_info(env: *const MpgEnv, out: *mut f32, len: usize) -> MpgStatus {
     ffi_boundary! {{
-        let e = env_ref(env)?;
+        let e = try_ref(env)?;
         let n = e.env.spec().info_keys.len();
         check_len("info len", n, len)?;
         let mut tmp = vec![0.0; n];
@@ -237,7 +234,7 @@ pub unsafe extern "C" fn mpg_env_info_key(
     out_len: *mut usize,
 ) -> MpgStatus {
     ffi_boundary! {{
-        let e = env_ref(env)?;
+        let e = try_ref(env)?;
         let keys = &e.env.spec().info_keys;
         let k = keys.get(index).ok_or_else(|| {
             FfiError::new(MpgStatus::InvalidArgument, format!("info index {index} is past the {} keys", keys.len()))
@@ -258,7 +255,7 @@ pub unsafe extern "C" fn mpg_env_render_rgb(
     len: usize,
 ) -> MpgStatus {
     ffi_boundary! {{
-        let e = env_ref(env)?;
+        let e = try_ref(env)?;
         let need = width as usize * height as usize * 3;
         if len < need {
             return Err(FfiError::new(MpgStatus::BufferTooSmall, format!("RGB buffer of {len} bytes, need {need}")));
@@ -280,7 +277,7 @@ pub unsafe extern "C" fn mpg_policy_new(
     out: *mut *mut MpgPolicy,
 ) -> MpgStatus {
     ffi_boundary! {{
-        let e = env_ref(env)?;
+        let e = try_ref(env)?;
         let out = out_arg(out, "out")?;
         let spec = e.env.spec();
         let policy: Box<dyn Policy> = if random {
@@ -288,7 +285,7 @@ pub unsafe extern "C" fn mpg_policy_new(
         } else {
             e.env.expert()?
         };
-        *out = Box::into_raw(Box::new(MpgPolicy { policy, obs_dim: spec.obs_dim(), act_dim: spec.act_dim() }));
+        set_boxed(out, PolicyInner { policy, obs_dim: spec.obs_dim(), act_dim: spec.act_dim() });
         Ok(())
     }}
 }
@@ -298,8 +295,7 @@ pub unsafe extern "C" fn mpg_policy_new(
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn mpg_policy_reset(policy: *mut MpgPolicy, seed: u64) -> MpgStatus {
     ffi_boundary! {{
-        // SAFETY: a non-NULL handle from mpg_policy_new (caller's promise).
-        let p = unsafe { policy.as_mut() }.ok_or_else(|| FfiError::new(MpgStatus::NullParameter, "policy is NULL"))?;
+        let p = try_mut(policy)?;
         p.policy.reset(seed);
         Ok(())
     }}
@@ -315,8 +311,7 @@ pub unsafe extern "C" fn mpg_policy_act(
     action_len: usize,
 ) -> MpgStatus {
     ffi_boundary! {{
-        // SAFETY: a non-NULL handle from mpg_policy_new (caller's promise).
-        let p = unsafe { policy.as_mut() }.ok_or_else(|| FfiError::new(MpgStatus::NullParameter, "policy is NULL"))?;
+        let p = try_mut(policy)?;
         check_len("obs_len", p.obs_dim, obs_len)?;
         check_len("action_len", p.act_dim, action_len)?;
         // SAFETY: forwarded caller promises.
@@ -334,10 +329,6 @@ pub unsafe extern "C" fn mpg_policy_act(
 /// Free a policy. NULL is a no-op.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn mpg_policy_free(policy: *mut MpgPolicy) {
-    if !policy.is_null() {
-        // SAFETY: from Box::into_raw in mpg_policy_new, freed once.
-        let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            drop(unsafe { Box::from_raw(policy) })
-        }));
-    }
+    // SAFETY: the handle came from mpg_policy_new and is freed once (caller's promise).
+    unsafe { free_box(policy) }
 }

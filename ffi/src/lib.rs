@@ -10,7 +10,9 @@
 //!   [`mpg_last_error_message`] gives a thread-local message. Outputs go through out-pointers and
 //!   are written only on success; every buffer comes with its length, and a short buffer is
 //!   an error (`MPG_STATUS_BUFFER_TOO_SMALL` or `MPG_STATUS_SHAPE`), never an overflow.
-//! - No panic crosses the boundary: every body runs inside the `ffi_boundary!` macro.
+//! - No panic crosses the boundary: every body runs inside the `ffi_boundary!` macro, and every
+//!   `mpg_*_free` is the one panic-safe free of `handle.rs` (which also does every handle cast).
+//! - Errors map onto statuses, and the last message is kept, in one place: `error.rs`.
 //! - Threading: a handle must not be used from two threads at once; distinct handles are
 //!   independent and may be used from different threads.
 //!
@@ -29,107 +31,29 @@
 // promise that non-NULL pointers point to buffers of the stated length.
 #![allow(clippy::missing_safety_doc)]
 
-use std::cell::RefCell;
 use std::ffi::{CStr, c_char};
 
 #[macro_use]
 mod boundary;
 pub mod dataset;
 pub mod env;
+mod error;
+mod handle;
 pub mod reward;
 pub mod vec_env;
+
+pub use error::MpgStatus;
+pub(crate) use error::{FfiError, FfiResult};
 
 /// Major version of the ABI: bumped on any incompatible change.
 pub const MPG_ABI_VERSION_MAJOR: u32 = 0;
 /// Minor version of the ABI: bumped when functions or fields are added.
 pub const MPG_ABI_VERSION_MINOR: u32 = 1;
 
-/// Result of every fallible function. Values are stable; retired values are never reused.
-#[repr(u32)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum MpgStatus {
-    /// Success.
-    Ok = 0,
-    /// A required pointer argument was NULL.
-    NullParameter = 7100,
-    /// An argument is invalid (NaN, out of range, bad UTF-8).
-    InvalidArgument = 7101,
-    /// A buffer or batch has the wrong length.
-    Shape = 7102,
-    /// An output buffer is too small; the needed size is reported where the function says so.
-    BufferTooSmall = 7103,
-    /// No environment has this id.
-    UnknownId = 7104,
-    /// Options JSON is malformed or has unknown fields.
-    InvalidOptions = 7105,
-    /// The call is not valid now (step before reset, after the episode ended).
-    InvalidState = 7106,
-    /// The feature is not built yet.
-    NotImplemented = 7107,
-    /// A file is malformed, truncated or inconsistent.
-    Format = 7108,
-    /// An I/O error.
-    Io = 7109,
-    /// A scripted expert could not act.
-    Expert = 7110,
-    /// A panic was caught at the boundary (a bug in MPG; please report it).
-    Panic = 7111,
-}
-
-/// An error inside the C layer: a status and a message.
-pub(crate) struct FfiError {
-    pub status: MpgStatus,
-    pub message: String,
-}
-
-impl FfiError {
-    pub(crate) fn new(status: MpgStatus, message: impl Into<String>) -> Self {
-        FfiError {
-            status,
-            message: message.into(),
-        }
-    }
-}
-
-impl From<mpg_envs::EnvError> for FfiError {
-    fn from(e: mpg_envs::EnvError) -> Self {
-        use mpg_envs::EnvError as E;
-        let status = match &e {
-            E::UnknownId { .. } => MpgStatus::UnknownId,
-            E::InvalidOptions(_) => MpgStatus::InvalidOptions,
-            E::Shape { .. } => MpgStatus::Shape,
-            E::InvalidValue(_) => MpgStatus::InvalidArgument,
-            E::State(_) => MpgStatus::InvalidState,
-            E::NotImplemented(_) => MpgStatus::NotImplemented,
-            E::Format { .. } => MpgStatus::Format,
-            E::Io { .. } => MpgStatus::Io,
-            E::Expert(_) => MpgStatus::Expert,
-        };
-        FfiError::new(status, e.to_string())
-    }
-}
-
-pub(crate) type FfiResult<T = ()> = Result<T, FfiError>;
-
-thread_local! {
-    static LAST_ERROR: RefCell<String> = const { RefCell::new(String::new()) };
-}
-
-pub(crate) fn set_last_error(msg: &str) {
-    LAST_ERROR.with(|e| {
-        let mut e = e.borrow_mut();
-        e.clear();
-        e.push_str(msg);
-    });
-}
-
 /// Borrow a NUL-terminated UTF-8 string argument.
 pub(crate) unsafe fn str_arg<'a>(p: *const c_char, what: &str) -> FfiResult<&'a str> {
     if p.is_null() {
-        return Err(FfiError::new(
-            MpgStatus::NullParameter,
-            format!("{what} is NULL"),
-        ));
+        return Err(FfiError::null(what));
     }
     // SAFETY: the caller promises a NUL-terminated string.
     let s = unsafe { CStr::from_ptr(p) };
@@ -157,10 +81,7 @@ pub(crate) unsafe fn slice_arg<'a, T>(p: *const T, len: usize, what: &str) -> Ff
         if len == 0 {
             return Ok(&[]);
         }
-        return Err(FfiError::new(
-            MpgStatus::NullParameter,
-            format!("{what} is NULL"),
-        ));
+        return Err(FfiError::null(what));
     }
     // SAFETY: the caller promises `len` readable elements.
     Ok(unsafe { std::slice::from_raw_parts(p, len) })
@@ -172,10 +93,7 @@ pub(crate) unsafe fn slice_out<'a, T>(p: *mut T, len: usize, what: &str) -> FfiR
         if len == 0 {
             return Ok(&mut []);
         }
-        return Err(FfiError::new(
-            MpgStatus::NullParameter,
-            format!("{what} is NULL"),
-        ));
+        return Err(FfiError::null(what));
     }
     // SAFETY: the caller promises `len` writable elements.
     Ok(unsafe { std::slice::from_raw_parts_mut(p, len) })
@@ -184,8 +102,20 @@ pub(crate) unsafe fn slice_out<'a, T>(p: *mut T, len: usize, what: &str) -> FfiR
 /// Check an output pointer.
 pub(crate) fn out_arg<'a, T>(p: *mut T, what: &str) -> FfiResult<&'a mut T> {
     // SAFETY: non-NULL out-pointers are valid for a write by the caller's promise.
-    unsafe { p.as_mut() }
-        .ok_or_else(|| FfiError::new(MpgStatus::NullParameter, format!("{what} is NULL")))
+    unsafe { p.as_mut() }.ok_or_else(|| FfiError::null(what))
+}
+
+/// A length argument `what` must be `expected`; anything else is `MPG_STATUS_SHAPE`.
+pub(crate) fn check_len(what: &'static str, expected: usize, got: usize) -> FfiResult {
+    if expected != got {
+        return Err(mpg_envs::EnvError::Shape {
+            what,
+            expected,
+            got,
+        }
+        .into());
+    }
+    Ok(())
 }
 
 /// Copy `s` NUL-terminated into `buf` (`len` bytes); `out_len` (optional) receives the string
@@ -233,26 +163,7 @@ pub extern "C" fn mpg_version() -> *const c_char {
 /// value that is not an [`MpgStatus`]. Takes the integer, since a C caller may pass any value.
 #[unsafe(no_mangle)]
 pub extern "C" fn mpg_status_str(status: u32) -> *const c_char {
-    const NAMES: [(MpgStatus, &str); 13] = [
-        (MpgStatus::Ok, "ok\0"),
-        (MpgStatus::NullParameter, "null parameter\0"),
-        (MpgStatus::InvalidArgument, "invalid argument\0"),
-        (MpgStatus::Shape, "wrong length\0"),
-        (MpgStatus::BufferTooSmall, "buffer too small\0"),
-        (MpgStatus::UnknownId, "unknown environment id\0"),
-        (MpgStatus::InvalidOptions, "invalid options\0"),
-        (MpgStatus::InvalidState, "invalid call order\0"),
-        (MpgStatus::NotImplemented, "not implemented\0"),
-        (MpgStatus::Format, "malformed file\0"),
-        (MpgStatus::Io, "i/o error\0"),
-        (MpgStatus::Expert, "expert failed\0"),
-        (MpgStatus::Panic, "internal panic\0"),
-    ];
-    let s = NAMES
-        .iter()
-        .find(|(c, _)| *c as u32 == status)
-        .map_or("unknown status\0", |(_, n)| n);
-    s.as_ptr() as *const c_char
+    error::status_name(status).as_ptr() as *const c_char
 }
 
 /// Copy the calling thread's last error message into `buf` (`len` bytes, NUL-terminated).
@@ -264,14 +175,8 @@ pub unsafe extern "C" fn mpg_last_error_message(
     len: usize,
     out_len: *mut usize,
 ) -> MpgStatus {
-    // Not through the boundary: reporting an error must not overwrite it.
-    let msg = LAST_ERROR.with(|e| e.borrow().clone());
     // SAFETY: forwarded caller promises.
-    match std::panic::catch_unwind(|| unsafe { write_str(&msg, buf, len, out_len) }) {
-        Ok(Ok(())) => MpgStatus::Ok,
-        Ok(Err(e)) => e.status,
-        Err(_) => MpgStatus::Panic,
-    }
+    unsafe { error::copy_last_error(buf, len, out_len) }
 }
 
 /// Number of registered environment ids.

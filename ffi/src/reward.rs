@@ -7,13 +7,35 @@ use std::sync::{Arc, RwLock};
 use mpg_reward::{RewardConfig, RewardModel, Scores, Stats};
 
 use crate::dataset::MpgDataset;
+use crate::handle::{Castable, OwnershipBox, free_box, set_boxed, try_opt_ref, try_ref};
 use crate::{FfiError, FfiResult, MpgStatus, opt_str_arg, out_arg, slice_arg, slice_out, str_arg};
 
 /// A reward model. `mpg_reward_score` may be called from several threads at once;
 /// `pretrain`, `observe`, `update` and `load` need exclusive use of the handle.
 pub struct MpgReward {
+    _private: [u8; 0],
+}
+
+/// What an [`MpgReward`] points to. The model is shared: a VecEnv it is attached to keeps a
+/// reference of its own.
+pub(crate) struct RewardInner {
     pub(crate) model: Arc<RwLock<RewardModel>>,
     scores: std::sync::Mutex<Scores>,
+}
+
+impl RewardInner {
+    fn new(model: RewardModel) -> RewardInner {
+        RewardInner {
+            model: Arc::new(RwLock::new(model)),
+            scores: Default::default(),
+        }
+    }
+}
+
+impl Castable for MpgReward {
+    type RustType = RewardInner;
+    type Ownership = OwnershipBox;
+    const NAME: &'static str = "reward";
 }
 
 /// What a pretraining or update call did. Losses and accuracies are NaN when the call took no
@@ -57,23 +79,6 @@ impl From<&Stats> for MpgRewardStats {
     }
 }
 
-impl From<mpg_reward::RewardError> for FfiError {
-    fn from(e: mpg_reward::RewardError) -> Self {
-        use mpg_reward::RewardError as E;
-        let status = match &e {
-            E::Shape { .. } => MpgStatus::Shape,
-            E::InvalidValue(_) | E::UnknownMethod(_) => MpgStatus::InvalidArgument,
-            E::InvalidConfig(_) => MpgStatus::InvalidOptions,
-            E::Data(_) => MpgStatus::InvalidArgument,
-            E::NotImplemented(_) => MpgStatus::NotImplemented,
-            E::Checkpoint { .. } => MpgStatus::Format,
-            E::Io { .. } => MpgStatus::Io,
-            _ => MpgStatus::InvalidArgument,
-        };
-        FfiError::new(status, e.to_string())
-    }
-}
-
 type Batch<'a> = (&'a [f32], &'a [f32], &'a [f32], &'a [f32]);
 
 /// Borrow the four input buffers of a batch of transitions.
@@ -97,18 +102,6 @@ unsafe fn transitions<'a>(
             slice_arg(dones, n, "dones")?,
         ))
     }
-}
-
-pub(crate) fn reward_ref<'a>(p: *const MpgReward) -> FfiResult<&'a MpgReward> {
-    // SAFETY: a non-NULL handle from mpg_reward_new/load, not freed (caller's promise).
-    unsafe { p.as_ref() }.ok_or_else(|| FfiError::new(MpgStatus::NullParameter, "reward is NULL"))
-}
-
-fn poisoned() -> FfiError {
-    FfiError::new(
-        MpgStatus::Panic,
-        "the reward model was poisoned by an earlier panic",
-    )
 }
 
 /// Make a reward model of `method` (`"mpg"`, `"gail"`, ...; NULL to take the method from
@@ -139,13 +132,12 @@ pub unsafe extern "C" fn mpg_reward_new(
             let m = unsafe { str_arg(method, "method")? };
             config.method = m.parse()?;
         }
-        let target = &crate::dataset::ds_ref(target)?.data;
+        let target = &try_ref(target)?.data;
         let empty = mpg_envs::dataset::Dataset::default();
-        // SAFETY: an optional handle from the caller.
-        let pool = match unsafe { pool.as_ref() } { Some(p) => &p.data, None => &empty };
+        let pool = match try_opt_ref(pool) { Some(p) => &p.data, None => &empty };
         let spec = mpg_envs::registry::spec(env_id, &Default::default())?;
         let model = RewardModel::new(config, &spec, target, pool, seed)?;
-        *out = Box::into_raw(Box::new(MpgReward { model: Arc::new(RwLock::new(model)), scores: Default::default() }));
+        set_boxed(out, RewardInner::new(model));
         Ok(())
     }}
 }
@@ -153,12 +145,8 @@ pub unsafe extern "C" fn mpg_reward_new(
 /// Free a reward model. NULL is a no-op. A VecEnv given this reward keeps its own reference.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn mpg_reward_free(r: *mut MpgReward) {
-    if !r.is_null() {
-        // SAFETY: from Box::into_raw, freed once.
-        let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            drop(unsafe { Box::from_raw(r) })
-        }));
-    }
+    // SAFETY: the handle came from mpg_reward_new/load and is freed once (caller's promise).
+    unsafe { free_box(r) }
 }
 
 /// Pretrain on the demos for `steps` steps; `*stats` (may be NULL) receives what was done.
@@ -169,8 +157,8 @@ pub unsafe extern "C" fn mpg_reward_pretrain(
     stats: *mut MpgRewardStats,
 ) -> MpgStatus {
     ffi_boundary! {{
-        let r = reward_ref(r)?;
-        let s = r.model.write().map_err(|_| poisoned())?.pretrain(steps, &mut |_, _| {})?;
+        let r = try_ref(r)?;
+        let s = r.model.write().map_err(|_| FfiError::poisoned())?.pretrain(steps, &mut |_, _| {})?;
         // SAFETY: optional out-pointer.
         if let Some(o) = unsafe { stats.as_mut() } { *o = (&s).into(); }
         Ok(())
@@ -192,12 +180,12 @@ pub unsafe extern "C" fn mpg_reward_observe(
     n: usize,
 ) -> MpgStatus {
     ffi_boundary! {{
-        let r = reward_ref(r)?;
+        let r = try_ref(r)?;
         // SAFETY: forwarded caller promises.
         let (o, a, no, d) = unsafe {
             transitions(obs, obs_len, actions, actions_len, next_obs, next_obs_len, dones, n)?
         };
-        r.model.write().map_err(|_| poisoned())?.observe(o, a, no, d)?;
+        r.model.write().map_err(|_| FfiError::poisoned())?.observe(o, a, no, d)?;
         Ok(())
     }}
 }
@@ -211,8 +199,8 @@ pub unsafe extern "C" fn mpg_reward_update(
     stats: *mut MpgRewardStats,
 ) -> MpgStatus {
     ffi_boundary! {{
-        let r = reward_ref(r)?;
-        let s = r.model.write().map_err(|_| poisoned())?.update(steps)?;
+        let r = try_ref(r)?;
+        let s = r.model.write().map_err(|_| FfiError::poisoned())?.update(steps)?;
         // SAFETY: optional out-pointer.
         if let Some(o) = unsafe { stats.as_mut() } { *o = (&s).into(); }
         Ok(())
@@ -238,13 +226,13 @@ pub unsafe extern "C" fn mpg_reward_score(
     proximity_next: *mut f32,
 ) -> MpgStatus {
     ffi_boundary! {{
-        let r = reward_ref(r)?;
+        let r = try_ref(r)?;
         // SAFETY: forwarded caller promises.
         let (o, a, no, d) = unsafe {
             transitions(obs, obs_len, actions, actions_len, next_obs, next_obs_len, dones, n)?
         };
         let rewards = unsafe { slice_out(rewards, n, "rewards")? };
-        let model = r.model.read().map_err(|_| poisoned())?;
+        let model = r.model.read().map_err(|_| FfiError::poisoned())?;
         // One scratch per handle; a concurrent caller gets its own instead of waiting.
         let mut local;
         let mut guard = r.scores.try_lock().ok();
@@ -268,10 +256,10 @@ pub unsafe extern "C" fn mpg_reward_score(
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn mpg_reward_save(r: *const MpgReward, dir: *const c_char) -> MpgStatus {
     ffi_boundary! {{
-        let r = reward_ref(r)?;
+        let r = try_ref(r)?;
         // SAFETY: forwarded caller promises.
         let dir = unsafe { str_arg(dir, "dir")? };
-        r.model.read().map_err(|_| poisoned())?.save(Path::new(dir))?;
+        r.model.read().map_err(|_| FfiError::poisoned())?.save(Path::new(dir))?;
         Ok(())
     }}
 }
@@ -287,7 +275,7 @@ pub unsafe extern "C" fn mpg_reward_load(
         // SAFETY: forwarded caller promises.
         let dir = unsafe { str_arg(dir, "dir")? };
         let model = RewardModel::load(Path::new(dir))?;
-        *out = Box::into_raw(Box::new(MpgReward { model: Arc::new(RwLock::new(model)), scores: Default::default() }));
+        set_boxed(out, RewardInner::new(model));
         Ok(())
     }}
 }

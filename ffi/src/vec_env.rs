@@ -4,13 +4,28 @@ use std::ffi::c_char;
 
 use mpg_envs::{AutoReset, VecEnv, VecEnvConfig};
 
-use crate::{FfiError, FfiResult, MpgStatus, opt_str_arg, out_arg, slice_arg, slice_out, str_arg};
+use crate::handle::{Castable, OwnershipBox, free_box, set_boxed, try_mut, try_ref};
+use crate::reward::MpgReward;
+use crate::{
+    FfiError, FfiResult, MpgStatus, check_len, opt_str_arg, out_arg, slice_arg, slice_out, str_arg,
+};
 
 /// N envs stepped together. Not safe for concurrent use: one thread at a time per handle (the
 /// handle uses its own worker threads inside each call).
 pub struct MpgVecEnv {
+    _private: [u8; 0],
+}
+
+/// What an [`MpgVecEnv`] points to.
+pub(crate) struct VecEnvInner {
     inner: VecEnv,
     learned: Option<Learned>,
+}
+
+impl Castable for MpgVecEnv {
+    type RustType = VecEnvInner;
+    type Ownership = OwnershipBox;
+    const NAME: &'static str = "vec_env";
 }
 
 /// A reward model attached to a VecEnv, and the buffers its scoring reuses every step.
@@ -59,28 +74,6 @@ pub extern "C" fn mpg_vec_env_config_default() -> MpgVecEnvConfig {
     }
 }
 
-fn vec_mut<'a>(p: *mut MpgVecEnv) -> FfiResult<&'a mut MpgVecEnv> {
-    // SAFETY: a non-NULL handle from mpg_vec_env_new, not freed (caller's promise).
-    unsafe { p.as_mut() }.ok_or_else(|| FfiError::new(MpgStatus::NullParameter, "vec_env is NULL"))
-}
-
-fn vec_ref<'a>(p: *const MpgVecEnv) -> FfiResult<&'a MpgVecEnv> {
-    // SAFETY: as vec_mut.
-    unsafe { p.as_ref() }.ok_or_else(|| FfiError::new(MpgStatus::NullParameter, "vec_env is NULL"))
-}
-
-fn check(what: &'static str, expected: usize, got: usize) -> FfiResult {
-    if expected != got {
-        return Err(mpg_envs::EnvError::Shape {
-            what,
-            expected,
-            got,
-        }
-        .into());
-    }
-    Ok(())
-}
-
 /// Make `num_envs` envs of `id` with options JSON (NULL for defaults) and `config` (NULL for
 /// [`mpg_vec_env_config_default`]). Free with [`mpg_vec_env_free`].
 #[unsafe(no_mangle)]
@@ -118,7 +111,7 @@ pub unsafe extern "C" fn mpg_vec_env_new(
             num_threads: cfg.num_threads as usize,
             serial: None,
         })?;
-        *out = Box::into_raw(Box::new(MpgVecEnv { inner, learned: None }));
+        set_boxed(out, VecEnvInner { inner, learned: None });
         Ok(())
     }}
 }
@@ -126,12 +119,8 @@ pub unsafe extern "C" fn mpg_vec_env_new(
 /// Free a VecEnv. NULL is a no-op.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn mpg_vec_env_free(v: *mut MpgVecEnv) {
-    if !v.is_null() {
-        // SAFETY: from Box::into_raw in mpg_vec_env_new, freed once.
-        let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            drop(unsafe { Box::from_raw(v) })
-        }));
-    }
+    // SAFETY: the handle came from mpg_vec_env_new and is freed once (caller's promise).
+    unsafe { free_box(v) }
 }
 
 /// Number of envs, observation and action lengths (any out-pointer may be NULL).
@@ -143,7 +132,7 @@ pub unsafe extern "C" fn mpg_vec_env_dims(
     act_dim: *mut usize,
 ) -> MpgStatus {
     ffi_boundary! {{
-        let v = vec_ref(v)?;
+        let v = try_ref(v)?;
         // SAFETY: optional out-pointers from the caller.
         unsafe {
             if let Some(n) = num_envs.as_mut() { *n = v.inner.num_envs(); }
@@ -164,8 +153,8 @@ pub unsafe extern "C" fn mpg_vec_env_reset(
     obs_len: usize,
 ) -> MpgStatus {
     ffi_boundary! {{
-        let v = vec_mut(v)?;
-        check("obs_len", v.inner.buffers().obs.len(), obs_len)?;
+        let v = try_mut(v)?;
+        check_len("obs_len", v.inner.buffers().obs.len(), obs_len)?;
         // SAFETY: forwarded caller promises.
         let obs = unsafe { slice_out(obs, obs_len, "obs")? };
         v.inner.reset(Some(seed))?;
@@ -185,8 +174,8 @@ pub unsafe extern "C" fn mpg_vec_env_reset_masked(
     obs_len: usize,
 ) -> MpgStatus {
     ffi_boundary! {{
-        let v = vec_mut(v)?;
-        check("obs_len", v.inner.buffers().obs.len(), obs_len)?;
+        let v = try_mut(v)?;
+        check_len("obs_len", v.inner.buffers().obs.len(), obs_len)?;
         // SAFETY: forwarded caller promises.
         let mask = unsafe { slice_arg(mask, mask_len, "mask")? };
         let obs = unsafe { slice_out(obs, obs_len, "obs")? };
@@ -214,10 +203,10 @@ pub unsafe extern "C" fn mpg_vec_env_step(
     n: usize,
 ) -> MpgStatus {
     ffi_boundary! {{
-        let v = vec_mut(v)?;
+        let v = try_mut(v)?;
         let num = v.inner.num_envs();
-        check("obs_len", v.inner.buffers().obs.len(), obs_len)?;
-        check("n (num_envs)", num, n)?;
+        check_len("obs_len", v.inner.buffers().obs.len(), obs_len)?;
+        check_len("n (num_envs)", num, n)?;
         // SAFETY: forwarded caller promises.
         let actions = unsafe { slice_arg(actions, actions_len, "actions")? };
         let obs = unsafe { slice_out(obs, obs_len, "obs")? };
@@ -255,10 +244,10 @@ pub unsafe extern "C" fn mpg_vec_env_final_obs(
     n: usize,
 ) -> MpgStatus {
     ffi_boundary! {{
-        let v = vec_ref(v)?;
+        let v = try_ref(v)?;
         let b = v.inner.buffers();
-        check("obs_len", b.final_obs.len(), obs_len)?;
-        check("n (num_envs)", v.inner.num_envs(), n)?;
+        check_len("obs_len", b.final_obs.len(), obs_len)?;
+        check_len("n (num_envs)", v.inner.num_envs(), n)?;
         // SAFETY: forwarded caller promises.
         unsafe { slice_out(obs, obs_len, "obs")? }.copy_from_slice(&b.final_obs);
         unsafe { slice_out(has_final, n, "has_final")? }.copy_from_slice(&b.has_final);
@@ -280,12 +269,7 @@ fn score_learned(inner: &VecEnv, l: &mut Learned, actions: &[f32]) -> FfiResult 
         }
         l.dones[i] = if b.terminated[i] { 1.0 } else { 0.0 };
     }
-    let model = l.model.read().map_err(|_| {
-        FfiError::new(
-            MpgStatus::Panic,
-            "the reward model was poisoned by an earlier panic",
-        )
-    })?;
+    let model = l.model.read().map_err(|_| FfiError::poisoned())?;
     model.score(&l.prev_obs, actions, &l.next_obs, &l.dones, &mut l.scores)?;
     for i in 0..inner.num_envs() {
         // NEXT_STEP: a reset step is no transition, so it earns no learned reward.
@@ -305,15 +289,15 @@ fn score_learned(inner: &VecEnv, l: &mut Learned, actions: &[f32]) -> FfiResult 
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn mpg_vec_env_set_reward(
     v: *mut MpgVecEnv,
-    reward: *const crate::reward::MpgReward,
+    reward: *const MpgReward,
 ) -> MpgStatus {
     ffi_boundary! {{
-        let v = vec_mut(v)?;
+        let v = try_mut(v)?;
         if reward.is_null() {
             v.learned = None;
             return Ok(());
         }
-        let r = crate::reward::reward_ref(reward)?;
+        let r = try_ref(reward)?;
         {
             let m = r.model.read().map_err(|_| FfiError::new(MpgStatus::Panic, "the reward model was poisoned"))?;
             let (s, ms) = (v.inner.spec(), m.spec());
@@ -346,9 +330,9 @@ pub unsafe extern "C" fn mpg_vec_env_learned_rewards(
     n: usize,
 ) -> MpgStatus {
     ffi_boundary! {{
-        let v = vec_ref(v)?;
+        let v = try_ref(v)?;
         let l = v.learned.as_ref().ok_or_else(|| FfiError::new(MpgStatus::InvalidState, "no reward model is attached (mpg_vec_env_set_reward)"))?;
-        check("n (num_envs)", v.inner.num_envs(), n)?;
+        check_len("n (num_envs)", v.inner.num_envs(), n)?;
         // SAFETY: forwarded caller promises.
         unsafe { slice_out(out, n, "out")? }.copy_from_slice(&l.rewards);
         Ok(())
