@@ -30,6 +30,13 @@ fn ids() -> Vec<&'static str> {
     mpg_envs::ids()
 }
 
+/// Every reward method's name, in the order `mpg train --help` lists them (the core's
+/// `Method::ALL`): the one list `mpg.reward.METHODS` reads.
+#[pyfunction]
+fn methods() -> Vec<&'static str> {
+    mpg_reward::Method::ALL.iter().map(|m| m.name()).collect()
+}
+
 /// The registered id that `id` names (accepts the id without its `-v0` suffix).
 #[pyfunction]
 fn canonical_id(id: &str) -> PyResult<&'static str> {
@@ -52,6 +59,7 @@ fn _mpg(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add("CORE_VERSION", mpg_envs::VERSION)?;
     m.add_function(wrap_pyfunction!(ids, m)?)?;
+    m.add_function(wrap_pyfunction!(methods, m)?)?;
     m.add_function(wrap_pyfunction!(canonical_id, m)?)?;
     m.add_function(wrap_pyfunction!(spec_json, m)?)?;
     m.add_function(wrap_pyfunction!(dataset::generate, m)?)?;

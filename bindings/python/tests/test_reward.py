@@ -107,3 +107,13 @@ def test_online_wrappers(data):
     assert venv.trainer.last_stats["policy_transitions"] >= 8
     assert venv.get_attr("num_envs") == [2, 2]
     venv.close()
+
+
+def test_methods_come_from_the_core():
+    from mpg import _mpg
+    from mpg.reward import METHODS
+
+    assert METHODS == tuple(_mpg.methods())
+    assert METHODS == (
+        "mpg", "gail", "mt-airl", "dvd", "goalpro", "sqil", "disc-only", "prox-only", "no-multitask"
+    )

@@ -19,7 +19,8 @@ from .errors import InvalidValueError
 
 __all__ = ["RewardModel", "METHODS"]
 
-METHODS = ("mpg", "gail", "mt-airl", "dvd", "goalpro", "sqil", "disc-only", "prox-only", "no-multitask")
+# The reward methods, as the core defines them (Rust's `Method::ALL`).
+METHODS = tuple(_mpg.methods())
 
 DatasetLike = Union[Dict[str, Any], Sequence[Dict[str, Any]]]
 
