@@ -68,8 +68,8 @@ pub enum Absorbing {
     /// more than one that finishes whenever the reward near the goal is below its mean (on
     /// Maze2D the learned `d` fell to 0.2–0.4 over the demos' last steps against a mean of
     /// 0.5–0.6, and policies that reached the ball at first learned to shuttle along a
-    /// corridor instead). Measured there (20 seeds, docs/RESULTS.md) it does not help: MPG
-    /// 74.5% against the mean's 79.0%, the shuttling seed still at 0%.
+    /// corridor instead). Measured there it does not help (docs/RESULTS.md, "Why the
+    /// defaults are what they are").
     ExpertBest,
 }
 
@@ -174,9 +174,8 @@ pub struct PpoConfig {
     /// env clips every action, so a mean past a bound turns all of its exploration noise
     /// into one action and gets a gradient of noise: on Maze2D a policy pushing into a wall
     /// drifted to means of 4–5 (20 standard deviations past the bound) and never tried
-    /// another direction there. With 1 (the default), on 40 seeds of Maze2D MPG 71.2% →
-    /// 75.9% and GAIL 61.9% → 56.3%, on 20 of DoorLock MPG 25.7% → 31.8% and GAIL 8.6% →
-    /// 14.4% (docs/RESULTS.md).
+    /// another direction there. 1 is the default for what it did to MPG on Maze2D and
+    /// DoorLock (docs/RESULTS.md, "Why the defaults are what they are").
     pub bound_coef: f64,
 }
 
@@ -311,7 +310,7 @@ pub struct TrainConfig {
     /// step for the whole run, and each rollout holds one window of the episode (with
     /// Maze2D's 1 024-step rollouts and 1 500-step horizon, one iteration sees mostly
     /// starts, the next mostly ends). Off by default: on Maze2D it made MPG and GAIL worse
-    /// (10 seeds, docs/RESULTS.md).
+    /// (docs/RESULTS.md, "Why the defaults are what they are").
     pub stagger_episodes: bool,
     /// Evaluate and save an exponential moving average of the policy's weights instead of
     /// the latest ones: after each PPO update, `avg ← a·avg + (1 − a)·weights`, starting

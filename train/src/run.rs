@@ -1,5 +1,5 @@
 //! One complete run of a method on a target env, as `mpg train` does it: embedded defaults
-//! per family ([`RunConfig::defaults_for`]), the paper's data generated with the scripted
+//! per family ([`RunConfig::defaults_for`], data in `train/configs/`), the paper's data generated with the scripted
 //! experts when missing ([`prepare_data`]), reward pretraining, training, evaluation and
 //! result files ([`run`]).
 
@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::{Absorbing, ObsNorm, TrainConfig};
+use crate::config::TrainConfig;
 use crate::democond::{self, DemoCondConfig};
 use crate::error::{Result, TrainError};
 use crate::eval::Evaluator;
@@ -46,97 +46,27 @@ impl Default for RunConfig {
 }
 
 impl RunConfig {
-    /// The embedded defaults of a family. The paper's hyperparameters throughout (reward
-    /// networks 2×256 with a 2×128 LSTM, lr 1e-3, λ 100, ζ 0.001; PPO clip 0.2, minibatch
-    /// 128, lr 3e-4); budgets, rollout sizes and evaluation cadence are this machine's
-    /// (2 cores): each default run fits in 20 minutes, as `docs/BENCHMARKS.md` measures.
+    /// The embedded defaults of a family: `train/configs/<family>.json` over the `Default`s
+    /// of the parts (see [`family_overlay`]). Why each value is what it is, with the runs
+    /// that decided it: `docs/RESULTS.md`, "Why the defaults are what they are".
     pub fn defaults_for(family: Family) -> RunConfig {
-        let mut train = TrainConfig::default();
-        let mut reward = RewardConfig::default();
-        let loop_ = LoopConfig::default();
-        let mut options = EnvOptions::default();
-        match family {
-            Family::GridCorners => {
-                // Horizon 50: short rollouts, small budget, frequent cheap evaluations.
-                train.total_env_steps = 50_000;
-                train.num_envs = 8;
-                train.rollout_steps = 128;
-                train.eval.episodes = 20;
-                train.eval.every_iterations = 5;
-            }
-            Family::Maze2D => {
-                // Two target demos of ~760 steps through a 42×42 maze: with the map's bounds
-                // as input scale the positions occupy a sliver of [-1, 1] and 2 000 BC steps
-                // leave the policy at 0% (MSE 0.064); z-scored by the demos and fitted for
-                // 10 000 steps it reaches 40–70% (MSE 0.026), as the paper's BC (53.6%).
-                train.obs_norm = ObsNorm::Demos;
-                train.bc.pretrain_steps = 10_000;
-                train.total_env_steps = 300_000;
-                train.num_envs = 8;
-                // 8 192 transitions per PPO update (5.5 episodes' worth of the 1 500-step
-                // horizon) instead of 2 048 (1.4). Measured on 50 held-out episodes
-                // (docs/RESULTS.md): MPG 62.0% → 86.8% on seeds 0–4, 70.0% over seeds 0–9
-                // (BC 69.6%, GAIL 26.0%). Fewer iterations also means fewer reward updates and
-                // a slower decay of the BC weight (0.69 at the end instead of 0.23); the runs
-                // do not separate these.
-                train.rollout_steps = 1024;
-                // Exploration noise of std 0.2 instead of robot-learning's 0.5, on actions in
-                // [-1, 1]. Measured over 10 seeds (docs/RESULTS.md), 50 held-out episodes:
-                // MPG 70.0% → 80.6%, GAIL 36.0% → 49.2% (the last five evaluations: +3.4 and
-                // +4.0); 0.1 is worse (MPG 43.8%). Those were seeds 0–9, where it was chosen;
-                // on seeds 10–19 MPG reaches 51.6% with it (BC 74.8%).
-                train.ppo.init_std = 0.2;
-                // PPO's per-sample gradient on a Gaussian mean scales with 1/σ, so σ 0.2 made
-                // the surrogate 2.5× louder against Eq. 4's BC term than the weight of 1 was
-                // set against at σ 0.5; 2.5 restores the balance. The runs that ended at 0%
-                // had left the demos' route for a straight line into a wall. On 60 seeds
-                // (docs/RESULTS.md) MPG goes from 74.6% to 80.1%, one run at <= 5% against
-                // five, and GAIL, which shares the weight, from 57.8% to 59.7%.
-                train.bc.aux_weight = 2.5;
-                // SkiLD's maze, the paper's, ends an episode at the goal, and so do the demos:
-                // the goal is the absorbing state the expert stays in, worth what the learned
-                // reward gives the expert's states. Without that value a termination is worth
-                // 0 against a reward positive everywhere, and terminating alone made MPG
-                // worse (20 seeds, docs/RESULTS.md: 47.0% against 59.7% on the physics before
-                // the wall-contact fix); on the fixed physics, with the value, MPG went
-                // 58.4% → 66.6% (paired +8.2 ± 17.0) and GAIL 60.2% → 54.1% (−6.1 ± 20.0),
-                // neither interval excluding 0.
-                options.terminate_on_success = true;
-                train.absorbing = Absorbing::Expert;
-                // Runs swing by tens of points from one update to the next (a deterministic
-                // policy from starts within ±2 of one cell: one path decides every episode).
-                // Evaluating an average of the weights along the run and fitting the critic
-                // alone for the first 3 iterations steadied them, on two independent sets of
-                // 20 seeds: MPG 66.1% → 72.8% (the earlier physics, no termination) and 66.6%
-                // → 72.6% (with the absorbing value; docs/RESULTS.md).
-                train.policy_average = 0.8;
-                train.ppo.critic_warmup_iterations = 3;
-                train.eval.episodes = 10;
-                // Evaluation does not touch the training stream, so its cadence changes no
-                // result: every 3 of the 37 iterations gives a curve of 14 points.
-                train.eval.every_iterations = 3;
-            }
-            Family::FactorWorld | Family::BlockStacking => {
-                // Appendix D: c_thresh 0.8 on FactorWorld.
-                reward.c_thresh = 0.8;
-                // FactorWorld's tasks differ by scene (other objects), so a policy row beside
-                // another task's demo is told apart by its objects alone. Measured on
-                // DoorLock (3 seeds, docs/RESULTS.md): MPG 16.7% → 50.0%. Maze2D's and Block
-                // Stacking's tasks share one scene, where such rows are real negatives.
-                reward.policy_negatives_on_target = family == Family::FactorWorld;
-                train.total_env_steps = 300_000;
-                train.num_envs = 8;
-                train.rollout_steps = 256;
-                train.eval.episodes = 10;
-                train.eval.every_iterations = 10;
-                train.checkpoint_every = 10;
-            }
-        }
+        // The files are part of the build and parsed by the tests, so a failure here is a
+        // broken build, not bad input.
+        parse_overlay(&RunConfig::base(), family_overlay(family)).unwrap_or_else(|e| {
+            panic!(
+                "train/configs/{}.json does not parse: {e}",
+                family.preset_name()
+            )
+        })
+    }
+
+    /// The `Default` of every part: what the family files overlay.
+    fn base() -> RunConfig {
         RunConfig {
-            train,
-            reward,
-            loop_,
-            options,
+            train: TrainConfig::default(),
+            reward: RewardConfig::default(),
+            loop_: LoopConfig::default(),
+            options: EnvOptions::default(),
             democond: DemoCondConfig::default(),
         }
     }
@@ -159,6 +89,47 @@ impl RunConfig {
             .map_err(|e| TrainError::Config(e.to_string()))?;
         Ok(c)
     }
+}
+
+/// A family's defaults as data: a JSON overlay on [`RunConfig`]'s base (the `Default`s of
+/// its parts) holding only what the family changes. The files hold no comments (JSON has
+/// none, and a comment key would be an unknown field); their reasons are in
+/// `docs/RESULTS.md`, "Why the defaults are what they are".
+fn family_overlay(family: Family) -> &'static str {
+    match family {
+        Family::Maze2D => include_str!("../configs/maze2d.json"),
+        Family::GridCorners => include_str!("../configs/grid.json"),
+        Family::FactorWorld => include_str!("../configs/factorworld.json"),
+        Family::BlockStacking => include_str!("../configs/blockstacking.json"),
+    }
+}
+
+/// [`RunConfig`]'s fields, every one required. The family files parse through this rather
+/// than through `RunConfig`'s own `Deserialize`, which fills a missing field from
+/// `RunConfig::default()`, that is from these files.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Complete {
+    train: TrainConfig,
+    reward: RewardConfig,
+    #[serde(rename = "loop")]
+    loop_: LoopConfig,
+    options: EnvOptions,
+    democond: DemoCondConfig,
+}
+
+/// `base` overlaid with the JSON document `json` (unknown fields are an error).
+fn parse_overlay(base: &RunConfig, json: &str) -> serde_json::Result<RunConfig> {
+    let mut v = serde_json::to_value(base)?;
+    merge(&mut v, serde_json::from_str(json)?);
+    let c: Complete = serde_json::from_value(v)?;
+    Ok(RunConfig {
+        train: c.train,
+        reward: c.reward,
+        loop_: c.loop_,
+        options: c.options,
+        democond: c.democond,
+    })
 }
 
 /// Deep merge of JSON objects (`over` wins; non-objects replace).
@@ -513,5 +484,67 @@ mod tests {
         // robot-learning's σ and with it the weight of 1.
         assert_eq!(maze.train.bc.aux_weight, 2.5);
         assert_eq!(fw.train.bc.aux_weight, 1.0);
+    }
+
+    const FAMILIES: [Family; 4] = [
+        Family::Maze2D,
+        Family::GridCorners,
+        Family::FactorWorld,
+        Family::BlockStacking,
+    ];
+
+    /// Leaves of `v` as (path, value).
+    fn leaves(v: &serde_json::Value, path: String, out: &mut Vec<(String, serde_json::Value)>) {
+        match v {
+            serde_json::Value::Object(m) => {
+                for (k, v) in m {
+                    leaves(v, format!("{path}/{k}"), out);
+                }
+            }
+            v => out.push((path, v.clone())),
+        }
+    }
+
+    #[test]
+    fn every_family_file_parses_and_holds_only_changes() {
+        let base = serde_json::to_value(RunConfig::base()).unwrap();
+        for f in FAMILIES {
+            let over: serde_json::Value = serde_json::from_str(family_overlay(f)).unwrap();
+            let mut fields = Vec::new();
+            leaves(&over, String::new(), &mut fields);
+            assert!(!fields.is_empty(), "{f:?}");
+            for (path, v) in fields {
+                let was = base.pointer(&path);
+                assert!(was.is_some(), "{f:?}: {path} is no field");
+                assert_ne!(was, Some(&v), "{f:?}: {path} repeats the base's value");
+            }
+            let c = parse_overlay(&RunConfig::base(), family_overlay(f)).unwrap();
+            assert_eq!(c, RunConfig::defaults_for(f));
+            c.train.validate().unwrap();
+            c.reward.validate().unwrap();
+        }
+        assert!(parse_overlay(&RunConfig::base(), r#"{"$comment": "x"}"#).is_err());
+        assert!(parse_overlay(&RunConfig::base(), r#"{"train": {"epoch": 3}}"#).is_err());
+    }
+
+    #[test]
+    fn the_families_differ_where_they_did() {
+        assert_eq!(
+            RunConfig::default(),
+            RunConfig::defaults_for(Family::FactorWorld)
+        );
+        // Block Stacking takes FactorWorld's defaults but one: its tasks share a scene, so a
+        // policy row beside another task's demo is a real negative there.
+        let fw = RunConfig::defaults_for(Family::FactorWorld);
+        let mut bs = RunConfig::defaults_for(Family::BlockStacking);
+        assert!(fw.reward.policy_negatives_on_target);
+        assert!(!bs.reward.policy_negatives_on_target);
+        bs.reward.policy_negatives_on_target = true;
+        assert_eq!(bs, fw);
+        let maze = RunConfig::defaults_for(Family::Maze2D);
+        assert!(!maze.reward.policy_negatives_on_target);
+        assert!(maze.options.terminate_on_success);
+        assert_eq!(maze.train.absorbing, crate::config::Absorbing::Expert);
+        assert_eq!(maze.train.obs_norm, crate::config::ObsNorm::Demos);
     }
 }
