@@ -75,48 +75,7 @@ pub(crate) fn reward_model_dir(path: &Path) -> Result<PathBuf, CliError> {
 /// Run `mpg heatmap`.
 pub fn run(a: Args) -> CliResult {
     crate::train::single_threaded_tensors();
-    let reward_err = |e: mpg_train::mpg_reward::RewardError| CliError::Usage(e.to_string());
-    let (model, stats): (RewardModel, Option<Stats>) = match &a.checkpoint {
-        Some(path) => {
-            let model = checkpoint::load(&reward_model_dir(path)?).map_err(reward_err)?;
-            if let Some(id) = &a.id {
-                let id = mpg_envs::registry::lookup(id)?.id;
-                if id != model.spec().id {
-                    return Err(CliError::Usage(format!(
-                        "the checkpoint is of {}, not {id}",
-                        model.spec().id
-                    )));
-                }
-            }
-            (model, None)
-        }
-        None => {
-            let method: Method = a.method.parse().map_err(reward_err)?;
-            let id = a.id.as_deref().unwrap_or("MPG-GridCorners-BottomLeft-v0");
-            let id = mpg_envs::registry::lookup(id)?.id;
-            let spec = mpg_envs::registry::spec(id, &Default::default())?;
-            if !matches!(
-                spec.family,
-                mpg_envs::Family::GridCorners | mpg_envs::Family::Maze2D
-            ) {
-                return Err(CliError::Usage(format!(
-                    "{id} is neither a grid-corners nor a Maze2D env; heatmaps are drawn over \
-                     their cells"
-                )));
-            }
-            let data = prepare_data(&a.data, id, &|_, _, _| {}).map_err(train_err)?;
-            let config = RewardConfig {
-                method,
-                ..Default::default()
-            };
-            let mut model = RewardModel::new(config, &spec, &data.target, &data.pool, a.seed)
-                .map_err(reward_err)?;
-            let stats = model
-                .pretrain(a.steps, &mut |_, _| {})
-                .map_err(reward_err)?;
-            (model, Some(stats))
-        }
-    };
+    let (model, stats) = model_to_draw(&a)?;
     let (id, method) = (model.spec().id.clone(), model.method());
     let maps = match model.spec().family {
         mpg_envs::Family::GridCorners => oracle::grid_maps(&model),
@@ -195,4 +154,56 @@ pub fn run(a: Args) -> CliResult {
         }
     }
     Ok(())
+}
+
+/// The reward model the maps are drawn from: `--checkpoint`'s (checked against the id when
+/// one is given), or one pretrained here on the demos; with its pretraining stats.
+fn model_to_draw(a: &Args) -> CliResult<(RewardModel, Option<Stats>)> {
+    let pair = match &a.checkpoint {
+        Some(path) => {
+            let model = checkpoint::load(&reward_model_dir(path)?).map_err(reward_err)?;
+            if let Some(id) = &a.id {
+                let id = mpg_envs::registry::lookup(id)?.id;
+                if id != model.spec().id {
+                    return Err(CliError::Usage(format!(
+                        "the checkpoint is of {}, not {id}",
+                        model.spec().id
+                    )));
+                }
+            }
+            (model, None)
+        }
+        None => {
+            let method: Method = a.method.parse().map_err(reward_err)?;
+            let id = a.id.as_deref().unwrap_or("MPG-GridCorners-BottomLeft-v0");
+            let id = mpg_envs::registry::lookup(id)?.id;
+            let spec = mpg_envs::registry::spec(id, &Default::default())?;
+            if !matches!(
+                spec.family,
+                mpg_envs::Family::GridCorners | mpg_envs::Family::Maze2D
+            ) {
+                return Err(CliError::Usage(format!(
+                    "{id} is neither a grid-corners nor a Maze2D env; heatmaps are drawn over \
+                     their cells"
+                )));
+            }
+            let data = prepare_data(&a.data, id, &|_, _, _| {}).map_err(train_err)?;
+            let config = RewardConfig {
+                method,
+                ..Default::default()
+            };
+            let mut model = RewardModel::new(config, &spec, &data.target, &data.pool, a.seed)
+                .map_err(reward_err)?;
+            let stats = model
+                .pretrain(a.steps, &mut |_, _| {})
+                .map_err(reward_err)?;
+            (model, Some(stats))
+        }
+    };
+    Ok(pair)
+}
+
+/// The reward crate's errors as the user's (the message says what was wrong).
+fn reward_err(e: mpg_train::mpg_reward::RewardError) -> CliError {
+    CliError::Usage(e.to_string())
 }

@@ -4,9 +4,9 @@
 //! curves as PNG.
 //!
 //! Why paired differences: two methods run on the same seeds share the seed's BC start and
-//! its demos, and on Maze2D the spread between seeds (0% to 98% for one method) dwarfs the
-//! spread between methods; the interval of the per-seed difference is the one that says
-//! whether one method is above another.
+//! its demos, and on Maze2D the spread between seeds (from none of the episodes to nearly
+//! all for one method) dwarfs the spread between methods; the interval of the per-seed
+//! difference is the one that says whether one method is above another.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -101,8 +101,8 @@ fn curve_of(run_dir: &Path) -> Vec<(f64, f64)> {
 /// Evaluations averaged at the end of a run: the mean of the last [`TAIL_EVALS`] evaluation
 /// points of its curve, or `final_success` for a run without a learning curve (BC).
 ///
-/// Why: a single final evaluation of 10 episodes swings between 0 and 100% from one
-/// evaluation to the next on Maze2D (the deterministic policy reaches the goal from every
+/// Why: a single final evaluation of 10 episodes swings between none and all of them from
+/// one evaluation to the next on Maze2D (the deterministic policy reaches the goal from every
 /// start or from none), so the last few evaluations say more about where a run ended up.
 fn tail_mean(curve: &[(f64, f64)], final_success: f64) -> f64 {
     if curve.len() < 2 {
