@@ -86,7 +86,7 @@ fn training(c: &mut Criterion) {
 /// the 8 demos, 50 steps, 2 layers of 128, DoorLock's 46-wide (s, a) rows): forward and
 /// backward on one core, which the two-thread disc step hides behind the other half.
 fn lstm(c: &mut Criterion) {
-    use mpg_reward::grad::{LstmShape, LstmTape, lstm_backward, lstm_forward};
+    use mpg_nn::{LstmShape, LstmTape, lstm_backward, lstm_forward};
     let shape = LstmShape {
         input: 46,
         hidden: 128,

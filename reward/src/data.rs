@@ -87,7 +87,7 @@ impl InputEncoder {
     /// dimension with (near) zero spread in `rows` keeps its bounds scaling.
     pub fn fit_obs<'a>(&mut self, rows: impl Iterator<Item = &'a [f32]> + Clone) {
         let od = self.obs_dim;
-        let (n, mean, sd) = crate::grad::column_stats(rows, od);
+        let (n, mean, sd) = mpg_nn::column_stats(rows, od);
         if n < 2 {
             return;
         }

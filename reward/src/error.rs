@@ -74,3 +74,15 @@ impl RewardError {
         }
     }
 }
+
+impl From<mpg_nn::NnError> for RewardError {
+    /// Buffers that do not fit their shape are a configuration error, a non-finite gradient
+    /// an invalid value: the variants these errors had before the numeric stack moved.
+    fn from(e: mpg_nn::NnError) -> Self {
+        match e {
+            mpg_nn::NnError::Shape(m) => RewardError::InvalidConfig(m),
+            mpg_nn::NnError::NonFinite(m) => RewardError::InvalidValue(m),
+            mpg_nn::NnError::Io { path, source } => RewardError::Io { path, source },
+        }
+    }
+}

@@ -1,127 +1,39 @@
-//! The scoring hot path: the reward networks' forward passes on plain `f32` buffers, with
-//! [`crate::grad::gemm()`] (the `gemm` crate, or a register-tiled kernel for a few rows) and a
-//! vectorised `tanh`.
+//! The discriminator's scoring form on plain `f32` buffers; the proximity nets score
+//! through [`mpg_nn::FastMlp`].
 //!
 //! Tests hold every output equal to the candle forward within 1e-5. Weights are copied out
 //! of the candle parameters after every training step that changes them
-//! ([`FastMlp::from_mlp`]); buffers live in a caller-owned [`Scratch`] so that a call
-//! allocates nothing once the buffers have grown to the batch size.
+//! ([`fast_mlp`]); buffers live in a caller-owned [`Scratch`] so that a call allocates
+//! nothing once the buffers have grown to the batch size.
+
+use mpg_nn::{Act, FastMlp, gemm, grow, tanh_inplace};
+
+/// The logistic function, as candle computes it (the proximity head applies it).
+pub use mpg_nn::sigmoid;
 
 use crate::error::Result;
-use crate::nn::{Linear, Mlp, to_vec};
+use crate::nn::{Mlp, to_vec};
 
-/// A linear layer `y = x W + b`, `W` row-major `(input, output)`.
-#[derive(Debug, Clone, Default)]
-pub struct FastLinear {
-    w: Vec<f32>,
-    b: Vec<f32>,
-    input: usize,
-    output: usize,
-}
-
-impl FastLinear {
-    /// Copy a candle layer.
-    pub fn from_linear(l: &Linear) -> Result<Self> {
+/// A scoring copy of a candle [`Mlp`]: tanh after every layer but a linear output.
+pub fn fast_mlp(m: &Mlp) -> Result<FastMlp> {
+    let mut sizes = Vec::with_capacity(m.layers.len() + 1);
+    let mut params = Vec::with_capacity(2 * m.layers.len());
+    for l in &m.layers {
         let (input, output) = l.w.dims2()?;
-        Ok(FastLinear {
-            w: to_vec(&l.w)?,
-            b: to_vec(&l.b)?,
-            input,
-            output,
-        })
-    }
-
-    /// Floating-point operations of one row (a multiply-add counts 2).
-    pub fn flops(&self) -> u64 {
-        2 * (self.input * self.output) as u64
-    }
-
-    /// `y (n × output) = x (n × input) · W + b`.
-    pub fn forward(&self, x: &[f32], n: usize, y: &mut [f32]) {
-        let (k, m) = (self.input, self.output);
-        debug_assert!(x.len() >= n * k && y.len() >= n * m);
-        for row in y[..n * m].chunks_exact_mut(m) {
-            row.copy_from_slice(&self.b);
+        if sizes.is_empty() {
+            sizes.push(input);
         }
-        if n == 0 {
-            return;
-        }
-        crate::grad::gemm(n, k, m, x, (k, 1), &self.w, (m, 1), 1.0, y, m);
+        sizes.push(output);
+        params.push(to_vec(&l.w)?);
+        params.push(to_vec(&l.b)?);
     }
-}
-
-/// A tanh MLP (see [`crate::nn::Mlp`]).
-#[derive(Debug, Clone, Default)]
-pub struct FastMlp {
-    layers: Vec<FastLinear>,
-    linear_out: bool,
-}
-
-impl FastMlp {
-    /// Copy a candle MLP.
-    pub fn from_mlp(m: &Mlp) -> Result<Self> {
-        Ok(FastMlp {
-            layers: m
-                .layers
-                .iter()
-                .map(FastLinear::from_linear)
-                .collect::<Result<_>>()?,
-            linear_out: m.linear_out,
-        })
+    let mut acts = vec![Act::Tanh; m.layers.len()];
+    if m.linear_out
+        && let Some(a) = acts.last_mut()
+    {
+        *a = Act::Identity;
     }
-
-    /// Floating-point operations of one row through every layer (tanh not counted).
-    pub fn flops(&self) -> u64 {
-        self.layers.iter().map(FastLinear::flops).sum()
-    }
-
-    /// Output width.
-    pub fn output(&self) -> usize {
-        self.layers.last().map_or(0, |l| l.output)
-    }
-
-    /// Widest hidden layer.
-    fn width(&self) -> usize {
-        self.layers.iter().map(|l| l.output).max().unwrap_or(0)
-    }
-
-    /// `x (n × input) → out (n × output)`, with hidden layers in `a` and `b` (grown as
-    /// needed).
-    pub fn forward(
-        &self,
-        x: &[f32],
-        n: usize,
-        a: &mut Vec<f32>,
-        b: &mut Vec<f32>,
-        out: &mut [f32],
-    ) {
-        let w = self.width();
-        grow(a, n * w);
-        grow(b, n * w);
-        let last = self.layers.len().saturating_sub(1);
-        for (i, l) in self.layers.iter().enumerate() {
-            // Layers alternate between the two buffers: layer i reads what layer i−1 wrote.
-            let (src, dst): (&[f32], &mut [f32]) = if i == 0 {
-                (x, if i == last { &mut out[..] } else { &mut a[..] })
-            } else if i % 2 == 1 {
-                (&a[..], if i == last { &mut out[..] } else { &mut b[..] })
-            } else {
-                (&b[..], if i == last { &mut out[..] } else { &mut a[..] })
-            };
-            l.forward(src, n, dst);
-            if !(self.linear_out && i == last) {
-                tanh_inplace(&mut dst[..n * l.output]);
-            }
-        }
-    }
-}
-
-/// Grow `v` to at least `len` values; never shrinks, so steady-state calls do not allocate.
-#[inline]
-pub fn grow(v: &mut Vec<f32>, len: usize) {
-    if v.len() < len {
-        v.resize(len, 0.0);
-    }
+    Ok(FastMlp::new(sizes, acts, params)?)
 }
 
 /// The discriminator's scoring form. The head's first layer splits into a demo part, folded
@@ -143,7 +55,7 @@ impl FastDisc {
     /// Build from the candle discriminator and the demo embeddings `emb` (`k × emb_dim`,
     /// empty for a plain discriminator).
     pub fn new(d: &crate::nets::Discriminator, emb: &[f32], k: usize) -> Result<Self> {
-        let sa = FastMlp::from_mlp(&d.sa)?;
+        let sa = fast_mlp(&d.sa)?;
         let (rows, hidden) = d.head1.w.dims2()?;
         let w1 = to_vec(&d.head1.w)?;
         let b1 = to_vec(&d.head1.b)?;
@@ -194,7 +106,7 @@ impl FastDisc {
         grow(&mut s.row, h);
         self.sa
             .forward(sa, n, &mut s.a, &mut s.b, &mut s.h[..n * h]);
-        crate::grad::gemm(n, h, h, &s.h, (h, 1), &self.w_sa, (h, 1), 0.0, &mut s.z, h);
+        gemm(n, h, h, &s.h, (h, 1), &self.w_sa, (h, 1), 0.0, &mut s.z, h);
         let inv_k = 1.0 / self.k as f32;
         for (i, o) in out[..n].iter_mut().enumerate() {
             let z = &s.z[i * h..(i + 1) * h];
@@ -250,145 +162,4 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
         }
     }
     acc.iter().sum::<f32>() + tail
-}
-
-/// The logistic function, as candle computes it.
-#[inline]
-pub fn sigmoid(x: f32) -> f32 {
-    1.0 / (1.0 + (-x).exp())
-}
-
-/// `e^y` for `y ≤ 0` (Cephes' `expf` polynomial, relative error ≈ 1e-7), branch-free so that
-/// it vectorises.
-#[inline(always)]
-fn exp_neg(y: f32) -> f32 {
-    const LOG2E: f32 = std::f32::consts::LOG2_E;
-    const MAGIC: f32 = 12_582_912.0; // 1.5 · 2^23: adding it rounds to an integer.
-    let y = y.max(-87.0);
-    let m = y * LOG2E + MAGIC;
-    let n = m - MAGIC;
-    let r = (y - n * 0.693_359_4) - n * (-2.121_944_4e-4);
-    let z = r * r;
-    let p = ((((1.987_569_1e-4 * r + 1.398_199_9e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
-        + 1.666_666_5e-1)
-        * r
-        + 0.5;
-    let e = p * z + r + 1.0;
-    let ni = (m.to_bits() as i32).wrapping_sub(0x4B40_0000);
-    e * f32::from_bits(((ni + 127) << 23) as u32)
-}
-
-#[inline(always)]
-fn tanh_one(x: f32) -> f32 {
-    let ax = x.abs().min(9.0);
-    let t = exp_neg(-2.0 * ax);
-    ((1.0 - t) / (1.0 + t)).copysign(x)
-}
-
-#[inline(always)]
-fn tanh_body(x: &mut [f32]) {
-    for v in x.iter_mut() {
-        *v = tanh_one(*v);
-    }
-}
-
-/// `σ(x)` from `e^−|x|`, a select instead of a branch on the sign: no overflow on either
-/// side, and the loop vectorises.
-#[inline(always)]
-fn sigmoid_body(x: &mut [f32]) {
-    for v in x.iter_mut() {
-        let t = exp_neg(-v.abs());
-        let s = 1.0 / (1.0 + t);
-        *v = if *v >= 0.0 { s } else { t * s };
-    }
-}
-
-/// `pub fn $name(x: &mut [f32])`: `$body` over the slice in place, compiled for AVX-512 and
-/// for AVX2 + FMA besides the baseline, and run in the widest the CPU has.
-macro_rules! simd_inplace {
-    ($(#[$doc:meta])* $name:ident = $body:ident) => {
-        $(#[$doc])*
-        pub fn $name(x: &mut [f32]) {
-            #[cfg(target_arch = "x86_64")]
-            {
-                #[target_feature(enable = "avx512f")]
-                fn avx512(x: &mut [f32]) {
-                    $body(x)
-                }
-                #[target_feature(enable = "avx2,fma")]
-                fn avx2(x: &mut [f32]) {
-                    $body(x)
-                }
-                if std::arch::is_x86_feature_detected!("avx512f") {
-                    // SAFETY: the CPU supports the feature the function was compiled for.
-                    unsafe { avx512(x) };
-                    return;
-                }
-                if std::arch::is_x86_feature_detected!("avx2")
-                    && std::arch::is_x86_feature_detected!("fma")
-                {
-                    // SAFETY: as above.
-                    unsafe { avx2(x) };
-                    return;
-                }
-            }
-            $body(x)
-        }
-    };
-}
-
-simd_inplace! {
-    /// The logistic function over a slice in place; absolute error below 1e-7 everywhere (the
-    /// LSTM's gates: libm's scalar `expf` was 1% of a training run).
-    sigmoid_inplace = sigmoid_body
-}
-
-simd_inplace! {
-    /// `tanh` over a slice in place; absolute error below 3e-7 everywhere.
-    tanh_inplace = tanh_body
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn sigmoid_is_accurate() {
-        let mut xs: Vec<f32> = (-40_000..=40_000).map(|i| i as f32 * 1e-3).collect();
-        xs.extend([
-            0.0,
-            -0.0,
-            1e-8,
-            -1e-8,
-            88.0,
-            -88.0,
-            -104.0,
-            f32::MAX,
-            -f32::MAX,
-        ]);
-        let mut ys = xs.clone();
-        sigmoid_inplace(&mut ys);
-        for (x, y) in xs.iter().zip(&ys) {
-            let want = 1.0 / (1.0 + (-*x as f64).exp());
-            assert!(
-                (want - *y as f64).abs() < 1e-7,
-                "sigmoid({x}) = {y}, want {want}"
-            );
-        }
-    }
-
-    #[test]
-    fn tanh_is_accurate() {
-        let mut xs: Vec<f32> = (-20_000..=20_000).map(|i| i as f32 * 1e-3).collect();
-        xs.extend([0.0, -0.0, 1e-8, -1e-8, 30.0, -100.0, f32::MAX, -f32::MAX]);
-        let mut ys = xs.clone();
-        tanh_inplace(&mut ys);
-        for (x, y) in xs.iter().zip(&ys) {
-            assert!(
-                (x.tanh() - y).abs() < 3e-7,
-                "tanh({x}) = {y}, want {}",
-                x.tanh()
-            );
-        }
-    }
 }

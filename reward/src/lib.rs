@@ -10,6 +10,7 @@
 //!   returned, allocation-free in steady state, `&self`); `save` / `load` checkpoints.
 //! - [`RewardConfig`]: every hyperparameter with the paper's defaults, from JSON.
 //! - [`oracle`]: the exact proximity LP (clarabel) and a tabular reward for finite worlds.
+//! - [`losses`]: the networks' losses and gradients on the layers of [`mpg_nn`].
 //! - [`nn`], [`nets`], [`fast`]: the networks (candle), and the fast scoring forward.
 //!
 //! ```
@@ -55,6 +56,7 @@ mod data;
 mod error;
 pub mod fast;
 pub mod grad;
+pub mod losses;
 mod model;
 pub mod nets;
 pub mod nn;

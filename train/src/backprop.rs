@@ -3,12 +3,12 @@
 //!
 //! At PPO's sizes (minibatch 128, 2×256) candle spends most of an update in per-op dispatch,
 //! allocation and copies rather than in the products (perf: gemm ≈ 15% of the time). The
-//! layers run on [`mpg_reward::grad::Dense`] (one `sgemm` forward, two backward), the loss
+//! layers run on [`mpg_nn::Dense`] (one `sgemm` forward, two backward), the loss
 //! gradients are written out in closed form, and nothing allocates after the first
 //! minibatch. The candle graph stays the reference: the tests hold every gradient of this
 //! module equal to candle's autodiff of the same loss.
 
-use mpg_reward::grad::{Act, Dense, Tape};
+use mpg_nn::{Act, Dense, Tape};
 
 use crate::error::{Result, TrainError};
 use crate::policy::ActionKind;
@@ -16,7 +16,11 @@ use crate::policy::ActionKind;
 const LN_2PI: f32 = 1.837_877_1;
 
 /// The trainer's relu MLP (linear output) over the first `2·layers` buffers of `params`.
-fn relu_net<'a>(sizes: &'a [usize], acts: &'a [Act], params: &'a [Vec<f32>]) -> Result<Dense<'a>> {
+pub(crate) fn relu_net<'a>(
+    sizes: &'a [usize],
+    acts: &'a [Act],
+    params: &'a [Vec<f32>],
+) -> Result<Dense<'a>> {
     let layers = sizes.len().saturating_sub(1);
     let params = params
         .get(..2 * layers)
@@ -24,7 +28,7 @@ fn relu_net<'a>(sizes: &'a [usize], acts: &'a [Act], params: &'a [Vec<f32>]) -> 
     Dense::new(sizes, acts, params).map_err(|e| TrainError::InvalidInput(e.to_string()))
 }
 
-fn relu_acts(sizes: &[usize]) -> Vec<Act> {
+pub(crate) fn relu_acts(sizes: &[usize]) -> Vec<Act> {
     let layers = sizes.len().saturating_sub(1);
     (0..layers)
         .map(|l| {
@@ -93,10 +97,10 @@ pub(crate) struct Workspace {
 }
 
 #[derive(Debug, Default)]
-struct BcScratch {
-    tape: Tape,
-    d_head: Vec<f32>,
-    probs: Vec<f32>,
+pub(crate) struct BcScratch {
+    pub tape: Tape,
+    pub d_head: Vec<f32>,
+    pub probs: Vec<f32>,
 }
 
 /// The actor-critic as parameter buffers: the actor's layers then (Box) its log-std, and the
@@ -199,7 +203,7 @@ pub(crate) fn ppo_grads(
             g.resize(src.len(), 0.0);
         }
     }
-    let (ra, rb) = mpg_reward::grad::join_flushed(
+    let (ra, rb) = mpg_nn::fp::join_flushed(
         || -> Result<(MinibatchStats, f64)> {
             let st = actor_term(nets, &actor, batch, w, t_actor, d_head, probs, g_actor)?;
             let l = match &halves {
@@ -385,46 +389,18 @@ fn critic_term(
 
 /// Some rows of the BC minibatch; `total` is the whole minibatch's row count (the mean's
 /// denominator).
-struct BcRows<'a> {
-    obs: &'a [f32],
-    actions: &'a [f32],
-    weight: f64,
-    total: usize,
-}
-
-/// One BC pretraining minibatch: Eq. 4's unweighted loss over `obs`/`actions` (MSE on the
-/// mean for Box, cross-entropy for Discrete) and its gradient added into `g_actor` (the
-/// actor's layer buffers; a Box log-std gets none).
-pub(crate) fn bc_pretrain_grads(
-    nets: &Nets<'_>,
-    obs: &[f32],
-    actions: &[f32],
-    ws: &mut Workspace,
-    g_actor: &mut [Vec<f32>],
-) -> Result<f64> {
-    let od = nets.actor_sizes[0];
-    let nb = obs.len() / od.max(1);
-    if nb == 0 || obs.len() != nb * od {
-        return Err(TrainError::InvalidInput(
-            "BC minibatch is empty or ragged".into(),
-        ));
-    }
-    let acts = relu_acts(nets.actor_sizes);
-    let actor = relu_net(nets.actor_sizes, &acts, nets.actor)?;
-    let rows = BcRows {
-        obs,
-        actions,
-        weight: 1.0,
-        total: nb,
-    };
-    bc_grads(nets, &actor, &rows, &mut ws.bc[0], g_actor, false)
+pub(crate) struct BcRows<'a> {
+    pub obs: &'a [f32],
+    pub actions: &'a [f32],
+    pub weight: f64,
+    pub total: usize,
 }
 
 /// Eq. 4's auxiliary loss over `rows`, `weight · mean ‖a − μ(s)‖²` for Box and
 /// `weight · mean −log π(a|s)` for Discrete (the mean over the whole minibatch), with its
 /// gradient added into `g_actor` (the layer buffers). Returns these rows' share of the
 /// unweighted loss.
-fn bc_grads(
+pub(crate) fn bc_grads(
     nets: &Nets<'_>,
     actor: &Dense<'_>,
     rows: &BcRows<'_>,

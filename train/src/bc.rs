@@ -4,6 +4,9 @@
 use candle_core::Tensor;
 use rand::RngExt;
 
+use mpg_nn::Act;
+
+use crate::backprop::{BcRows, BcScratch, Nets, bc_grads, relu_acts, relu_net};
 use crate::config::{BcConfig, BcLoss};
 use crate::error::{Result, TrainError};
 use crate::nn::Adam;
@@ -135,10 +138,10 @@ pub struct BcStats {
     pub final_loss: f64,
 }
 
-/// Pretrain the policy on the demos with its own Adam (learning rate `config.lr`). The MSE
-/// (Box) and cross-entropy (Discrete) losses run on the hand-written passes of the
-/// `backprop` module (Maze2D's 10 000 steps took ~20 s through candle's graph); the
-/// Gaussian NLL runs on candle.
+/// Pretrain the policy on the demos with its own Adam (learning rate `config.lr`), on the
+/// hand-written passes of the `backprop` module (Maze2D's 10 000 steps took ~20 s through
+/// candle's graph): the MSE on the mean (Box), the cross-entropy (Discrete), or the Gaussian
+/// NLL (Box with [`BcLoss::Nll`], which fits the log-std too).
 pub fn pretrain(
     ac: &ActorCritic,
     demos: &Demos,
@@ -146,45 +149,34 @@ pub fn pretrain(
     config: &BcConfig,
     rng: &mut impl rand::Rng,
 ) -> Result<BcStats> {
-    let by_hand = matches!(
-        (ac.kind(), config.loss),
-        (ActionKind::Continuous { .. }, BcLoss::Mse) | (ActionKind::Discrete { .. }, _)
-    );
-    if by_hand {
-        pretrain_by_hand(ac, demos, norm, config, rng)
-    } else {
-        pretrain_candle(ac, demos, norm, config, rng)
-    }
-}
-
-fn pretrain_by_hand(
-    ac: &ActorCritic,
-    demos: &Demos,
-    norm: &ObsNormalizer,
-    config: &BcConfig,
-    rng: &mut impl rand::Rng,
-) -> Result<BcStats> {
     let steps = config.pretrain_steps;
+    let nll = matches!(
+        (ac.kind(), config.loss),
+        (ActionKind::Continuous { .. }, BcLoss::Nll)
+    );
     let mut opt = Adam::new(ac.actor_vars(), config.lr)?;
     let mut params = opt.values()?;
     let mut grads: Vec<Vec<f32>> = params.iter().map(|p| vec![0.0; p.len()]).collect();
     let (actor_sizes, critic_sizes) = (ac.actor_sizes(), ac.critic_sizes());
     let layers = 2 * (actor_sizes.len() - 1);
-    let mut ws = crate::backprop::Workspace::default();
+    let mut ws = BcScratch::default();
     let (mut obs, mut act) = (Vec::new(), Vec::new());
     let mut losses = Vec::with_capacity(steps);
     for _ in 0..steps {
         demos.sample_into(config.batch_size, rng, norm, &mut obs, &mut act);
         grads.iter_mut().for_each(|g| g.fill(0.0));
-        let nets = crate::backprop::Nets {
+        let nets = Nets {
             kind: ac.kind(),
             actor_sizes: &actor_sizes,
             actor: &params,
             critic_sizes: &critic_sizes,
             critic: &[],
         };
-        let l =
-            crate::backprop::bc_pretrain_grads(&nets, &obs, &act, &mut ws, &mut grads[..layers])?;
+        let l = if nll {
+            nll_grads(&nets, &obs, &act, &mut ws, &mut grads)?
+        } else {
+            pretrain_grads(&nets, &obs, &act, &mut ws, &mut grads[..layers])?
+        };
         if !l.is_finite() {
             return Err(TrainError::Diverged(format!("BC loss is {l}")));
         }
@@ -195,27 +187,86 @@ fn pretrain_by_hand(
     Ok(stats(steps, &losses))
 }
 
-fn pretrain_candle(
-    ac: &ActorCritic,
-    demos: &Demos,
-    norm: &ObsNormalizer,
-    config: &BcConfig,
-    rng: &mut impl rand::Rng,
-) -> Result<BcStats> {
-    let steps = config.pretrain_steps;
-    let mut opt = Adam::new(ac.actor_vars(), config.lr)?;
-    let mut losses = Vec::with_capacity(steps);
-    for _ in 0..steps {
-        let (obs, act) = demos.sample(config.batch_size, rng, norm, ac)?;
-        let loss = ac.bc_loss(&obs, &act, config.loss)?;
-        let l = loss.to_scalar::<f32>()? as f64;
-        if !l.is_finite() {
-            return Err(TrainError::Diverged(format!("BC loss is {l}")));
-        }
-        losses.push(l);
-        opt.step(&loss.backward()?, None)?;
+/// The actor of `nets` as a [`mpg_nn::Dense`] view, and the row count of `obs`.
+fn actor_rows<'a>(
+    nets: &Nets<'a>,
+    acts: &'a [Act],
+    obs: &[f32],
+) -> Result<(mpg_nn::Dense<'a>, usize)> {
+    let od = nets.actor_sizes[0];
+    let nb = obs.len() / od.max(1);
+    if nb == 0 || obs.len() != nb * od {
+        return Err(TrainError::InvalidInput(
+            "BC minibatch is empty or ragged".into(),
+        ));
     }
-    Ok(stats(steps, &losses))
+    Ok((relu_net(nets.actor_sizes, acts, nets.actor)?, nb))
+}
+
+/// One BC pretraining minibatch: Eq. 4's unweighted loss over `obs`/`actions` (MSE on the
+/// mean for Box, cross-entropy for Discrete) and its gradient added into `g_actor` (the
+/// actor's layer buffers; a Box log-std gets none).
+fn pretrain_grads(
+    nets: &Nets<'_>,
+    obs: &[f32],
+    actions: &[f32],
+    ws: &mut BcScratch,
+    g_actor: &mut [Vec<f32>],
+) -> Result<f64> {
+    let acts = relu_acts(nets.actor_sizes);
+    let (actor, nb) = actor_rows(nets, &acts, obs)?;
+    let rows = BcRows {
+        obs,
+        actions,
+        weight: 1.0,
+        total: nb,
+    };
+    bc_grads(nets, &actor, &rows, ws, g_actor, false)
+}
+
+/// The Gaussian NLL of the demo actions, `mean −log π(a|s)` with `π = N(μ(s), e^{2 log σ})`,
+/// and its gradient written into `g_actor` (the layers, then the log-std).
+fn nll_grads(
+    nets: &Nets<'_>,
+    obs: &[f32],
+    actions: &[f32],
+    ws: &mut BcScratch,
+    g_actor: &mut [Vec<f32>],
+) -> Result<f64> {
+    let acts = relu_acts(nets.actor_sizes);
+    let (actor, nb) = actor_rows(nets, &acts, obs)?;
+    let layers = 2 * (nets.actor_sizes.len() - 1);
+    let ad = *nets.actor_sizes.last().unwrap_or(&0);
+    let log_std = nets.actor.get(layers).filter(|l| l.len() == ad);
+    let (Some(log_std), true) = (log_std, actions.len() == nb * ad && g_actor.len() > layers)
+    else {
+        return Err(TrainError::InvalidInput(
+            "a Gaussian BC batch without its log-std or with ragged actions".into(),
+        ));
+    };
+    actor.forward(obs, nb, &mut ws.tape);
+    let inv: Vec<f32> = log_std.iter().map(|&l| (-l).exp()).collect();
+    let (g_layers, g_ls) = g_actor.split_at_mut(layers);
+    let g_ls = &mut g_ls[0];
+    g_ls.fill(0.0);
+    ws.d_head.clear();
+    let mut loss = 0.0f64;
+    let half_ln_2pi = 0.5 * crate::policy::LN_2PI as f64;
+    for (mu, a) in ws
+        .tape
+        .output()
+        .chunks_exact(ad)
+        .zip(actions.chunks_exact(ad))
+    {
+        for j in 0..ad {
+            let z = (a[j] - mu[j]) * inv[j];
+            loss += 0.5 * (z as f64) * (z as f64) + log_std[j] as f64 + half_ln_2pi;
+            ws.d_head.push(-z * inv[j] / nb as f32);
+            g_ls[j] += (1.0 - z * z) / nb as f32;
+        }
+    }
+    actor.backward_set(&mut ws.tape, &ws.d_head, g_layers, None);
+    Ok(loss / nb as f64)
 }
 
 /// Mean losses over the first and the last 10% of the steps.
@@ -248,9 +299,30 @@ mod tests {
     use mpg_envs::dataset::{GenerateConfig, generate};
     use rand::SeedableRng;
 
+    /// Pretraining on candle's graph: the reference of the hand-written passes.
+    fn pretrain_candle(
+        ac: &ActorCritic,
+        demos: &Demos,
+        norm: &ObsNormalizer,
+        config: &BcConfig,
+        rng: &mut impl rand::Rng,
+    ) -> Result<BcStats> {
+        let steps = config.pretrain_steps;
+        let mut opt = Adam::new(ac.actor_vars(), config.lr)?;
+        let mut losses = Vec::with_capacity(steps);
+        for _ in 0..steps {
+            let (obs, act) = demos.sample(config.batch_size, rng, norm, ac)?;
+            let loss = ac.bc_loss(&obs, &act, config.loss)?;
+            let l = loss.to_scalar::<f32>()? as f64;
+            losses.push(l);
+            opt.step(&loss.backward()?, None)?;
+        }
+        Ok(stats(steps, &losses))
+    }
+
     /// The hand-written pretraining against candle's graph from the same start and the same
     /// minibatches: the losses agree step for step and the weights end where candle's do.
-    fn hand_matches_candle(id: &str) {
+    fn hand_matches_candle(id: &str, loss: BcLoss) {
         let spec = mpg_envs::registry::spec(id, &Default::default()).unwrap();
         let gen_cfg = GenerateConfig {
             episodes: 2,
@@ -266,13 +338,14 @@ mod tests {
         let norm = ObsNormalizer::new(ObsNorm::Bounds, &spec.observation_space).unwrap();
         let bc = BcConfig {
             pretrain_steps: 200,
+            loss,
             ..config.bc.clone()
         };
         let run = |hand: bool| {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
             let ac = ActorCritic::new(&spec, &config, &mut rng).unwrap();
             let st = if hand {
-                pretrain_by_hand(&ac, &demos, &norm, &bc, &mut rng).unwrap()
+                pretrain(&ac, &demos, &norm, &bc, &mut rng).unwrap()
             } else {
                 pretrain_candle(&ac, &demos, &norm, &bc, &mut rng).unwrap()
             };
@@ -303,12 +376,17 @@ mod tests {
     }
 
     #[test]
+    fn hand_written_gaussian_nll_pretraining_matches_candle() {
+        hand_matches_candle("MPG-Maze2D-v0", BcLoss::Nll);
+    }
+
+    #[test]
     fn hand_written_pretraining_matches_candle_for_box_actions() {
-        hand_matches_candle("MPG-Maze2D-v0");
+        hand_matches_candle("MPG-Maze2D-v0", BcLoss::Mse);
     }
 
     #[test]
     fn hand_written_pretraining_matches_candle_for_discrete_actions() {
-        hand_matches_candle("MPG-GridCorners-BottomLeft-v0");
+        hand_matches_candle("MPG-GridCorners-BottomLeft-v0", BcLoss::Mse);
     }
 }

@@ -1,14 +1,33 @@
-//! Small networks on candle, a fast inference copy of them, and a checkpointable Adam.
+//! The policy's networks as candle variables, their inference copy ([`FastMlp`], the one of
+//! [`mpg_nn`]), and a checkpointable [`Adam`] over the variables.
 //!
-//! Training goes through candle's autodiff. Rollouts and evaluation run the same weights
-//! through [`FastMlp`]: plain `f32` buffers and one `sgemm` per layer, batched across envs.
-//! Per env step that is the hot path of the trainer, and candle's per-op dispatch would cost
-//! more than the arithmetic at these batch sizes.
+//! Rollouts and evaluation run the weights through [`FastMlp`]: plain `f32` buffers and one
+//! `sgemm` per layer, batched across envs. Per env step that is the hot path of the trainer,
+//! and candle's per-op dispatch would cost more than the arithmetic at these batch sizes.
 
 use candle_core::{DType, Device, Tensor, Var};
+use mpg_nn::{Act, NnError};
 use rand::RngExt;
 
 use crate::error::{Result, TrainError};
+
+pub use mpg_nn::FastMlp;
+
+impl From<NnError> for TrainError {
+    /// As the reward core's errors: these passes lived there before, and a caller sees the
+    /// same error as then.
+    fn from(e: NnError) -> Self {
+        mpg_reward::RewardError::from(e).into()
+    }
+}
+
+/// A numeric-stack error about the caller's buffers as an invalid input, with its message.
+pub(crate) fn invalid_input(e: NnError) -> TrainError {
+    match e {
+        NnError::Shape(m) => TrainError::InvalidInput(m),
+        e => e.into(),
+    }
+}
 
 /// A fully connected network: hidden layers with relu, a linear output.
 #[derive(Debug)]
@@ -131,140 +150,79 @@ impl Mlp {
         })
     }
 
-    /// A copy of the current weights for fast inference.
+    /// A copy of the current weights for fast inference: relu hidden layers, a linear
+    /// output.
     pub fn snapshot(&self) -> Result<FastMlp> {
-        let mut layers = Vec::with_capacity(self.layers.len());
+        let sizes = self.sizes();
+        let mut params = Vec::with_capacity(2 * self.layers.len());
         for (w, b) in &self.layers {
-            let (i, o) = w.as_tensor().dims2()?;
-            layers.push(FastLayer {
-                inp: i,
-                out: o,
-                w: w.as_tensor().flatten_all()?.to_vec1::<f32>()?,
-                b: b.as_tensor().to_vec1::<f32>()?,
-            });
+            params.push(w.as_tensor().flatten_all()?.to_vec1::<f32>()?);
+            params.push(b.as_tensor().to_vec1::<f32>()?);
         }
-        Ok(FastMlp { layers })
+        let mut acts = vec![Act::Relu; self.layers.len()];
+        if let Some(a) = acts.last_mut() {
+            *a = Act::Identity;
+        }
+        Ok(FastMlp::new(sizes, acts, params)?)
     }
 }
 
-#[derive(Debug, Clone)]
-struct FastLayer {
-    inp: usize,
-    out: usize,
-    /// Row-major `[inp, out]`.
-    w: Vec<f32>,
-    b: Vec<f32>,
-}
-
-/// An inference-only copy of an [`Mlp`]: `f32` buffers and `sgemm`, no allocation once its
-/// scratch buffers have grown to the batch size.
-#[derive(Debug, Clone)]
-pub struct FastMlp {
-    layers: Vec<FastLayer>,
-}
-
-/// Scratch space for [`FastMlp::forward`], reused across calls.
+/// Hidden-layer buffers of a [`FastMlp`] forward, reused across calls.
 #[derive(Debug, Default, Clone)]
 pub struct Scratch {
     a: Vec<f32>,
     b: Vec<f32>,
 }
 
-impl FastMlp {
-    /// Input width.
-    pub fn input_dim(&self) -> usize {
-        self.layers[0].inp
-    }
-
-    /// Output width.
-    pub fn output_dim(&self) -> usize {
-        self.layers[self.layers.len() - 1].out
-    }
-
-    /// Forward `batch` rows of `x` (`batch × input_dim`) into `y` (`batch × output_dim`).
-    pub fn forward(&self, x: &[f32], batch: usize, y: &mut [f32], s: &mut Scratch) -> Result<()> {
-        if x.len() != batch * self.input_dim() || y.len() != batch * self.output_dim() {
-            return Err(TrainError::InvalidInput(format!(
-                "forward: {} inputs and {} outputs for a batch of {batch} through {}→{}",
-                x.len(),
-                y.len(),
-                self.input_dim(),
-                self.output_dim()
-            )));
-        }
-        let last = self.layers.len() - 1;
-        let mut cur = std::mem::take(&mut s.a);
-        let mut nxt = std::mem::take(&mut s.b);
-        for (l, layer) in self.layers.iter().enumerate() {
-            nxt.resize(batch * layer.out, 0.0);
-            let input: &[f32] = if l == 0 { x } else { &cur[..batch * layer.inp] };
-            layer_forward(layer, input, batch, &mut nxt[..batch * layer.out], l < last);
-            std::mem::swap(&mut cur, &mut nxt);
-        }
-        y.copy_from_slice(&cur[..batch * self.output_dim()]);
-        s.a = cur;
-        s.b = nxt;
-        Ok(())
+impl Scratch {
+    /// Forward `batch` rows of `x` (`batch × input_dim`) through `net` into `y`
+    /// (`batch × output_dim`).
+    pub fn forward(&mut self, net: &FastMlp, x: &[f32], batch: usize, y: &mut [f32]) -> Result<()> {
+        net.forward_checked(x, batch, y, &mut self.a, &mut self.b)
+            .map_err(invalid_input)
     }
 }
 
-fn layer_forward(layer: &FastLayer, x: &[f32], batch: usize, y: &mut [f32], relu: bool) {
-    for row in y.chunks_exact_mut(layer.out) {
-        row.copy_from_slice(&layer.b);
-    }
-    sgemm(batch, layer.inp, layer.out, x, &layer.w, y);
-    if relu {
-        for v in y.iter_mut() {
-            *v = v.max(0.0);
-        }
-    }
-}
-
-/// `c += a · b` with row-major `a [m, k]`, `b [k, n]`, `c [m, n]` (the reward crate's
-/// [`gemm`](mpg_reward::grad::gemm()): a policy's forward over a few envs takes its small-m
-/// path).
-pub(crate) fn sgemm(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &mut [f32]) {
-    assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n);
-    if m == 0 || n == 0 || k == 0 {
-        return;
-    }
-    mpg_reward::grad::gemm(m, k, n, a, (k, 1), b, (n, 1), 1.0, c, n);
-}
-
-/// Adam (no weight decay) whose moment estimates can be saved and restored, so a resumed run
-/// continues exactly where it stopped; candle's own optimiser keeps its state private.
+/// Adam (no weight decay) over candle variables whose moment estimates can be saved and
+/// restored, so a resumed run continues exactly where it stopped; candle's own optimiser
+/// keeps its state private.
 ///
-/// The step runs on plain `f32` buffers: one pass per variable instead of a dozen candle
-/// ops, each allocating a tensor, which dominated small-network updates.
+/// The update is [`mpg_nn::Adam`]'s (its fields, such as the step count `t`, read through
+/// this type): one pass per variable on plain `f32` buffers instead of a dozen candle ops,
+/// each allocating a tensor, which dominated small-network updates.
 #[derive(Debug)]
 pub struct Adam {
     vars: Vec<Var>,
-    m: Vec<Vec<f32>>,
-    v: Vec<Vec<f32>>,
-    /// Steps taken.
-    pub t: u64,
-    /// Learning rate.
-    pub lr: f64,
-    beta1: f64,
-    beta2: f64,
-    eps: f64,
+    opt: mpg_nn::Adam,
+}
+
+impl std::ops::Deref for Adam {
+    type Target = mpg_nn::Adam;
+
+    fn deref(&self) -> &mpg_nn::Adam {
+        &self.opt
+    }
+}
+
+impl std::ops::DerefMut for Adam {
+    fn deref_mut(&mut self) -> &mut mpg_nn::Adam {
+        &mut self.opt
+    }
+}
+
+/// A non-finite gradient norm as a diverged run.
+fn diverged(e: NnError) -> TrainError {
+    match e {
+        NnError::NonFinite(m) => TrainError::Diverged(m),
+        e => e.into(),
+    }
 }
 
 impl Adam {
     /// Adam over `vars` with PyTorch's defaults (β = 0.9, 0.999; ε = 1e-8).
     pub fn new(vars: Vec<Var>, lr: f64) -> Result<Self> {
-        let m: Vec<Vec<f32>> = vars.iter().map(|v| vec![0.0; v.elem_count()]).collect();
-        let v = m.clone();
-        Ok(Adam {
-            vars,
-            m,
-            v,
-            t: 0,
-            lr,
-            beta1: 0.9,
-            beta2: 0.999,
-            eps: 1e-8,
-        })
+        let opt = mpg_nn::Adam::new(vars.iter().map(|v| v.elem_count()), lr);
+        Ok(Adam { vars, opt })
     }
 
     /// One Adam step; gradients are first scaled so their global norm is at most `max_norm`.
@@ -280,19 +238,19 @@ impl Adam {
             match grads.get(var.as_tensor()) {
                 Some(g) => {
                     let g = g.flatten_all()?.to_vec1::<f32>()?;
-                    sq += mpg_reward::grad::sum_squares(&g);
+                    sq += mpg_nn::sum_squares(&g);
                     gs.push(Some(g));
                 }
                 None => gs.push(None),
             }
         }
         let norm = sq.sqrt();
-        let (step, inv_bc2, scale) = self.begin(norm, max_norm)?;
+        let (step, inv_bc2, scale) = self.opt.begin(norm, max_norm).map_err(diverged)?;
         for (k, g) in gs.into_iter().enumerate() {
             let Some(g) = g else { continue };
             let var = self.vars[k].clone();
             let mut w = var.as_tensor().flatten_all()?.to_vec1::<f32>()?;
-            self.apply(k, &mut w, &g, step, inv_bc2, scale);
+            self.opt.update(k, &mut w, &g, step, inv_bc2, scale);
             let t = Tensor::from_vec(w, var.as_tensor().shape(), var.as_tensor().device())?;
             var.set(&t)?;
         }
@@ -309,22 +267,21 @@ impl Adam {
         grads: &[Vec<f32>],
         max_norm: Option<f64>,
     ) -> Result<f64> {
+        let fits = |k: usize| {
+            let n = self.vars[k].elem_count();
+            params[k].len() == n && grads[k].len() == n
+        };
         if params.len() != self.vars.len()
             || grads.len() != self.vars.len()
-            || (0..self.vars.len())
-                .any(|k| params[k].len() != self.m[k].len() || grads[k].len() != self.m[k].len())
+            || !(0..self.vars.len()).all(fits)
         {
             return Err(TrainError::InvalidInput(
                 "Adam buffers do not match its variables".into(),
             ));
         }
-        let sq: f64 = grads.iter().map(|g| mpg_reward::grad::sum_squares(g)).sum();
-        let norm = sq.sqrt();
-        let (step, inv_bc2, scale) = self.begin(norm, max_norm)?;
-        for (k, (w, g)) in params.iter_mut().zip(grads).enumerate() {
-            self.apply(k, w, g, step, inv_bc2, scale);
-        }
-        Ok(norm)
+        self.opt
+            .step_clipped(params, grads, max_norm)
+            .map_err(diverged)
     }
 
     /// The variables' current values, flattened, in order.
@@ -349,41 +306,20 @@ impl Adam {
         Ok(())
     }
 
-    /// Count the step and return its step size, `1/(1 − β₂ᵗ)` and the clipping scale.
-    fn begin(&mut self, norm: f64, max_norm: Option<f64>) -> Result<(f32, f32, f32)> {
-        if !norm.is_finite() {
-            return Err(TrainError::Diverged(format!("gradient norm is {norm}")));
-        }
-        let scale = match max_norm {
-            Some(c) if norm > c => (c / (norm + 1e-6)) as f32,
-            _ => 1.0,
-        };
-        self.t += 1;
-        let t = self.t.min(i32::MAX as u64) as i32;
-        let bc1 = 1.0 - self.beta1.powi(t);
-        let bc2 = 1.0 - self.beta2.powi(t);
-        Ok(((self.lr / bc1) as f32, (1.0 / bc2) as f32, scale))
-    }
-
-    fn apply(&mut self, k: usize, w: &mut [f32], g: &[f32], step: f32, inv_bc2: f32, scale: f32) {
-        let betas = (self.beta1 as f32, self.beta2 as f32, self.eps as f32);
-        let (m, v) = (&mut self.m[k], &mut self.v[k]);
-        mpg_reward::grad::adam_update(w, g, m, v, betas, step, inv_bc2, scale);
-    }
-
     /// Named moment tensors for a checkpoint.
     pub fn named(&self, prefix: &str) -> Result<Vec<(String, Tensor)>> {
         let mut out = Vec::new();
         for (i, var) in self.vars.iter().enumerate() {
             let shape = var.as_tensor().shape();
             let dev = var.as_tensor().device();
+            let (m, v) = self.opt.moments(i);
             out.push((
                 format!("{prefix}.m.{i}"),
-                Tensor::from_slice(&self.m[i], shape, dev)?,
+                Tensor::from_slice(m, shape, dev)?,
             ));
             out.push((
                 format!("{prefix}.v.{i}"),
-                Tensor::from_slice(&self.v[i], shape, dev)?,
+                Tensor::from_slice(v, shape, dev)?,
             ));
         }
         Ok(out)
@@ -397,7 +333,8 @@ impl Adam {
         t: u64,
     ) -> Result<()> {
         for (i, var) in self.vars.iter().enumerate() {
-            for (kind, slot) in [("m", &mut self.m[i]), ("v", &mut self.v[i])] {
+            let mut mv = Vec::with_capacity(2);
+            for kind in ["m", "v"] {
                 let name = format!("{prefix}.{kind}.{i}");
                 let src = tensors.get(&name).ok_or_else(|| {
                     TrainError::InvalidInput(format!("checkpoint lacks `{name}`"))
@@ -409,10 +346,13 @@ impl Adam {
                         var.as_tensor().dims()
                     )));
                 }
-                *slot = src.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
+                mv.push(src.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?);
             }
+            let v = mv.pop().unwrap_or_default();
+            let m = mv.pop().unwrap_or_default();
+            self.opt.set_moments(i, m, v)?;
         }
-        self.t = t;
+        self.opt.t = t;
         Ok(())
     }
 }
@@ -438,11 +378,11 @@ mod tests {
         let fast = net.snapshot().unwrap();
         let mut y = vec![0.0; 12];
         let mut s = Scratch::default();
-        fast.forward(&x, 4, &mut y, &mut s).unwrap();
+        s.forward(&fast, &x, 4, &mut y).unwrap();
         for (a, b) in want.iter().zip(&y) {
             assert!((a - b).abs() < 1e-5, "{a} vs {b}");
         }
-        assert!(fast.forward(&x, 3, &mut y, &mut s).is_err());
+        assert!(s.forward(&fast, &x, 3, &mut y).is_err());
     }
 
     #[test]

@@ -14,7 +14,7 @@ use crate::normalize::ObsNormalizer;
 use mpg_envs::{EnvSpec, Space};
 
 /// `ln(2π)`.
-const LN_2PI: f32 = 1.837_877_1;
+pub(crate) const LN_2PI: f32 = 1.837_877_1;
 
 /// The action space as the policy sees it.
 #[derive(Debug, Clone, PartialEq)]
@@ -410,8 +410,8 @@ impl PolicySnapshot {
 
     fn run_actor(&mut self, obs: &[f32], batch: usize) -> Result<()> {
         self.prepare(obs, batch)?;
-        self.actor
-            .forward(&self.nobs, batch, &mut self.head, &mut self.scratch)
+        self.scratch
+            .forward(&self.actor, &self.nobs, batch, &mut self.head)
     }
 
     /// Critic values of `batch` raw observations.
@@ -426,8 +426,7 @@ impl PolicySnapshot {
         }
         self.nobs.resize(batch * od, 0.0);
         self.norm.apply(obs, &mut self.nobs);
-        self.critic
-            .forward(&self.nobs, batch, out, &mut self.scratch)
+        self.scratch.forward(&self.critic, &self.nobs, batch, out)
     }
 
     /// Act on `batch` raw observations. `deterministic` takes the mean (Box, then clipped) or
@@ -461,8 +460,8 @@ impl PolicySnapshot {
             // A plain join: both halves keep the floating-point mode of a thread that does
             // not flush subnormals, as the forward on one thread did.
             let (a, c) = rayon::join(
-                || actor.forward(nobs, batch, head, scratch),
-                || critic.forward(nobs, batch, &mut out.value, scratch_critic),
+                || scratch.forward(actor, nobs, batch, head),
+                || scratch_critic.forward(critic, nobs, batch, &mut out.value),
             );
             a?;
             c?;
@@ -471,11 +470,11 @@ impl PolicySnapshot {
             if with_values {
                 out.value.resize(batch, 0.0);
                 let od = self.obs_dim();
-                self.critic.forward(
+                self.scratch.forward(
+                    &self.critic,
                     &self.nobs[..batch * od],
                     batch,
                     &mut out.value,
-                    &mut self.scratch,
                 )?;
             }
         }
