@@ -34,7 +34,6 @@ pub mod dataset;
 mod env;
 pub mod error;
 pub mod factorworld;
-pub mod fp;
 pub mod grid;
 pub mod maze;
 mod options;
@@ -46,6 +45,7 @@ pub mod vec_env;
 
 pub use env::{Env, Policy, RandomPolicy, Rng, StepOutcome, Task, TaskEnv};
 pub use error::{EnvError, Result};
+pub use mpg_nn::fp;
 pub use options::{EnvOptions, FactorOptions, Split};
 pub use registry::{ids, make, make_json};
 pub use space::Space;

@@ -55,7 +55,6 @@ mod config;
 mod data;
 mod error;
 pub mod fast;
-pub mod grad;
 pub mod losses;
 mod model;
 pub mod nets;

@@ -7,7 +7,7 @@
 //! `(s, a)` steps (resampled to `demo_len` evenly spaced steps), averaged. It is far cheaper
 //! than the discriminator's LSTM and sees the same information a BC policy can use (which
 //! states a task visits and what it does there). Networks run on
-//! [`mpg_reward::grad::Dense`]; observations are z-scored by the training demos' statistics.
+//! [`mpg_nn::Dense`]; observations are z-scored by the training demos' statistics.
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use mpg_envs::dataset::Dataset;
 use mpg_envs::{EnvSpec, Policy};
-use mpg_reward::grad::{Act, Adam, Dense, Tape};
+use mpg_nn::{Act, Adam, Dense, Tape};
 
 use crate::bc::BcStats;
 use crate::error::{Result, TrainError};
@@ -371,7 +371,7 @@ impl Step {
 /// (dimensions with no spread keep scale 1).
 fn obs_stats(sets: &[&Dataset], od: usize) -> (Vec<f32>, Vec<f32>) {
     let rows = sets.iter().flat_map(|d| d.observations.chunks_exact(od));
-    let (_, mean, sd) = mpg_reward::grad::column_stats(rows, od);
+    let (_, mean, sd) = mpg_nn::column_stats(rows, od);
     let inv = sd
         .iter()
         .map(|&sd| if sd > 1e-6 { (1.0 / sd) as f32 } else { 1.0 })

@@ -39,7 +39,6 @@ mod generate;
 mod io;
 mod preset;
 
-use std::io::Write;
 use std::path::Path;
 
 use crate::error::{EnvError, Result};
@@ -49,20 +48,13 @@ pub use generate::{GenerateConfig, generate};
 pub use io::{DatasetMeta, FORMAT_VERSION, load, paths, save};
 pub use preset::{Preset, preset, preset_stem};
 
-/// Write `bytes` to `path` atomically: a temporary file in the same directory, fsync, rename.
+/// Write `bytes` to `path` atomically: a temporary file in the same directory, fsync, rename
+/// ([`mpg_nn::io::write_atomic`], with its I/O error as this crate's).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir).map_err(|e| EnvError::io(dir, e))?;
-    let mut tmp = tempfile::NamedTempFile::new_in(dir).map_err(|e| EnvError::io(dir, e))?;
-    tmp.write_all(bytes).map_err(|e| EnvError::io(path, e))?;
-    tmp.as_file()
-        .sync_all()
-        .map_err(|e| EnvError::io(path, e))?;
-    tmp.persist(path).map_err(|e| EnvError::io(path, e.error))?;
-    Ok(())
+    mpg_nn::io::write_atomic(path, bytes).map_err(|e| match e {
+        mpg_nn::NnError::Io { path, source } => EnvError::io(path, source),
+        other => EnvError::io(path, std::io::Error::other(other.to_string())),
+    })
 }
 
 #[cfg(test)]

@@ -28,7 +28,7 @@ use crate::policy::{ActorCritic, PolicySnapshot};
 use crate::reward::RewardSource;
 use mpg_envs::dataset::Dataset;
 use mpg_envs::{AutoReset, EnvOptions, EnvSpec, VecEnv, VecEnvConfig};
-use mpg_reward::grad::flush_subnormals;
+use mpg_nn::fp::flush_subnormals;
 
 pub(crate) use checkpoint::read_safetensors;
 pub use results::{CurveRow, LoopTime, TrainResult};

@@ -280,7 +280,7 @@ impl Trainer {
         let (opt_p, opt_c) = (&mut self.opt_policy, &mut self.opt_critic);
         let warmup = input.warmup;
         let (ap, cp, ga, gc) = (&mut sgd.ap, &mut sgd.cp, &sgd.ga, &sgd.gc);
-        let (np, nc) = mpg_reward::grad::join_flushed(
+        let (np, nc) = mpg_nn::fp::join_flushed(
             || {
                 if warmup {
                     Ok(0.0)

@@ -11,7 +11,7 @@ use super::{Trainer, mix, on_pool};
 use crate::error::{Result, TrainError};
 use crate::eval::{EvalStats, Evaluator};
 use mpg_envs::dataset::write_atomic;
-use mpg_reward::grad::flush_subnormals;
+use mpg_nn::fp::flush_subnormals;
 
 impl Trainer {
     /// The run's result: `latest` (the curve's last evaluation of the current policy) when
