@@ -3,6 +3,12 @@
 
 use super::sgemm::{SMALL_W, madd, scale_rows};
 
+/// A `k × n` matrix repacked for [`panel_gemm`]: panels of 16 columns, each
+/// stored `k × 16` contiguously (the last one zero-padded).
+///
+/// Why: the LSTM multiplies the same `H × 4H` recurrent weights by a few rows at every time
+/// step. Read in place, each step walks the matrix column tile by column tile with a row
+/// stride of `4H` floats, a cache line from a different row at every multiply-add; packed,
 /// every tile is one sequential stream. One packing serves all the steps of a pass.
 #[derive(Debug, Default, Clone)]
 pub struct Panels {

@@ -242,12 +242,6 @@ fn small_tiles<const R: usize, const FMA: bool, const W: usize>(
     j0
 }
 
-/// A `k × n` matrix repacked for [`panel_gemm`]: panels of 16 columns, each
-/// stored `k × 16` contiguously (the last one zero-padded).
-///
-/// Why: the LSTM multiplies the same `H × 4H` recurrent weights by a few rows at every time
-/// step. Read in place, each step walks the matrix column tile by column tile with a row
-
 /// `c = beta·c` on `m` rows of `n` (beta 0 overwrites, as BLAS, so NaN does not survive).
 #[inline(always)]
 pub(super) fn scale_rows(m: usize, n: usize, beta: f32, c: &mut [f32], rsc: usize) {

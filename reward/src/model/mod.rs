@@ -149,7 +149,7 @@ struct FastNets {
 }
 
 /// The learned reward of one target task: MPG or one of the baselines ([`Method`]).
-
+///
 /// ```no_run
 /// # use mpg_reward::*;
 /// # fn demo(spec: &mpg_envs::EnvSpec, target: &mpg_envs::dataset::Dataset,
@@ -204,9 +204,8 @@ pub struct RewardModel {
     pub(crate) saved_demos: std::sync::Mutex<Vec<crate::checkpoint::SavedDemo>>,
 }
 
-/// Rows per block of [`RewardModel::score`]: mid-sized batches split across every worker (a
-/// 256-row batch on one of two cores ran at 0.58x PyTorch's two threads), large ones in
-
+/// The discriminator's outputs `d` on the rows of the last relabelling pass (its raw
+/// `[s, a, s']` transitions, kept rather than copied).
 /// The trainer scores the same rows again right after the proximity's update, which leaves
 /// the discriminator alone, so `score` takes `d` from here instead of computing it again (the
 /// discriminator, averaged over the score demos, is most of a score's work). Cleared whenever

@@ -27,6 +27,9 @@ type Block<'a> = (
     ),
 );
 
+/// Rows per block of [`RewardModel::score`]: mid-sized batches split across every worker (a
+/// 256-row batch on one of two cores ran at 0.58x PyTorch's two threads), large ones in
+/// blocks that fit the caches.
 pub(super) fn score_chunk(n: usize) -> usize {
     let workers = rayon::current_num_threads().max(1);
     if n >= PARALLEL_ROWS && workers > 1 {
@@ -35,8 +38,6 @@ pub(super) fn score_chunk(n: usize) -> usize {
         n.max(1)
     }
 }
-
-/// The discriminator's outputs `d` on the rows of the last relabelling pass (its raw
 
 impl RewardModel {
     /// Score a batch of transitions into `out` (resized to the batch; see [`Scores`]).
