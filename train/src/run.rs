@@ -47,7 +47,7 @@ impl Default for RunConfig {
 
 impl RunConfig {
     /// The embedded defaults of a family: `train/configs/<family>.json` over the `Default`s
-    /// of the parts (see [`family_overlay`]). Why each value is what it is, with the runs
+    /// of the parts (embedded with `include_str!`). Why each value is what it is, with the runs
     /// that decided it: `docs/RESULTS.md`, "Why the defaults are what they are".
     pub fn defaults_for(family: Family) -> RunConfig {
         // The files are part of the build and parsed by the tests, so a failure here is a

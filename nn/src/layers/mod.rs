@@ -1,9 +1,9 @@
 //! Layers with their backward passes, on flat `f32` buffers.
 //!
-//! - [`Dense`] / [`Tape`]: a stack of dense layers over borrowed parameters, forward with a
-//!   tape and backward into the gradients; [`FastMlp`]: the same layers over owned
+//! - [`Dense`](dense::Dense) / [`Tape`](dense::Tape): a stack of dense layers over borrowed parameters, forward with a
+//!   tape and backward into the gradients; [`FastMlp`](mlp::FastMlp): the same layers over owned
 //!   parameters, forward only, for scoring and rollouts.
-//! - [`lstm_forward`] / [`lstm_backward`]: a stacked LSTM over a batch of sequences.
+//! - [`lstm_forward`](lstm::lstm_forward) / [`lstm_backward`](lstm::lstm_backward): a stacked LSTM over a batch of sequences.
 
 pub mod dense;
 pub mod lstm;
