@@ -104,7 +104,7 @@ pub(crate) struct BcScratch {
 }
 
 /// The actor-critic as parameter buffers: the actor's layers then (Box) its log-std, and the
-/// critic's layers — the orders of `ActorCritic::actor_vars` and `critic_vars`.
+/// critic's layers — the orders of `ActorCritic::actor_params` and `critic_params`.
 pub(crate) struct Nets<'a> {
     pub kind: &'a ActionKind,
     pub actor_sizes: &'a [usize],
@@ -141,7 +141,7 @@ fn log_softmax_rows(logits: &[f32], n: usize, logp: &mut [f32], p: &mut [f32]) {
 }
 
 /// The clipped-surrogate PPO loss with value loss, entropy bonus and the optional auxiliary
-/// BC term (the same loss as the trainer's candle graph), and its gradients, written into
+/// BC term (the loss of the candle reference in the tests), and its gradients, written into
 /// `g_actor` and `g_critic` (their previous contents are overwritten).
 pub(crate) fn ppo_grads(
     nets: &Nets<'_>,
@@ -459,6 +459,7 @@ pub(crate) fn bc_grads(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::candle_ref::{CandleAc, values};
     use crate::config::{BcLoss, TrainConfig};
     use crate::policy::ActorCritic;
     use candle_core::{Device, Tensor};
@@ -478,14 +479,15 @@ mod tests {
             ..Default::default()
         };
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-        let ac = ActorCritic::new(&spec, &config, &mut rng).unwrap();
+        let mut ac = ActorCritic::new(&spec, &config, &mut rng).unwrap();
         // Move the weights off their small-output init so every term matters.
-        for v in ac.actor_vars().iter().chain(&ac.critic_vars()) {
-            let n = v.elem_count();
-            let vals: Vec<f32> = (0..n).map(|_| rng.random_range(-0.4f32..0.4)).collect();
-            v.set(&Tensor::from_vec(vals, v.shape(), &Device::Cpu).unwrap())
-                .unwrap();
+        let (ap, cp) = ac.params_mut();
+        for v in ap.iter_mut().chain(cp.iter_mut()) {
+            for x in v.iter_mut() {
+                *x = rng.random_range(-0.4f32..0.4);
+            }
         }
+        let cand = CandleAc::new(&ac).unwrap();
         let (od, ad, m, nb) = (spec.obs_dim(), spec.act_dim(), 12usize, 5usize);
         let obs: Vec<f32> = (0..m * od)
             .map(|_| rng.random_range(-2.0f32..2.0))
@@ -511,8 +513,8 @@ mod tests {
         // some outside.
         let dev = Device::Cpu;
         let obs_t = Tensor::from_slice(&obs, (m, od), &dev).unwrap();
-        let act_t = ac.action_tensor(&actions, m).unwrap();
-        let lp_now = ac
+        let act_t = cand.action_tensor(&actions, m).unwrap();
+        let lp_now = cand
             .evaluate(&obs_t, &act_t)
             .unwrap()
             .log_prob
@@ -539,7 +541,7 @@ mod tests {
         let bc_weight = 0.7;
 
         // Candle: the same loss as the trainer's graph.
-        let ev = ac.evaluate(&obs_t, &act_t).unwrap();
+        let ev = cand.evaluate(&obs_t, &act_t).unwrap();
         let old_t = Tensor::from_slice(&old, m, &dev).unwrap();
         let adv_t = Tensor::from_slice(&advantages, m, &dev).unwrap();
         let ret_t = Tensor::from_slice(&returns, m, &dev).unwrap();
@@ -582,7 +584,7 @@ mod tests {
             .sub(&ent.affine(0.01, 0.0).unwrap())
             .unwrap();
         if bound_coef > 0.0 {
-            let mu = ac.actor_head(&obs_t).unwrap();
+            let mu = cand.actor_head(&obs_t).unwrap();
             if let ActionKind::Continuous { low, high } = ac.kind() {
                 let lo = Tensor::from_slice(low, (1, ad), &dev).unwrap();
                 let hi = Tensor::from_slice(high, (1, ad), &dev).unwrap();
@@ -613,26 +615,15 @@ mod tests {
         }
         if with_bc {
             let bo = Tensor::from_slice(&bc_obs, (nb, od), &dev).unwrap();
-            let ba = ac.action_tensor(&bc_actions, nb).unwrap();
-            let l = ac.bc_loss(&bo, &ba, BcLoss::Mse).unwrap();
+            let ba = cand.action_tensor(&bc_actions, nb).unwrap();
+            let l = cand.bc_loss(&bo, &ba, BcLoss::Mse).unwrap();
             loss = loss.add(&l.affine(bc_weight, 0.0).unwrap()).unwrap();
         }
         let grads = loss.backward().unwrap();
 
         // By hand.
-        let to_vecs = |vars: &[candle_core::Var]| -> Vec<Vec<f32>> {
-            vars.iter()
-                .map(|v| {
-                    v.as_tensor()
-                        .flatten_all()
-                        .unwrap()
-                        .to_vec1::<f32>()
-                        .unwrap()
-                })
-                .collect()
-        };
-        let (avars, cvars) = (ac.actor_vars(), ac.critic_vars());
-        let (ap, cp) = (to_vecs(&avars), to_vecs(&cvars));
+        let (avars, cvars) = (cand.actor_vars(), cand.critic_vars());
+        let (ap, cp) = (values(&avars), values(&cvars));
         let hd = ac.kind().head_dim();
         let actor_sizes = [od, 32, 16, hd];
         let critic_sizes = [od, 24, 1];
@@ -721,16 +712,8 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         let ac = ActorCritic::new(&spec, &config, &mut rng).unwrap();
         let (od, m) = (spec.obs_dim(), 16usize);
-        let mut ap: Vec<Vec<f32>> = ac
-            .actor_vars()
-            .iter()
-            .map(|v| v.as_tensor().flatten_all().unwrap().to_vec1().unwrap())
-            .collect();
-        let cp: Vec<Vec<f32>> = ac
-            .critic_vars()
-            .iter()
-            .map(|v| v.as_tensor().flatten_all().unwrap().to_vec1().unwrap())
-            .collect();
+        let mut ap = ac.actor_params().to_vec();
+        let cp = ac.critic_params().to_vec();
         // Zero output weights: the head is its bias, 3 and −0.5 for every state.
         ap[2].fill(0.0);
         ap[3].copy_from_slice(&[3.0, -0.5]);

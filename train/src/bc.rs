@@ -1,7 +1,6 @@
 //! Behaviour cloning on the target demos: pretraining, and minibatches for the auxiliary
 //! loss (the paper's Eq. 4) inside PPO.
 
-use candle_core::Tensor;
 use rand::RngExt;
 
 use mpg_nn::Act;
@@ -86,25 +85,8 @@ impl Demos {
         &self.obs
     }
 
-    /// A minibatch drawn uniformly with replacement: normalised observations and actions in
-    /// the layout of [`ActorCritic::action_tensor`].
-    pub fn sample(
-        &self,
-        batch: usize,
-        rng: &mut impl rand::Rng,
-        norm: &ObsNormalizer,
-        ac: &ActorCritic,
-    ) -> Result<(Tensor, Tensor)> {
-        let (mut nobs, mut act) = (Vec::new(), Vec::new());
-        self.sample_into(batch, rng, norm, &mut nobs, &mut act);
-        Ok((
-            Tensor::from_vec(nobs, (batch, self.obs_dim), ac.device())?,
-            ac.action_tensor(&act, batch)?,
-        ))
-    }
-
-    /// [`Demos::sample`] into plain buffers (normalised observations, actions as stored),
-    /// drawing the same pairs from `rng`.
+    /// A minibatch drawn uniformly with replacement into plain buffers: normalised
+    /// observations, and actions as stored.
     pub fn sample_into(
         &self,
         batch: usize,
@@ -143,7 +125,7 @@ pub struct BcStats {
 /// candle's graph): the MSE on the mean (Box), the cross-entropy (Discrete), or the Gaussian
 /// NLL (Box with [`BcLoss::Nll`], which fits the log-std too).
 pub fn pretrain(
-    ac: &ActorCritic,
+    ac: &mut ActorCritic,
     demos: &Demos,
     norm: &ObsNormalizer,
     config: &BcConfig,
@@ -154,10 +136,12 @@ pub fn pretrain(
         (ac.kind(), config.loss),
         (ActionKind::Continuous { .. }, BcLoss::Nll)
     );
-    let mut opt = Adam::new(ac.actor_vars(), config.lr)?;
-    let mut params = opt.values()?;
+    let mut opt = Adam::new(ac.actor_shapes(), config.lr);
+    let kind = ac.kind().clone();
+    let (actor_sizes, critic_sizes) = (ac.actor_sizes().to_vec(), ac.critic_sizes().to_vec());
+    // The policy's own buffers train in place.
+    let params = ac.params_mut().0;
     let mut grads: Vec<Vec<f32>> = params.iter().map(|p| vec![0.0; p.len()]).collect();
-    let (actor_sizes, critic_sizes) = (ac.actor_sizes(), ac.critic_sizes());
     let layers = 2 * (actor_sizes.len() - 1);
     let mut ws = BcScratch::default();
     let (mut obs, mut act) = (Vec::new(), Vec::new());
@@ -166,9 +150,9 @@ pub fn pretrain(
         demos.sample_into(config.batch_size, rng, norm, &mut obs, &mut act);
         grads.iter_mut().for_each(|g| g.fill(0.0));
         let nets = Nets {
-            kind: ac.kind(),
+            kind: &kind,
             actor_sizes: &actor_sizes,
-            actor: &params,
+            actor: params,
             critic_sizes: &critic_sizes,
             critic: &[],
         };
@@ -181,9 +165,8 @@ pub fn pretrain(
             return Err(TrainError::Diverged(format!("BC loss is {l}")));
         }
         losses.push(l);
-        opt.step_buffers(&mut params, &grads, None)?;
+        opt.step_buffers(params, &grads, None)?;
     }
-    opt.store(&params)?;
     Ok(stats(steps, &losses))
 }
 
@@ -286,32 +269,32 @@ fn stats(steps: usize, losses: &[f64]) -> BcStats {
     }
 }
 
-/// The auxiliary loss of Eq. 4 for one minibatch: MSE on the mean for Box, cross-entropy
-/// for Discrete (whatever `config.loss` says, since the paper's loss is the MSE).
-pub fn aux_loss(ac: &ActorCritic, obs: &Tensor, act: &Tensor) -> Result<Tensor> {
-    ac.bc_loss(obs, act, BcLoss::Mse)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::candle_ref::{CandleAc, VarAdam, values};
     use crate::config::{ObsNorm, TrainConfig};
+    use candle_core::{Device, Tensor};
     use mpg_envs::dataset::{GenerateConfig, generate};
     use rand::SeedableRng;
 
     /// Pretraining on candle's graph: the reference of the hand-written passes.
     fn pretrain_candle(
-        ac: &ActorCritic,
+        ac: &CandleAc,
         demos: &Demos,
         norm: &ObsNormalizer,
         config: &BcConfig,
         rng: &mut impl rand::Rng,
     ) -> Result<BcStats> {
         let steps = config.pretrain_steps;
-        let mut opt = Adam::new(ac.actor_vars(), config.lr)?;
+        let mut opt = VarAdam::new(ac.actor_vars(), config.lr);
         let mut losses = Vec::with_capacity(steps);
+        let (mut nobs, mut act) = (Vec::new(), Vec::new());
         for _ in 0..steps {
-            let (obs, act) = demos.sample(config.batch_size, rng, norm, ac)?;
+            let b = config.batch_size;
+            demos.sample_into(b, rng, norm, &mut nobs, &mut act);
+            let obs = Tensor::from_slice(&nobs, (b, demos.obs_dim), &Device::Cpu)?;
+            let act = ac.action_tensor(&act, b)?;
             let loss = ac.bc_loss(&obs, &act, config.loss)?;
             let l = loss.to_scalar::<f32>()? as f64;
             losses.push(l);
@@ -343,18 +326,15 @@ mod tests {
         };
         let run = |hand: bool| {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-            let ac = ActorCritic::new(&spec, &config, &mut rng).unwrap();
-            let st = if hand {
-                pretrain(&ac, &demos, &norm, &bc, &mut rng).unwrap()
+            let mut ac = ActorCritic::new(&spec, &config, &mut rng).unwrap();
+            if hand {
+                let st = pretrain(&mut ac, &demos, &norm, &bc, &mut rng).unwrap();
+                (st, ac.actor_params().concat())
             } else {
-                pretrain_candle(&ac, &demos, &norm, &bc, &mut rng).unwrap()
-            };
-            let w: Vec<f32> = ac
-                .actor_vars()
-                .iter()
-                .flat_map(|v| v.flatten_all().unwrap().to_vec1::<f32>().unwrap())
-                .collect();
-            (st, w)
+                let cand = CandleAc::new(&ac).unwrap();
+                let st = pretrain_candle(&cand, &demos, &norm, &bc, &mut rng).unwrap();
+                (st, values(&cand.actor_vars()).concat())
+            }
         };
         let ((sh, wh), (sc, wc)) = (run(true), run(false));
         assert!(sh.final_loss < sh.initial_loss, "{id}: {sh:?}");

@@ -11,9 +11,9 @@ pub enum TrainError {
     /// An error from the environment core (bad id, options, actions, datasets).
     #[error(transparent)]
     Env(#[from] mpg_envs::EnvError),
-    /// An error inside the tensor library (shapes, dtypes); a bug if it ever reaches a user.
+    /// An error inside the tensor code (shapes, dtypes); a bug if it ever reaches a user.
     #[error("tensor error: {0}")]
-    Tensor(#[from] candle_core::Error),
+    Tensor(String),
     /// The training configuration is malformed or inconsistent.
     #[error("invalid config: {0}")]
     Config(String),
@@ -50,6 +50,14 @@ pub enum TrainError {
 
 /// Shorthand for results in this crate.
 pub type Result<T, E = TrainError> = std::result::Result<T, E>;
+
+#[cfg(test)]
+impl From<candle_core::Error> for TrainError {
+    /// The candle reference of the tests.
+    fn from(e: candle_core::Error) -> Self {
+        TrainError::Tensor(e.to_string())
+    }
+}
 
 impl TrainError {
     pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {

@@ -25,6 +25,8 @@
 
 mod backprop;
 pub mod bc;
+#[cfg(test)]
+mod candle_ref;
 pub mod config;
 pub mod democond;
 pub mod error;
@@ -39,6 +41,7 @@ pub mod reward;
 pub mod run;
 pub mod saved;
 pub mod trainer;
+mod weights;
 
 pub use bc::{BcStats, Demos};
 pub use config::{

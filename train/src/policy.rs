@@ -1,16 +1,17 @@
 //! The actor-critic: a Gaussian policy with state-independent log-std for Box actions, a
-//! categorical policy for Discrete actions, a separate critic, and their fast snapshot.
+//! categorical policy for Discrete actions, a separate critic, as flat buffers that train in
+//! place, act (through [`Dense`] views, in rollouts with no copy) and are saved.
 
-use std::collections::HashMap;
-
-use candle_core::{D, DType, Device, Tensor, Var};
+use mpg_nn::{Act, Dense, Tape};
 use rand::RngExt;
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::config::{BcLoss, TrainConfig};
+use crate::backprop::relu_acts;
+use crate::config::TrainConfig;
 use crate::error::{Result, TrainError};
-use crate::nn::{FastMlp, Mlp, Scratch};
+use crate::nn::{init_mlp, invalid_input, mlp_shapes};
 use crate::normalize::ObsNormalizer;
+use crate::weights::{Named, Tensors};
 use mpg_envs::{EnvSpec, Space};
 
 /// `ln(2π)`.
@@ -91,56 +92,45 @@ pub fn log_softmax(logits: &[f32], out: &mut [f32]) {
     }
 }
 
-/// The trainable actor-critic.
-#[derive(Debug)]
+/// The trainable actor-critic, as the flat buffers that train, act and are saved.
+#[derive(Debug, Clone)]
 pub struct ActorCritic {
     kind: ActionKind,
-    obs_dim: usize,
-    actor: Mlp,
-    log_std: Option<Var>,
-    critic: Mlp,
-    dev: Device,
-}
-
-/// Per-sample outputs of [`ActorCritic::evaluate`], each `[batch]`.
-pub struct Evaluated {
-    /// Log-probability of the given actions.
-    pub log_prob: Tensor,
-    /// Entropy of the action distribution.
-    pub entropy: Tensor,
-    /// Critic value.
-    pub value: Tensor,
+    actor_sizes: Vec<usize>,
+    critic_sizes: Vec<usize>,
+    actor_acts: Vec<Act>,
+    critic_acts: Vec<Act>,
+    /// The actor's layers (weight, bias per layer), then (Box) the log-std.
+    actor: Vec<Vec<f32>>,
+    /// The critic's layers.
+    critic: Vec<Vec<f32>>,
 }
 
 impl ActorCritic {
-    /// A fresh actor-critic for `spec`, initialised from `rng`.
+    /// A fresh actor-critic for `spec`, initialised from `rng`: the actor's layers, then
+    /// the critic's (see [`init_mlp`]); the log-std starts at `ln(init_std)`.
     pub fn new(spec: &EnvSpec, config: &TrainConfig, rng: &mut impl rand::Rng) -> Result<Self> {
-        let dev = Device::Cpu;
         let kind = ActionKind::from_space(&spec.action_space)?;
         let obs_dim = spec.obs_dim();
-        let mut sizes = vec![obs_dim];
-        sizes.extend(&config.policy_hidden);
-        sizes.push(kind.head_dim());
-        let actor = Mlp::new(&sizes, 0.01, rng, &dev)?;
-        let mut sizes = vec![obs_dim];
-        sizes.extend(&config.critic_hidden);
-        sizes.push(1);
-        let critic = Mlp::new(&sizes, 1.0, rng, &dev)?;
-        let log_std = match &kind {
-            ActionKind::Continuous { low, .. } => Some(Var::from_tensor(&Tensor::from_vec(
-                vec![config.ppo.init_std.ln() as f32; low.len()],
-                low.len(),
-                &dev,
-            )?)?),
-            ActionKind::Discrete { .. } => None,
-        };
+        let mut actor_sizes = vec![obs_dim];
+        actor_sizes.extend(&config.policy_hidden);
+        actor_sizes.push(kind.head_dim());
+        let mut actor = init_mlp(&actor_sizes, 0.01, rng)?;
+        let mut critic_sizes = vec![obs_dim];
+        critic_sizes.extend(&config.critic_hidden);
+        critic_sizes.push(1);
+        let critic = init_mlp(&critic_sizes, 1.0, rng)?;
+        if let ActionKind::Continuous { low, .. } = &kind {
+            actor.push(vec![config.ppo.init_std.ln() as f32; low.len()]);
+        }
         Ok(ActorCritic {
             kind,
-            obs_dim,
+            actor_acts: relu_acts(&actor_sizes),
+            critic_acts: relu_acts(&critic_sizes),
+            actor_sizes,
+            critic_sizes,
             actor,
-            log_std,
             critic,
-            dev,
         })
     }
 
@@ -151,199 +141,143 @@ impl ActorCritic {
 
     /// Observation width.
     pub fn obs_dim(&self) -> usize {
-        self.obs_dim
-    }
-
-    /// The device tensors live on.
-    pub fn device(&self) -> &Device {
-        &self.dev
-    }
-
-    /// The policy's variables (network and log-std).
-    pub fn actor_vars(&self) -> Vec<Var> {
-        let mut v = self.actor.vars();
-        v.extend(self.log_std.iter().cloned());
-        v
+        self.actor_sizes[0]
     }
 
     /// The actor network's layer widths (observation width first, head last).
-    pub fn actor_sizes(&self) -> Vec<usize> {
-        self.actor.sizes()
+    pub fn actor_sizes(&self) -> &[usize] {
+        &self.actor_sizes
     }
 
     /// The critic network's layer widths.
-    pub fn critic_sizes(&self) -> Vec<usize> {
-        self.critic.sizes()
+    pub fn critic_sizes(&self) -> &[usize] {
+        &self.critic_sizes
     }
 
-    /// The critic's variables.
-    pub fn critic_vars(&self) -> Vec<Var> {
-        self.critic.vars()
+    /// The policy's buffers: per layer weight `[in, out]` and bias, then (Box) the log-std.
+    pub fn actor_params(&self) -> &[Vec<f32>] {
+        &self.actor
     }
 
-    /// Actions in the layout [`ActorCritic::evaluate`] takes: `[batch, act_dim]` f32 for
-    /// Box, `[batch]` u32 for Discrete.
-    pub fn action_tensor(&self, actions: &[f32], batch: usize) -> Result<Tensor> {
-        match &self.kind {
-            ActionKind::Continuous { low, .. } => {
-                Ok(Tensor::from_slice(actions, (batch, low.len()), &self.dev)?)
-            }
-            ActionKind::Discrete { n } => {
-                let idx = actions
-                    .iter()
-                    .map(|&a| {
-                        if a.fract() == 0.0 && a >= 0.0 && (a as usize) < *n {
-                            Ok(a as u32)
-                        } else {
-                            Err(TrainError::InvalidInput(format!(
-                                "discrete action {a} is not in 0..{n}"
-                            )))
-                        }
-                    })
-                    .collect::<Result<Vec<u32>>>()?;
-                Ok(Tensor::from_vec(idx, batch, &self.dev)?)
-            }
+    /// The critic's buffers, per layer weight then bias.
+    pub fn critic_params(&self) -> &[Vec<f32>] {
+        &self.critic
+    }
+
+    /// Both sets of buffers, to train in place (their lengths must stay).
+    pub fn params_mut(&mut self) -> (&mut [Vec<f32>], &mut [Vec<f32>]) {
+        (&mut self.actor, &mut self.critic)
+    }
+
+    /// The shapes of [`ActorCritic::actor_params`].
+    pub fn actor_shapes(&self) -> Vec<Vec<usize>> {
+        let mut s = mlp_shapes(&self.actor_sizes);
+        if let ActionKind::Continuous { low, .. } = &self.kind {
+            s.push(vec![low.len()]);
         }
+        s
     }
 
-    /// Log-probability, entropy and value for normalised `obs [batch, obs_dim]` and `actions`
-    /// (from [`ActorCritic::action_tensor`]).
-    pub fn evaluate(&self, obs: &Tensor, actions: &Tensor) -> Result<Evaluated> {
-        let head = self.actor.forward(obs)?;
-        let batch = obs.dim(0)?;
-        let (log_prob, entropy) = match (&self.kind, &self.log_std) {
-            (ActionKind::Continuous { low, .. }, Some(log_std)) => {
-                let ad = low.len();
-                let ls = log_std.as_tensor();
-                let z = actions
-                    .broadcast_sub(&head)?
-                    .broadcast_mul(&ls.neg()?.exp()?)?;
-                let lp = z
-                    .sqr()?
-                    .affine(-0.5, 0.0)?
-                    .broadcast_sub(ls)?
-                    .sum(1)?
-                    .affine(1.0, -0.5 * LN_2PI as f64 * ad as f64)?;
-                let ent = ls
-                    .sum_all()?
-                    .affine(1.0, 0.5 * (1.0 + LN_2PI as f64) * ad as f64)?
-                    .broadcast_as(batch)?
-                    .contiguous()?;
-                (lp, ent)
-            }
-            (ActionKind::Discrete { .. }, _) => {
-                let logp = candle_nn::ops::log_softmax(&head, D::Minus1)?;
-                let lp = logp.gather(&actions.unsqueeze(1)?, 1)?.squeeze(1)?;
-                let ent = logp.exp()?.mul(&logp)?.sum(1)?.neg()?;
-                (lp, ent)
-            }
-            (ActionKind::Continuous { .. }, None) => {
-                return Err(TrainError::InvalidInput(
-                    "a Box policy without its log-std".into(),
-                ));
-            }
+    /// The shapes of [`ActorCritic::critic_params`].
+    pub fn critic_shapes(&self) -> Vec<Vec<usize>> {
+        mlp_shapes(&self.critic_sizes)
+    }
+
+    /// The weights as the hand-written passes read them, with `actor` in place of the
+    /// actor's own buffers (the weight average acts and is saved this way).
+    pub(crate) fn nets_with<'a>(&'a self, actor: &'a [Vec<f32>]) -> Result<PolicyNets<'a>> {
+        let layers = 2 * (self.actor_sizes.len() - 1);
+        let head = |p: &'a [Vec<f32>], sizes: &'a [usize], acts: &'a [Act]| {
+            p.get(..2 * (sizes.len() - 1))
+                .ok_or_else(|| TrainError::InvalidInput("too few parameter buffers".into()))
+                .and_then(|p| Dense::new(sizes, acts, p).map_err(invalid_input))
         };
-        let value = self.critic.forward(obs)?.squeeze(1)?;
-        Ok(Evaluated {
-            log_prob,
-            entropy,
-            value,
+        Ok(PolicyNets {
+            kind: &self.kind,
+            actor: head(actor, &self.actor_sizes, &self.actor_acts)?,
+            critic: head(&self.critic, &self.critic_sizes, &self.critic_acts)?,
+            log_std: actor.get(layers).map_or(&[], |v| v.as_slice()),
         })
     }
 
-    /// The actor's output on normalised `obs`: Gaussian means (Box) or logits (Discrete).
-    #[cfg(test)]
-    pub(crate) fn actor_head(&self, obs: &Tensor) -> Result<Tensor> {
-        self.actor.forward(obs)
-    }
-
-    /// The behaviour-cloning loss on normalised `obs` and demo `actions`: Eq. 4's
-    /// `‖a − μ(s)‖²` (or the Gaussian NLL) for Box, cross-entropy for Discrete.
-    pub fn bc_loss(&self, obs: &Tensor, actions: &Tensor, loss: BcLoss) -> Result<Tensor> {
-        match (&self.kind, loss) {
-            (ActionKind::Continuous { .. }, BcLoss::Mse) => {
-                let mean = self.actor.forward(obs)?;
-                Ok(actions.sub(&mean)?.sqr()?.sum(1)?.mean_all()?)
+    /// Named tensors of every weight, with `actor` as the actor's buffers: the layout of
+    /// `policy.safetensors` and of a checkpoint's weights.
+    pub(crate) fn named_with<'a>(&'a self, actor: &'a [Vec<f32>]) -> Vec<Named<'a>> {
+        let mut out = Vec::new();
+        let nets = [
+            ("actor", actor, &self.actor_sizes),
+            ("critic", self.critic.as_slice(), &self.critic_sizes),
+        ];
+        for (prefix, params, sizes) in nets {
+            for (l, shape) in mlp_shapes(sizes).chunks(2).enumerate() {
+                let kinds = [("weight", &shape[0]), ("bias", &shape[1])];
+                for (k, (what, shape)) in kinds.into_iter().enumerate() {
+                    out.push((
+                        format!("{prefix}.{l}.{what}"),
+                        shape.clone(),
+                        params[2 * l + k].as_slice(),
+                    ));
+                }
             }
-            _ => Ok(self
-                .evaluate_actor_log_prob(obs, actions)?
-                .neg()?
-                .mean_all()?),
         }
-    }
-
-    fn evaluate_actor_log_prob(&self, obs: &Tensor, actions: &Tensor) -> Result<Tensor> {
-        let head = self.actor.forward(obs)?;
-        match (&self.kind, &self.log_std) {
-            (ActionKind::Continuous { low, .. }, Some(log_std)) => {
-                let ls = log_std.as_tensor();
-                let z = actions
-                    .broadcast_sub(&head)?
-                    .broadcast_mul(&ls.neg()?.exp()?)?;
-                Ok(z.sqr()?
-                    .affine(-0.5, 0.0)?
-                    .broadcast_sub(ls)?
-                    .sum(1)?
-                    .affine(1.0, -0.5 * LN_2PI as f64 * low.len() as f64)?)
-            }
-            (ActionKind::Discrete { .. }, _) => {
-                let logp = candle_nn::ops::log_softmax(&head, D::Minus1)?;
-                Ok(logp.gather(&actions.unsqueeze(1)?, 1)?.squeeze(1)?)
-            }
-            (ActionKind::Continuous { .. }, None) => Err(TrainError::InvalidInput(
-                "a Box policy without its log-std".into(),
-            )),
-        }
-    }
-
-    /// Named tensors of every weight, for a checkpoint.
-    pub fn named(&self) -> Vec<(String, Tensor)> {
-        let mut out = self.actor.named("actor");
-        out.extend(self.critic.named("critic"));
-        if let Some(ls) = &self.log_std {
-            out.push(("log_std".into(), ls.as_tensor().clone()));
+        if let ActionKind::Continuous { low, .. } = &self.kind {
+            let layers = 2 * (self.actor_sizes.len() - 1);
+            out.push(("log_std".into(), vec![low.len()], actor[layers].as_slice()));
         }
         out
     }
 
+    /// Named tensors of every weight, for a checkpoint.
+    pub(crate) fn named(&self) -> Vec<Named<'_>> {
+        self.named_with(&self.actor)
+    }
+
     /// Load weights saved by [`ActorCritic::named`]; every shape must match.
-    pub fn load(&self, tensors: &HashMap<String, Tensor>) -> Result<()> {
-        self.actor.load("actor", tensors)?;
-        self.critic.load("critic", tensors)?;
-        if let Some(ls) = &self.log_std {
-            let src = tensors
-                .get("log_std")
-                .ok_or_else(|| TrainError::InvalidInput("checkpoint lacks `log_std`".into()))?;
-            if src.dims() != ls.as_tensor().dims() {
-                return Err(TrainError::InvalidInput(format!(
-                    "`log_std` has shape {:?} in the checkpoint, {:?} here",
-                    src.dims(),
-                    ls.as_tensor().dims()
-                )));
-            }
-            ls.set(&src.to_dtype(DType::F32)?)?;
+    pub(crate) fn load(&mut self, tensors: &Tensors) -> Result<()> {
+        let (ashapes, cshapes) = (self.actor_shapes(), self.critic_shapes());
+        let mut loaded: Vec<Vec<f32>> = Vec::with_capacity(ashapes.len() + cshapes.len());
+        for (name, shape, _) in self.named() {
+            loaded.push(tensors.get(&name, &shape)?.to_vec());
+        }
+        let layers = 2 * (self.actor_sizes.len() - 1);
+        let mut it = loaded.into_iter();
+        for p in self.actor[..layers].iter_mut().chain(&mut self.critic) {
+            *p = it.next().unwrap_or_default();
+        }
+        if let Some(ls) = self.actor.get_mut(layers) {
+            *ls = it.next().unwrap_or_default();
         }
         Ok(())
     }
 
     /// An inference copy with the given observation scaling.
     pub fn snapshot(&self, norm: &ObsNormalizer) -> Result<PolicySnapshot> {
-        let log_std = match &self.log_std {
-            Some(ls) => ls.as_tensor().to_vec1::<f32>()?,
-            None => Vec::new(),
-        };
-        Ok(PolicySnapshot {
-            kind: self.kind.clone(),
-            actor: self.actor.snapshot()?,
-            critic: self.critic.snapshot()?,
-            log_std,
-            norm: norm.clone(),
-            scratch: Scratch::default(),
-            scratch_critic: Scratch::default(),
-            nobs: Vec::new(),
-            head: Vec::new(),
-            one_obs: Vec::new(),
-        })
+        PolicySnapshot::new(self.clone(), norm.clone())
+    }
+}
+
+/// The actor-critic's weights as [`Dense`] views over its buffers: what acts, in rollouts
+/// (with no copy of the weights) and in a [`PolicySnapshot`].
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct PolicyNets<'a> {
+    kind: &'a ActionKind,
+    actor: Dense<'a>,
+    critic: Dense<'a>,
+    log_std: &'a [f32],
+}
+
+/// The buffers of an [`act`] between calls: the scaled observations and the two forwards.
+#[derive(Debug, Default)]
+pub(crate) struct ActScratch {
+    nobs: Vec<f32>,
+    actor: Tape,
+    critic: Tape,
+}
+
+impl Clone for ActScratch {
+    /// Fresh buffers: nothing in them outlives a call.
+    fn clone(&self) -> Self {
+        ActScratch::default()
     }
 }
 
@@ -361,72 +295,50 @@ pub struct ActOutput {
 }
 
 /// A frozen copy of the policy (weights, log-std, observation scaling) for fast batched
-/// inference: rollouts, evaluation, and any front door that only acts.
+/// inference: evaluation, and any front door that only acts.
 #[derive(Debug, Clone)]
 pub struct PolicySnapshot {
-    kind: ActionKind,
-    actor: FastMlp,
-    critic: FastMlp,
-    log_std: Vec<f32>,
+    ac: ActorCritic,
     norm: ObsNormalizer,
-    scratch: Scratch,
-    /// The critic's, so that `act` runs it beside the actor.
-    scratch_critic: Scratch,
-    nobs: Vec<f32>,
-    head: Vec<f32>,
+    scratch: ActScratch,
     one_obs: Vec<f32>,
 }
 
 impl PolicySnapshot {
+    /// `ac` acting on observations scaled by `norm`; its buffers are checked here.
+    fn new(ac: ActorCritic, norm: ObsNormalizer) -> Result<Self> {
+        ac.nets_with(ac.actor_params())?;
+        Ok(PolicySnapshot {
+            ac,
+            norm,
+            scratch: ActScratch::default(),
+            one_obs: Vec::new(),
+        })
+    }
+
     /// The action space.
     pub fn kind(&self) -> &ActionKind {
-        &self.kind
+        self.ac.kind()
     }
 
     /// Observation width.
     pub fn obs_dim(&self) -> usize {
-        self.actor.input_dim()
+        self.ac.obs_dim()
     }
 
     /// The log-std of the Gaussian (empty for Discrete).
     pub fn log_std(&self) -> &[f32] {
-        &self.log_std
-    }
-
-    /// Check `obs`, scale it into `nobs`, size `head`.
-    fn prepare(&mut self, obs: &[f32], batch: usize) -> Result<()> {
-        let od = self.obs_dim();
-        if obs.len() != batch * od {
-            return Err(TrainError::InvalidInput(format!(
-                "{} observation values for {batch} rows of {od}",
-                obs.len()
-            )));
-        }
-        self.nobs.resize(batch * od, 0.0);
-        self.norm.apply(obs, &mut self.nobs);
-        self.head.resize(batch * self.kind.head_dim(), 0.0);
-        Ok(())
-    }
-
-    fn run_actor(&mut self, obs: &[f32], batch: usize) -> Result<()> {
-        self.prepare(obs, batch)?;
-        self.scratch
-            .forward(&self.actor, &self.nobs, batch, &mut self.head)
+        let layers = 2 * (self.ac.actor_sizes().len() - 1);
+        self.ac
+            .actor_params()
+            .get(layers)
+            .map_or(&[], |v| v.as_slice())
     }
 
     /// Critic values of `batch` raw observations.
     pub fn values(&mut self, obs: &[f32], batch: usize, out: &mut [f32]) -> Result<()> {
-        let od = self.obs_dim();
-        if obs.len() != batch * od || out.len() != batch {
-            return Err(TrainError::InvalidInput(format!(
-                "values: {} observation values and {} outputs for {batch} rows of {od}",
-                obs.len(),
-                out.len()
-            )));
-        }
-        self.nobs.resize(batch * od, 0.0);
-        self.norm.apply(obs, &mut self.nobs);
-        self.scratch.forward(&self.critic, &self.nobs, batch, out)
+        let nets = self.ac.nets_with(self.ac.actor_params())?;
+        values(&nets, &self.norm, &mut self.scratch, obs, batch, out)
     }
 
     /// Act on `batch` raw observations. `deterministic` takes the mean (Box, then clipped) or
@@ -441,101 +353,177 @@ impl PolicySnapshot {
         rng: &mut impl rand::Rng,
         out: &mut ActOutput,
     ) -> Result<()> {
-        if with_values && rayon::current_thread_index().is_some() {
-            // Actor and critic read the same inputs and nothing of each other: one thread
-            // each (a rollout step's forward over 8 envs is ~25 µs; a join costs ~2 µs from a
-            // pool thread, as the trainer's rollout runs, but ~11 from outside one, so other
-            // callers keep one thread). The sampling below stays in order: the same bits.
-            self.prepare(obs, batch)?;
-            out.value.resize(batch, 0.0);
-            let PolicySnapshot {
-                actor,
-                critic,
-                scratch,
-                scratch_critic,
-                nobs,
-                head,
-                ..
-            } = self;
-            // A plain join: both halves keep the floating-point mode of a thread that does
-            // not flush subnormals, as the forward on one thread did.
-            let (a, c) = rayon::join(
-                || scratch.forward(actor, nobs, batch, head),
-                || scratch_critic.forward(critic, nobs, batch, &mut out.value),
-            );
-            a?;
-            c?;
-        } else {
-            self.run_actor(obs, batch)?;
-            if with_values {
-                out.value.resize(batch, 0.0);
-                let od = self.obs_dim();
-                self.scratch.forward(
-                    &self.critic,
-                    &self.nobs[..batch * od],
-                    batch,
-                    &mut out.value,
-                )?;
-            }
+        let nets = self.ac.nets_with(self.ac.actor_params())?;
+        let how = ActHow {
+            deterministic,
+            with_values,
+        };
+        act(
+            &nets,
+            &self.norm,
+            &mut self.scratch,
+            obs,
+            batch,
+            how,
+            rng,
+            out,
+        )
+    }
+}
+
+/// Critic values of `batch` raw observations, through `nets` on `norm`'s scaling.
+pub(crate) fn values(
+    nets: &PolicyNets<'_>,
+    norm: &ObsNormalizer,
+    s: &mut ActScratch,
+    obs: &[f32],
+    batch: usize,
+    out: &mut [f32],
+) -> Result<()> {
+    let od = nets.critic.sizes()[0];
+    if obs.len() != batch * od || out.len() != batch {
+        return Err(TrainError::InvalidInput(format!(
+            "values: {} observation values and {} outputs for {batch} rows of {od}",
+            obs.len(),
+            out.len()
+        )));
+    }
+    s.nobs.resize(batch * od, 0.0);
+    norm.apply(obs, &mut s.nobs);
+    nets.critic.forward(&s.nobs, batch, &mut s.critic);
+    out.copy_from_slice(s.critic.output());
+    Ok(())
+}
+
+/// How [`act`] acts: the mean or most likely choice instead of a sample, and whether it
+/// fills the critic's values too.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct ActHow {
+    /// The mean (Box, then clipped) or the most likely choice (Discrete).
+    pub(crate) deterministic: bool,
+    /// Fill [`ActOutput::value`].
+    pub(crate) with_values: bool,
+}
+
+/// Act on `batch` raw observations through `nets` (see [`PolicySnapshot::act`]).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn act(
+    nets: &PolicyNets<'_>,
+    norm: &ObsNormalizer,
+    s: &mut ActScratch,
+    obs: &[f32],
+    batch: usize,
+    how: ActHow,
+    rng: &mut impl rand::Rng,
+    out: &mut ActOutput,
+) -> Result<()> {
+    let od = nets.actor.sizes()[0];
+    if obs.len() != batch * od {
+        return Err(TrainError::InvalidInput(format!(
+            "{} observation values for {batch} rows of {od}",
+            obs.len()
+        )));
+    }
+    s.nobs.resize(batch * od, 0.0);
+    norm.apply(obs, &mut s.nobs);
+    let ActScratch {
+        nobs,
+        actor: tape_a,
+        critic: tape_c,
+    } = s;
+    if how.with_values && rayon::current_thread_index().is_some() {
+        // Actor and critic read the same inputs and nothing of each other: one thread
+        // each (a rollout step's forward over 8 envs is ~25 µs; a join costs ~2 µs from a
+        // pool thread, as the trainer's rollout runs, but ~11 from outside one, so other
+        // callers keep one thread). The sampling below stays in order: the same bits.
+        // A plain join: both halves keep the floating-point mode of a thread that does
+        // not flush subnormals, as the forward on one thread did.
+        let (actor, critic) = (nets.actor, nets.critic);
+        let nobs = &*nobs;
+        rayon::join(
+            || actor.forward(nobs, batch, tape_a),
+            || critic.forward(nobs, batch, tape_c),
+        );
+    } else {
+        nets.actor.forward(nobs, batch, tape_a);
+        if how.with_values {
+            nets.critic.forward(nobs, batch, tape_c);
         }
-        let ad = self.kind.act_dim();
-        out.raw.resize(batch * ad, 0.0);
-        out.env.resize(batch * ad, 0.0);
-        out.log_prob.resize(batch, 0.0);
-        match &self.kind {
-            ActionKind::Continuous { low, high } => {
-                for b in 0..batch {
-                    let mean = &self.head[b * ad..(b + 1) * ad];
-                    let mut lp = 0.0;
-                    for i in 0..ad {
-                        let ls = self.log_std[i];
-                        let eps: f32 = if deterministic {
-                            0.0
-                        } else {
-                            StandardNormal.sample(rng)
-                        };
-                        let a = mean[i] + ls.exp() * eps;
-                        out.raw[b * ad + i] = a;
-                        out.env[b * ad + i] = a.clamp(low[i], high[i]);
-                        // (a − μ)/σ is exactly ε: no division on the hot path.
-                        lp += -0.5 * eps * eps - ls - 0.5 * LN_2PI;
-                    }
-                    out.log_prob[b] = lp;
-                }
-            }
-            ActionKind::Discrete { n } => {
-                let n = *n;
-                let mut logp = vec![0.0f32; n];
-                for b in 0..batch {
-                    log_softmax(&self.head[b * n..(b + 1) * n], &mut logp);
-                    let choice = if deterministic {
-                        let mut best = 0;
-                        for k in 1..n {
-                            if logp[k] > logp[best] {
-                                best = k;
-                            }
-                        }
-                        best
+    }
+    if how.with_values {
+        out.value.resize(batch, 0.0);
+        out.value.copy_from_slice(tape_c.output());
+    }
+    sample(nets, tape_a.output(), batch, how.deterministic, rng, out);
+    Ok(())
+}
+
+/// Actions from the actor's `head` (means or logits, `batch` rows): sampled from `rng`
+/// unless `deterministic`, with their log-probabilities.
+fn sample(
+    nets: &PolicyNets<'_>,
+    head: &[f32],
+    batch: usize,
+    deterministic: bool,
+    rng: &mut impl rand::Rng,
+    out: &mut ActOutput,
+) {
+    let ad = nets.kind.act_dim();
+    out.raw.resize(batch * ad, 0.0);
+    out.env.resize(batch * ad, 0.0);
+    out.log_prob.resize(batch, 0.0);
+    match nets.kind {
+        ActionKind::Continuous { low, high } => {
+            for b in 0..batch {
+                let mean = &head[b * ad..(b + 1) * ad];
+                let mut lp = 0.0;
+                for i in 0..ad {
+                    let ls = nets.log_std[i];
+                    let eps: f32 = if deterministic {
+                        0.0
                     } else {
-                        let u: f32 = rng.random();
-                        let mut acc = 0.0;
-                        let mut pick = n - 1;
-                        for (k, &l) in logp.iter().enumerate() {
-                            acc += l.exp();
-                            if u < acc {
-                                pick = k;
-                                break;
-                            }
-                        }
-                        pick
+                        StandardNormal.sample(rng)
                     };
-                    out.raw[b] = choice as f32;
-                    out.env[b] = choice as f32;
-                    out.log_prob[b] = logp[choice];
+                    let a = mean[i] + ls.exp() * eps;
+                    out.raw[b * ad + i] = a;
+                    out.env[b * ad + i] = a.clamp(low[i], high[i]);
+                    // (a − μ)/σ is exactly ε: no division on the hot path.
+                    lp += -0.5 * eps * eps - ls - 0.5 * LN_2PI;
                 }
+                out.log_prob[b] = lp;
             }
         }
-        Ok(())
+        ActionKind::Discrete { n } => {
+            let n = *n;
+            let mut logp = vec![0.0f32; n];
+            for b in 0..batch {
+                log_softmax(&head[b * n..(b + 1) * n], &mut logp);
+                let choice = if deterministic {
+                    let mut best = 0;
+                    for k in 1..n {
+                        if logp[k] > logp[best] {
+                            best = k;
+                        }
+                    }
+                    best
+                } else {
+                    let u: f32 = rng.random();
+                    let mut acc = 0.0;
+                    let mut pick = n - 1;
+                    for (k, &l) in logp.iter().enumerate() {
+                        acc += l.exp();
+                        if u < acc {
+                            pick = k;
+                            break;
+                        }
+                    }
+                    pick
+                };
+                out.raw[b] = choice as f32;
+                out.env[b] = choice as f32;
+                out.log_prob[b] = logp[choice];
+            }
+        }
     }
 }
 
@@ -544,7 +532,7 @@ impl mpg_envs::Policy for PolicySnapshot {
 
     /// The deterministic action (mean, clipped; or the most likely choice).
     fn act(&mut self, obs: &[f32], action: &mut [f32]) -> mpg_envs::Result<()> {
-        let ad = self.kind.act_dim();
+        let ad = self.kind().act_dim();
         if action.len() != ad {
             return Err(mpg_envs::EnvError::Shape {
                 what: "action",
@@ -570,6 +558,8 @@ use rand::SeedableRng;
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::candle_ref::CandleAc;
+    use candle_core::{Device, Tensor};
 
     #[test]
     fn gaussian_log_prob_matches_closed_form() {
@@ -634,9 +624,10 @@ mod tests {
             snap.act(&obs, 4, false, true, &mut rng, &mut out).unwrap();
             let mut nobs = vec![0.0; obs.len()];
             norm.apply(&obs, &mut nobs);
-            let ot = Tensor::from_vec(nobs, (4, od), ac.device()).unwrap();
-            let at = ac.action_tensor(&out.raw, 4).unwrap();
-            let ev = ac.evaluate(&ot, &at).unwrap();
+            let cand = CandleAc::new(&ac).unwrap();
+            let ot = Tensor::from_vec(nobs, (4, od), &Device::Cpu).unwrap();
+            let at = cand.action_tensor(&out.raw, 4).unwrap();
+            let ev = cand.evaluate(&ot, &at).unwrap();
             let lp = ev.log_prob.to_vec1::<f32>().unwrap();
             let v = ev.value.to_vec1::<f32>().unwrap();
             for b in 0..4 {

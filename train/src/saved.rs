@@ -82,8 +82,8 @@ impl SavedPolicy {
             ..TrainConfig::default()
         };
         // The initial weights are overwritten by the file's; the seed only fills them first.
-        let ac = ActorCritic::new(&spec, &config, &mut ChaCha8Rng::seed_from_u64(0))?;
-        let tensors = crate::trainer::read_safetensors(&weights, ac.device())?;
+        let mut ac = ActorCritic::new(&spec, &config, &mut ChaCha8Rng::seed_from_u64(0))?;
+        let tensors = crate::weights::read_safetensors(&weights)?;
         ac.load(&tensors)
             .map_err(|e| TrainError::format(&weights, e.to_string()))?;
         Ok(SavedPolicy {

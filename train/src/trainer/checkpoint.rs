@@ -2,10 +2,8 @@
 //! the reward in its own directory, and `state.json`, written last, naming both; resuming
 //! from one; and the saved policy of a finished run.
 
-use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
 
 use super::Trainer;
@@ -14,6 +12,7 @@ use crate::bc::BcStats;
 use crate::config::TrainConfig;
 use crate::error::{Result, TrainError};
 use crate::normalize::ObsNormalizer;
+use crate::weights::{Tensors, read_safetensors, safetensors_bytes};
 use mpg_envs::EnvOptions;
 use mpg_envs::dataset::write_atomic;
 
@@ -66,7 +65,7 @@ impl Trainer {
         }
         let st = self.read_state(&state_path)?;
         let wpath = dir.join(&st.weights);
-        let tensors = read_safetensors(&wpath, self.ac.device())?;
+        let tensors = read_safetensors(&wpath)?;
         self.ac.load(&tensors)?;
         self.opt_policy
             .load("opt_policy", &tensors, st.opt_policy_t)?;
@@ -139,27 +138,22 @@ impl Trainer {
 
     /// The averaged policy weights of a checkpoint's `tensors` (read from `wpath`), checked
     /// against the policy's buffer sizes.
-    fn read_average(
-        &self,
-        tensors: &HashMap<String, Tensor>,
-        wpath: &Path,
-    ) -> Result<Vec<Vec<f32>>> {
-        let lens: Vec<usize> = self.opt_policy.values()?.iter().map(Vec::len).collect();
+    fn read_average(&self, tensors: &Tensors, wpath: &Path) -> Result<Vec<Vec<f32>>> {
+        let lens: Vec<usize> = self.ac.actor_params().iter().map(Vec::len).collect();
         lens.iter()
             .enumerate()
             .map(|(k, &n)| {
                 let name = format!("{AVERAGE_PREFIX}.{k}");
-                let t = tensors.get(&name).ok_or_else(|| {
+                let (_, v) = tensors.raw(&name).ok_or_else(|| {
                     TrainError::format(wpath, format!("the checkpoint lacks `{name}`"))
                 })?;
-                let v = t.flatten_all()?.to_vec1::<f32>()?;
                 if v.len() != n {
                     return Err(TrainError::format(
                         wpath,
                         format!("`{name}` has {} values, the policy {n}", v.len()),
                     ));
                 }
-                Ok(v)
+                Ok(v.clone())
             })
             .collect::<Result<Vec<_>>>()
     }
@@ -175,15 +169,11 @@ impl Trainer {
         let weights = format!("weights-{:08}.safetensors", self.iteration);
         let reward_dir = format!("reward-{:08}", self.iteration);
         let mut named = self.ac.named();
-        named.extend(self.opt_policy.named("opt_policy")?);
-        named.extend(self.opt_critic.named("opt_critic")?);
+        named.extend(self.opt_policy.named("opt_policy"));
+        named.extend(self.opt_critic.named("opt_critic"));
         if let Some(avg) = &self.avg {
-            let dev = self.ac.device();
             for (k, v) in avg.iter().enumerate() {
-                named.push((
-                    format!("{AVERAGE_PREFIX}.{k}"),
-                    Tensor::from_slice(v, v.len(), dev)?,
-                ));
+                named.push((format!("{AVERAGE_PREFIX}.{k}"), vec![v.len()], v.as_slice()));
             }
         }
         let bytes = safetensors_bytes(&named)?;
@@ -235,7 +225,7 @@ impl Trainer {
     /// Save the evaluated policy alone (see [`Trainer::policy`]; weights + JSON with the
     /// action space and observation scaling) as `stem.safetensors` / `stem.json`, atomically.
     pub fn save_policy(&self, stem: &Path) -> Result<()> {
-        let bytes = self.with_evaluated_weights(|ac| safetensors_bytes(&ac.named()))?;
+        let bytes = safetensors_bytes(&self.ac.named_with(self.evaluated_actor()))?;
         write_atomic(&stem.with_extension("safetensors"), &bytes)?;
         let meta = serde_json::json!({
             "env": self.env_id,
@@ -250,35 +240,4 @@ impl Trainer {
         write_atomic(&stem.with_extension("json"), &json)?;
         Ok(())
     }
-}
-
-/// The tensors of a safetensors file (as written by [`safetensors_bytes`]); a missing or
-/// malformed file is an error naming it.
-pub(crate) fn read_safetensors(
-    path: &Path,
-    device: &candle_core::Device,
-) -> Result<HashMap<String, Tensor>> {
-    let bytes = std::fs::read(path).map_err(|e| TrainError::io(path, e))?;
-    candle_core::safetensors::load_buffer(&bytes, device)
-        .map_err(|e| TrainError::format(path, e.to_string()))
-}
-
-/// The safetensors file of `named` f32 tensors.
-fn safetensors_bytes(named: &[(String, Tensor)]) -> Result<Vec<u8>> {
-    let mut views = Vec::with_capacity(named.len());
-    for (name, t) in named {
-        let data: Vec<f32> = t.flatten_all()?.to_vec1::<f32>()?;
-        let bytes: Vec<u8> = data.iter().flat_map(|v| v.to_le_bytes()).collect();
-        views.push((name.clone(), t.dims().to_vec(), bytes));
-    }
-    let tensors: Vec<(String, safetensors::tensor::TensorView<'_>)> = views
-        .iter()
-        .map(|(n, shape, bytes)| {
-            safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), bytes)
-                .map(|v| (n.clone(), v))
-                .map_err(|e| TrainError::InvalidInput(format!("safetensors: {e}")))
-        })
-        .collect::<Result<_>>()?;
-    safetensors::serialize(tensors, None)
-        .map_err(|e| TrainError::InvalidInput(format!("safetensors: {e}")))
 }

@@ -30,7 +30,6 @@ use mpg_envs::dataset::Dataset;
 use mpg_envs::{AutoReset, EnvOptions, EnvSpec, VecEnv, VecEnvConfig};
 use mpg_nn::fp::flush_subnormals;
 
-pub(crate) use checkpoint::read_safetensors;
 pub use results::{CurveRow, LoopTime, TrainResult};
 use rollout::{EpisodeTrack, Rollout};
 
@@ -60,8 +59,8 @@ pub struct Trainer {
     cur_obs: Vec<f32>,
     track: EpisodeTrack,
     envs_started: bool,
-    /// The averaged actor weights of [`TrainConfig::policy_average`] (in [`Adam::values`]
-    /// order), once the first PPO update has run.
+    /// The averaged actor weights of [`TrainConfig::policy_average`] (laid out as
+    /// [`ActorCritic::actor_params`]), once the first PPO update has run.
     avg: Option<Vec<Vec<f32>>>,
 }
 
@@ -109,8 +108,8 @@ impl Trainer {
         )?;
         let mut rng = ChaCha8Rng::seed_from_u64(mix(config.seed, u64::MAX));
         let ac = ActorCritic::new(&spec, &config, &mut rng)?;
-        let opt_policy = Adam::new(ac.actor_vars(), config.ppo.policy_lr)?;
-        let opt_critic = Adam::new(ac.critic_vars(), config.ppo.critic_lr)?;
+        let opt_policy = Adam::new(ac.actor_shapes(), config.ppo.policy_lr);
+        let opt_critic = Adam::new(ac.critic_shapes(), config.ppo.critic_lr);
         let mut norm = ObsNormalizer::new(config.obs_norm, &spec.observation_space)?;
         if let (ObsNorm::Running | ObsNorm::Demos, Some(d)) = (config.obs_norm, &demos) {
             norm.fit(d.observations());
@@ -183,20 +182,16 @@ impl Trainer {
     /// A fast inference copy of the policy the run evaluates and saves: the latest weights,
     /// or their average with [`TrainConfig::policy_average`].
     pub fn policy(&self) -> Result<PolicySnapshot> {
-        self.with_evaluated_weights(|ac| ac.snapshot(&self.norm))
+        let mut ac = self.ac.clone();
+        if let Some(avg) = &self.avg {
+            ac.params_mut().0.clone_from_slice(avg);
+        }
+        ac.snapshot(&self.norm)
     }
 
-    /// Run `f` on the actor-critic holding the evaluated weights (see
-    /// [`Trainer::policy`]), then put the latest weights back.
-    fn with_evaluated_weights<T>(&self, f: impl FnOnce(&ActorCritic) -> Result<T>) -> Result<T> {
-        let Some(avg) = &self.avg else {
-            return f(&self.ac);
-        };
-        let latest = self.opt_policy.values()?;
-        self.opt_policy.store(avg)?;
-        let out = f(&self.ac);
-        self.opt_policy.store(&latest)?;
-        out
+    /// The actor weights the run evaluates and saves (see [`Trainer::policy`]).
+    fn evaluated_actor(&self) -> &[Vec<f32>] {
+        self.avg.as_deref().unwrap_or(self.ac.actor_params())
     }
 
     /// Fold the latest actor weights into the average.
@@ -205,11 +200,11 @@ impl Trainer {
         if a == 0.0 {
             return Ok(());
         }
-        let latest = self.opt_policy.values()?;
+        let latest = self.ac.actor_params();
         match &mut self.avg {
-            None => self.avg = Some(latest),
+            None => self.avg = Some(latest.to_vec()),
             Some(avg) => {
-                for (m, w) in avg.iter_mut().zip(&latest) {
+                for (m, w) in avg.iter_mut().zip(latest) {
                     for (m, &w) in m.iter_mut().zip(w) {
                         *m = a as f32 * *m + (1.0 - a as f32) * w;
                     }
@@ -238,7 +233,7 @@ impl Trainer {
         };
         let mut rng = ChaCha8Rng::seed_from_u64(mix(self.config.seed, u64::MAX - 1));
         let stats = flush_subnormals(|| {
-            bc::pretrain(&self.ac, demos, &self.norm, &self.config.bc, &mut rng)
+            bc::pretrain(&mut self.ac, demos, &self.norm, &self.config.bc, &mut rng)
         })?;
         self.bc_stats = Some(stats.clone());
         self.pretrained = true;

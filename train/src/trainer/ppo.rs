@@ -73,13 +73,8 @@ struct UpdateInput {
     weights: backprop::LossWeights,
 }
 
-/// The weights and gradients as plain buffers, and the minibatch buffers, reused across
-/// the minibatches of one update.
+/// The gradients and the minibatch buffers, reused across the minibatches of one update.
 struct Sgd {
-    actor_sizes: Vec<usize>,
-    critic_sizes: Vec<usize>,
-    ap: Vec<Vec<f32>>,
-    cp: Vec<Vec<f32>>,
     ga: Vec<Vec<f32>>,
     gc: Vec<Vec<f32>>,
     ws: backprop::Workspace,
@@ -102,9 +97,8 @@ impl Trainer {
         let mut idx: Vec<usize> = (0..total).collect();
         let mut st = UpdateStats::default();
         let mut count = 0usize;
-        // The update runs on plain buffers (see `backprop`); the candle variables get the
-        // new weights once, at the end.
-        let mut sgd = self.sgd_buffers()?;
+        // The update trains the actor-critic's own buffers in place (see `backprop`).
+        let mut sgd = self.sgd_buffers();
         'epochs: for _ in 0..cfg.epochs {
             for i in (1..total).rev() {
                 let j = rng.random_range(0..=i);
@@ -132,8 +126,6 @@ impl Trainer {
                 break 'epochs;
             }
         }
-        self.opt_policy.store(&sgd.ap)?;
-        self.opt_critic.store(&sgd.cp)?;
         Ok(st.mean_over(count))
     }
 
@@ -176,17 +168,13 @@ impl Trainer {
         }
     }
 
-    /// The actor-critic's weights as plain buffers, with gradient buffers of their sizes.
-    fn sgd_buffers(&self) -> Result<Sgd> {
-        let ap = self.opt_policy.values()?;
-        let cp = self.opt_critic.values()?;
-        let ga: Vec<Vec<f32>> = ap.iter().map(|v| vec![0.0; v.len()]).collect();
-        let gc: Vec<Vec<f32>> = cp.iter().map(|v| vec![0.0; v.len()]).collect();
-        Ok(Sgd {
-            actor_sizes: self.ac.actor_sizes(),
-            critic_sizes: self.ac.critic_sizes(),
-            ap,
-            cp,
+    /// Gradient buffers of the actor-critic's sizes, and empty minibatch buffers.
+    fn sgd_buffers(&self) -> Sgd {
+        let zeros =
+            |p: &[Vec<f32>]| -> Vec<Vec<f32>> { p.iter().map(|v| vec![0.0; v.len()]).collect() };
+        let ga = zeros(self.ac.actor_params());
+        let gc = zeros(self.ac.critic_params());
+        Sgd {
             ga,
             gc,
             ws: backprop::Workspace::default(),
@@ -197,7 +185,7 @@ impl Trainer {
             ret_b: Vec::new(),
             bc_o: Vec::new(),
             bc_a: Vec::new(),
-        })
+        }
     }
 
     /// One minibatch: its gradients (with a BC batch drawn from the demos when the auxiliary
@@ -246,10 +234,10 @@ impl Trainer {
         // `ppo_grads` overwrites `ga` and `gc`: no zeroing.
         let nets = backprop::Nets {
             kind: self.ac.kind(),
-            actor_sizes: &sgd.actor_sizes,
-            actor: &sgd.ap,
-            critic_sizes: &sgd.critic_sizes,
-            critic: &sgd.cp,
+            actor_sizes: self.ac.actor_sizes(),
+            actor: self.ac.actor_params(),
+            critic_sizes: self.ac.critic_sizes(),
+            critic: self.ac.critic_params(),
         };
         let batch = backprop::PpoBatch {
             obs: &sgd.o_b,
@@ -279,7 +267,8 @@ impl Trainer {
         // The two optimisers touch disjoint buffers: one thread each.
         let (opt_p, opt_c) = (&mut self.opt_policy, &mut self.opt_critic);
         let warmup = input.warmup;
-        let (ap, cp, ga, gc) = (&mut sgd.ap, &mut sgd.cp, &sgd.ga, &sgd.gc);
+        let (ap, cp) = self.ac.params_mut();
+        let (ga, gc) = (&sgd.ga, &sgd.gc);
         let (np, nc) = mpg_nn::fp::join_flushed(
             || {
                 if warmup {

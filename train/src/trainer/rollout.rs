@@ -6,8 +6,14 @@ use rand_chacha::ChaCha8Rng;
 use super::{Trainer, mix};
 use crate::error::{Result, TrainError};
 use crate::gae::compute_gae;
-use crate::policy::ActOutput;
+use crate::policy::{ActHow, ActOutput, ActScratch, act, values};
 use crate::reward::{RewardSource, RewardStats, Transitions};
+
+/// Rollouts sample their actions and record the critic's values.
+const SAMPLING: ActHow = ActHow {
+    deterministic: false,
+    with_values: true,
+};
 
 /// Storage of one rollout, time-major (`index = t · num_envs + env`).
 #[derive(Debug, Default)]
@@ -98,7 +104,9 @@ impl Trainer {
         let (od, ad) = (self.spec.obs_dim(), self.spec.act_dim());
         let total = n * steps;
         self.buf.resize(total, od, ad);
-        let mut snap = self.ac.snapshot(&self.norm)?;
+        // The policy acts on its own buffers: no copy of the weights per iteration.
+        let nets = self.ac.nets_with(self.ac.actor_params())?;
+        let mut scratch = ActScratch::default();
         let mut out = ActOutput::default();
         let mut trunc_rows: Vec<usize> = Vec::with_capacity(n);
         let mut trunc_obs: Vec<f32> = Vec::with_capacity(n * od);
@@ -107,7 +115,16 @@ impl Trainer {
         let mut cut_now = vec![false; n];
         for t in 0..steps {
             let base = t * n;
-            snap.act(&self.cur_obs, n, false, true, rng, &mut out)?;
+            act(
+                &nets,
+                &self.norm,
+                &mut scratch,
+                &self.cur_obs,
+                n,
+                SAMPLING,
+                rng,
+                &mut out,
+            )?;
             let b = &mut self.buf;
             b.obs[base * od..(base + n) * od].copy_from_slice(&self.cur_obs);
             b.raw_actions[base * ad..(base + n) * ad].copy_from_slice(&out.raw);
@@ -168,14 +185,22 @@ impl Trainer {
             if !trunc_rows.is_empty() {
                 // Truncation is not termination: bootstrap from the real last observation.
                 trunc_vals.resize(trunc_rows.len(), 0.0);
-                snap.values(&trunc_obs, trunc_rows.len(), &mut trunc_vals)?;
+                let rows = trunc_rows.len();
+                values(
+                    &nets,
+                    &self.norm,
+                    &mut scratch,
+                    &trunc_obs,
+                    rows,
+                    &mut trunc_vals,
+                )?;
                 for (&i, &v) in trunc_rows.iter().zip(&trunc_vals) {
                     self.buf.next_values[i] = v;
                 }
             }
         }
         let mut last = vec![0.0f32; n];
-        snap.values(&self.cur_obs, n, &mut last)?;
+        values(&nets, &self.norm, &mut scratch, &self.cur_obs, n, &mut last)?;
         let b = &mut self.buf;
         for t in 0..steps {
             for (e, &last_v) in last.iter().enumerate() {
