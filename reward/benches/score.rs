@@ -1,5 +1,5 @@
-//! Batched scoring throughput of the MPG reward (fast path) and, for comparison, the candle
-//! forward; plus one training step of each network.
+//! Batched scoring throughput of the MPG reward (fast path) and, for comparison, the
+//! reference forward on the training passes' layers; plus one training step of each network.
 //!
 //! `cargo bench -p mpg-reward --bench score`
 
@@ -57,7 +57,7 @@ fn scoring(c: &mut Criterion) {
             b.iter(|| model.score(&o, &a, &n2, &d, &mut s).expect("score"))
         });
         if n == 4096 {
-            g.bench_with_input(BenchmarkId::new("candle", n), &n, |b, _| {
+            g.bench_with_input(BenchmarkId::new("reference", n), &n, |b, _| {
                 b.iter(|| model.score_reference(&o, &a, &n2).expect("score"))
             });
         }

@@ -116,10 +116,9 @@ pub fn save(model: &RewardModel, dir: &Path) -> Result<()> {
     })?;
     let generation = read_manifest(dir).map(|m| m.generation + 1).unwrap_or(0);
     let mut named: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
-    for (name, var) in model.params().named() {
-        let v = crate::nn::to_vec(var.as_tensor())?;
+    for (name, shape, v) in model.params().named() {
         let bytes: Vec<u8> = v.iter().flat_map(|x| x.to_le_bytes()).collect();
-        named.push((name.to_string(), var.dims().to_vec(), bytes));
+        named.push((name.to_string(), shape.to_vec(), bytes));
     }
     let views = named
         .iter()
@@ -266,13 +265,13 @@ pub fn load(dir: &Path) -> Result<RewardModel> {
         None => Dataset::default(),
     };
     let mut model = RewardModel::new(m.config.clone(), &m.spec, &target, &pool, m.seed)?;
-    if tensors.len() != model.params().named().count() {
+    if tensors.len() != model.params().len() {
         return Err(RewardError::ckpt(
             &wpath,
             format!(
                 "{} tensors, the model of this config has {}",
                 tensors.len(),
-                model.params().named().count()
+                model.params().len()
             ),
         ));
     }

@@ -57,7 +57,7 @@ pub enum RewardError {
     Solver(String),
     /// A numerical failure inside the network library (a bug, or a diverged model).
     #[error("network: {0}")]
-    Nn(#[from] candle_core::Error),
+    Nn(String),
     /// An error from the environment core (datasets, specs).
     #[error(transparent)]
     Env(#[from] mpg_envs::EnvError),
@@ -84,5 +84,13 @@ impl From<mpg_nn::NnError> for RewardError {
             mpg_nn::NnError::NonFinite(m) => RewardError::InvalidValue(m),
             mpg_nn::NnError::Io { path, source } => RewardError::Io { path, source },
         }
+    }
+}
+
+#[cfg(test)]
+impl From<candle_core::Error> for RewardError {
+    /// The candle reference networks of the tests report through the same variant.
+    fn from(e: candle_core::Error) -> Self {
+        RewardError::Nn(e.to_string())
     }
 }

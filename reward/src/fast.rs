@@ -1,71 +1,101 @@
-//! The discriminator's scoring form on plain `f32` buffers; the proximity nets score
-//! through [`mpg_nn::FastMlp`].
+//! The scoring forward on the networks' own buffers ([`crate::params::Params`]): the
+//! proximity nets through [`forward_dense`], the discriminator through [`FastDisc`], which
+//! keeps only what depends on the cached target demos.
 //!
-//! Tests hold every output equal to the candle forward within 1e-5. Weights are copied out
-//! of the candle parameters after every training step that changes them
-//! ([`fast_mlp`]); buffers live in a caller-owned [`Scratch`] so that a call allocates
-//! nothing once the buffers have grown to the batch size.
+//! Tests hold every output equal to the candle forward within 1e-5. Buffers live in a
+//! caller-owned [`Scratch`] so that a call allocates nothing once the buffers have grown to
+//! the batch size.
 
-use mpg_nn::{Act, FastMlp, gemm, grow, tanh_inplace};
+use mpg_nn::{Act, Dense, gemm, grow, tanh_inplace};
 
 /// The logistic function, as candle computes it (the proximity head applies it).
 pub use mpg_nn::sigmoid;
 
 use crate::error::Result;
-use crate::nn::{Mlp, to_vec};
+use crate::losses::DiscShape;
 
-/// A scoring copy of a candle [`Mlp`]: tanh after every layer but a linear output.
-pub fn fast_mlp(m: &Mlp) -> Result<FastMlp> {
-    let mut sizes = Vec::with_capacity(m.layers.len() + 1);
-    let mut params = Vec::with_capacity(2 * m.layers.len());
-    for l in &m.layers {
-        let (input, output) = l.w.dims2()?;
-        if sizes.is_empty() {
-            sizes.push(input);
-        }
-        sizes.push(output);
-        params.push(to_vec(&l.w)?);
-        params.push(to_vec(&l.b)?);
+/// The activations of the discriminator's (s, a) encoder: tanh after both layers.
+const SA_ACTS: [Act; 2] = [Act::Tanh, Act::Tanh];
+
+/// `x (n × sizes[0]) → out (n × sizes[L])` through `net`, the hidden layers alternating
+/// between `a` and `b` (grown as needed, never shrunk), as [`mpg_nn::FastMlp::forward`].
+pub fn forward_dense(
+    net: Dense<'_>,
+    x: &[f32],
+    n: usize,
+    a: &mut Vec<f32>,
+    b: &mut Vec<f32>,
+    out: &mut [f32],
+) {
+    let sizes = net.sizes();
+    let w = sizes.iter().skip(1).copied().max().unwrap_or(0);
+    grow(a, n * w);
+    grow(b, n * w);
+    let last = sizes.len().saturating_sub(2);
+    for i in 0..sizes.len().saturating_sub(1) {
+        // Layers alternate between the two buffers: layer i reads what layer i−1 wrote.
+        let (src, dst): (&[f32], &mut [f32]) = if i == 0 {
+            (x, if i == last { &mut out[..] } else { &mut a[..] })
+        } else if i % 2 == 1 {
+            (&a[..], if i == last { &mut out[..] } else { &mut b[..] })
+        } else {
+            (&b[..], if i == last { &mut out[..] } else { &mut a[..] })
+        };
+        net.layer(i, src, n, dst);
     }
-    let mut acts = vec![Act::Tanh; m.layers.len()];
-    if m.linear_out
-        && let Some(a) = acts.last_mut()
-    {
-        *a = Act::Identity;
-    }
-    Ok(FastMlp::new(sizes, acts, params)?)
 }
 
-/// The discriminator's scoring form. The head's first layer splits into a demo part, folded
-/// with the bias into one constant row per cached target demo (`c_k = e_k W_demo + b`), and an
-/// (s, a) part computed once per row: `d = mean_k σ(w₂ · tanh(h W_sa + c_k) + b₂)`.
+/// Floating-point operations of one row through dense layers of `sizes` (a multiply-add
+/// counts 2; activations are not counted).
+pub fn dense_flops(sizes: &[usize]) -> u64 {
+    sizes.windows(2).map(|w| 2 * (w[0] * w[1]) as u64).sum()
+}
+
+/// The discriminator's scoring form over its buffers. The head's first layer splits into a
+/// demo part, folded with the bias into one constant row per cached target demo
+/// (`c_k = e_k W_demo + b`), and an (s, a) part computed once per row:
+/// `d = mean_k σ(w₂ · tanh(h W_sa + c_k) + b₂)`.
 #[derive(Debug, Clone, Default)]
 pub struct FastDisc {
-    /// (s, a) encoder.
-    pub sa: FastMlp,
-    w_sa: Vec<f32>,
+    /// Widths of the (s, a) encoder: `sa_in, hidden, hidden`.
+    sa_sizes: [usize; 3],
+    /// Index of the (s, a) encoder's first buffer among the discriminator's.
+    at: usize,
+    /// Width of the demo embedding (0 without an encoder).
+    emb: usize,
     consts: Vec<f32>,
-    w2: Vec<f32>,
-    b2: f32,
     hidden: usize,
     k: usize,
 }
 
 impl FastDisc {
-    /// Build from the candle discriminator and the demo embeddings `emb` (`k × emb_dim`,
-    /// empty for a plain discriminator).
-    pub fn new(d: &crate::nets::Discriminator, emb: &[f32], k: usize) -> Result<Self> {
-        let sa = fast_mlp(&d.sa)?;
-        let (rows, hidden) = d.head1.w.dims2()?;
-        let w1 = to_vec(&d.head1.w)?;
-        let b1 = to_vec(&d.head1.b)?;
-        let e = d.emb;
+    /// The per-demo constants of the discriminator with buffers `params` (laid out as
+    /// [`crate::params::Params::discriminator`]'s) and shape `c`, for the demo embeddings
+    /// `emb` (`k × emb_dim`, empty for a plain discriminator).
+    pub fn new(c: &DiscShape, params: &[Vec<f32>], emb: &[f32], k: usize) -> Result<Self> {
+        let at = c.lstm.map_or(0, |l| l.num_buffers());
+        let sa_sizes = [c.sa_in, c.hidden, c.hidden];
+        Dense::new(&sa_sizes, &SA_ACTS, params.get(at..at + 4).unwrap_or(&[]))?;
+        let hidden = c.hidden;
+        let e = c.lstm.map_or(0, |l| l.hidden);
+        let fits = params.len() == c.num_buffers()
+            && params[at + 4].len() == (e + hidden) * hidden
+            && params[at + 5].len() == hidden
+            && params[at + 6].len() == hidden
+            && params[at + 7].len() == 1
+            && emb.len() >= if e == 0 { 0 } else { k * e };
+        if !fits {
+            return Err(crate::RewardError::InvalidConfig(format!(
+                "{} discriminator buffers do not fit its shape {c:?}",
+                params.len()
+            )));
+        }
+        let (w1, b1) = (&params[at + 4], &params[at + 5]);
         let w_demo = &w1[..e * hidden];
-        let w_sa = w1[e * hidden..rows * hidden].to_vec();
         let k = if e == 0 { 1 } else { k };
         let mut consts = vec![0.0; k * hidden];
         for (j, c) in consts.chunks_exact_mut(hidden).enumerate() {
-            c.copy_from_slice(&b1);
+            c.copy_from_slice(b1);
             if e > 0 {
                 let ej = &emb[j * e..(j + 1) * e];
                 for (q, &eq) in ej.iter().enumerate() {
@@ -76,11 +106,10 @@ impl FastDisc {
             }
         }
         Ok(FastDisc {
-            sa,
-            w_sa,
+            sa_sizes,
+            at,
+            emb: e,
             consts,
-            w2: to_vec(&d.head2.w)?,
-            b2: to_vec(&d.head2.b)?.first().copied().unwrap_or(0.0),
             hidden,
             k,
         })
@@ -90,7 +119,7 @@ impl FastDisc {
     /// layer, and per demo the add, the second head layer's dot product (tanh not counted).
     pub fn flops(&self) -> u64 {
         let h = self.hidden as u64;
-        self.sa.flops() + 2 * h * h + self.k as u64 * 3 * h
+        dense_flops(&self.sa_sizes) + 2 * h * h + self.k as u64 * 3 * h
     }
 
     /// Demo embeddings each row's `d` is averaged over (1 for a plain discriminator).
@@ -98,15 +127,30 @@ impl FastDisc {
         self.k
     }
 
-    /// `d` for `n` encoded rows `sa (n × sa_in)` into `out (n)`.
-    pub fn forward(&self, sa: &[f32], n: usize, s: &mut Scratch, out: &mut [f32]) {
-        let h = self.hidden;
+    /// `d` for `n` encoded rows `sa (n × sa_in)` into `out (n)`, with the discriminator's
+    /// buffers `params` (those this was built from, or trained versions of them: the
+    /// per-demo constants are as of the last [`FastDisc::new`]).
+    ///
+    /// # Panics
+    /// If `params` does not have the layout [`FastDisc::new`] checked.
+    pub fn forward(
+        &self,
+        params: &[Vec<f32>],
+        sa: &[f32],
+        n: usize,
+        s: &mut Scratch,
+        out: &mut [f32],
+    ) {
+        let (h, at) = (self.hidden, self.at);
+        let net = Dense::new(&self.sa_sizes, &SA_ACTS, &params[at..at + 4])
+            .expect("the discriminator's buffers keep the layout checked by FastDisc::new");
+        let w_sa = &params[at + 4][self.emb * h..];
+        let (w2, b2) = (&params[at + 6], params[at + 7][0]);
         grow(&mut s.h, n * h);
         grow(&mut s.z, n * h);
         grow(&mut s.row, h);
-        self.sa
-            .forward(sa, n, &mut s.a, &mut s.b, &mut s.h[..n * h]);
-        gemm(n, h, h, &s.h, (h, 1), &self.w_sa, (h, 1), 0.0, &mut s.z, h);
+        forward_dense(net, sa, n, &mut s.a, &mut s.b, &mut s.h[..n * h]);
+        gemm(n, h, h, &s.h, (h, 1), w_sa, (h, 1), 0.0, &mut s.z, h);
         let inv_k = 1.0 / self.k as f32;
         for (i, o) in out[..n].iter_mut().enumerate() {
             let z = &s.z[i * h..(i + 1) * h];
@@ -116,7 +160,7 @@ impl FastDisc {
                     *r = zv + cv;
                 }
                 tanh_inplace(&mut s.row[..h]);
-                let logit = dot(&s.row[..h], &self.w2) + self.b2;
+                let logit = dot(&s.row[..h], w2) + b2;
                 acc += sigmoid(logit);
             }
             *o = acc * inv_k;
@@ -135,7 +179,7 @@ pub struct Scratch {
     pub out: Vec<f32>,
     /// Per-net outputs of an ensemble.
     pub ens: Vec<f32>,
-    /// Hidden-layer buffers of [`FastMlp::forward`].
+    /// Hidden-layer buffers of [`forward_dense`].
     pub a: Vec<f32>,
     /// The other hidden-layer buffer.
     pub b: Vec<f32>,

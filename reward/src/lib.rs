@@ -11,7 +11,8 @@
 //! - [`RewardConfig`]: every hyperparameter with the paper's defaults, from JSON.
 //! - [`oracle`]: the exact proximity LP (clarabel) and a tabular reward for finite worlds.
 //! - [`losses`]: the networks' losses and gradients on the layers of [`mpg_nn`].
-//! - [`nn`], [`nets`], [`fast`]: the networks (candle), and the fast scoring forward.
+//! - [`params`]: the networks' weights as named flat buffers (what trains, scores and is
+//!   saved); [`fast`]: the scoring forward over them.
 //!
 //! ```
 //! use mpg_envs::{dataset, registry, EnvOptions};
@@ -57,9 +58,12 @@ mod error;
 pub mod fast;
 pub mod losses;
 mod model;
-pub mod nets;
-pub mod nn;
+#[cfg(test)]
+mod nets;
+#[cfg(test)]
+mod nn;
 pub mod oracle;
+pub mod params;
 
 pub use config::{Method, ObsScaling, ProxHead, RewardConfig};
 pub use error::{Result, RewardError};

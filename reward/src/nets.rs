@@ -1,5 +1,7 @@
-//! The reward networks: the demo-conditioned discriminator `d(τ, s, a)` (or GAIL's plain
-//! `D(s, a)`) and the proximity `p(s)`.
+//! The reward networks on candle: the demo-conditioned discriminator `d(τ, s, a)` (or
+//! GAIL's plain `D(s, a)`) and the proximity `p(s)`. Test-only: the reference the
+//! hand-written passes and the scoring path are held to (the model's weights are
+//! [`crate::params::Params`]).
 
 use candle_core::Tensor;
 use rand_chacha::ChaCha8Rng;
@@ -31,8 +33,6 @@ pub struct Discriminator {
     pub head1: Linear,
     /// Output layer `hidden → 1`.
     pub head2: Linear,
-    /// Width of the demo embedding (0 without an encoder).
-    pub emb: usize,
 }
 
 impl Discriminator {
@@ -60,7 +60,6 @@ impl Discriminator {
             sa,
             head1,
             head2,
-            emb,
         })
     }
 

@@ -1,18 +1,17 @@
 //! Networks on candle: a named parameter store with seeded initialisation, linear layers,
-//! tanh MLPs, a multi-layer LSTM, and the losses.
+//! tanh MLPs, a multi-layer LSTM, and the losses. Test-only: the autodiff reference of the
+//! hand-written passes ([`crate::losses`]) and of the scoring path.
 //!
 //! Every module follows Config → `init(config, store, prefix, rng)` → `forward`, with the
 //! shapes in each `forward`'s docs. Weights are stored `(in, out)` so that a row-major batch
-//! `(n, in)` multiplies them directly, in candle and in the fast scoring path alike.
+//! `(n, in)` multiplies them directly, as in [`crate::params::Params`].
 
 use candle_core::{DType, Device, IndexOp, Tensor, Var};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
 use crate::error::{Result, RewardError};
-
-/// A source of weights by name: `(shape, values)`.
-pub type WeightLookup<'a> = dyn Fn(&str) -> Option<(Vec<usize>, Vec<f32>)> + 'a;
+use crate::params::WeightLookup;
 
 /// Named trainable parameters, in creation order.
 ///
@@ -51,11 +50,6 @@ impl ParamStore {
     /// Parameter names with their variables.
     pub fn named(&self) -> impl Iterator<Item = (&str, &Var)> {
         self.names.iter().map(String::as_str).zip(&self.vars)
-    }
-
-    /// Number of scalar parameters.
-    pub fn num_params(&self) -> usize {
-        self.vars.iter().map(|v| v.elem_count()).sum()
     }
 
     /// Overwrite every parameter from `(name, shape, values)`; every name must be present
@@ -308,19 +302,6 @@ pub fn proximity_loss(
 /// Mean squared error, `(n)` and `(n)` → scalar.
 pub fn mse(x: &Tensor, y: &Tensor) -> Result<Tensor> {
     Ok((x - y)?.sqr()?.mean_all()?)
-}
-
-/// Fraction of rows whose logit sign matches the 0/1 label.
-pub fn accuracy(z: &[f32], y: &[f32]) -> f32 {
-    if z.is_empty() {
-        return 0.0;
-    }
-    let ok = z
-        .iter()
-        .zip(y)
-        .filter(|(z, y)| (**z > 0.0) == (**y > 0.5))
-        .count();
-    ok as f32 / z.len() as f32
 }
 
 #[cfg(test)]

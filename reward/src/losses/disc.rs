@@ -21,7 +21,7 @@ pub struct DiscShape {
 }
 
 impl DiscShape {
-    /// Number of parameter buffers, in [`crate::nets::Discriminator::init`]'s order.
+    /// Number of parameter buffers, in [`crate::params::Params::discriminator`]'s order.
     pub fn num_buffers(&self) -> usize {
         self.lstm.map_or(0, |l| l.num_buffers()) + 4 + 4
     }
@@ -76,9 +76,9 @@ struct DiscSide {
     d_h: Vec<f32>,
 }
 
-/// The discriminator's mean BCE-with-logits loss on a batch (the stable form of
-/// [`crate::nn::bce_with_logits`]) and its gradient, added into `grads` (laid out as
-/// `params`). The logits are left in `ws.logits`.
+/// The discriminator's mean BCE-with-logits loss on a batch (the stable form
+/// `relu(z) − z·y + ln(1 + e^−|z|)`, as the tests' candle reference) and its gradient,
+/// added into `grads` (laid out as `params`). The logits are left in `ws.logits`.
 ///
 /// The head's first layer reads `[emb_j, h(s, a)]`, so its pre-activation splits into a
 /// demo part, one product per demo (`K` rows, not `n`), and an (s, a) part. Two threads

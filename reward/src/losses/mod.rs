@@ -1,7 +1,7 @@
 //! The reward networks' losses and their gradients, on the layers of [`mpg_nn`].
 //!
 //! Parameters are flat buffers in the order the networks are built in
-//! ([`crate::nets::Discriminator::init`], [`crate::nets::Proximity::init`]): per dense layer
+//! ([`crate::params::Params::discriminator`], [`crate::params::Params::proximity`]): per dense layer
 //! `weight (in, out)` row-major then `bias (out)`; per LSTM layer `w_ih`, `w_hh`, `b`. The
 //! tests hold every gradient here equal to candle's autodiff of the same loss.
 //!

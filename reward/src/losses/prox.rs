@@ -19,7 +19,7 @@ pub struct ProxGroups {
     pub expert: usize,
 }
 
-/// The Lagrangian of Eq. 3 as a loss (as [`crate::nn::proximity_loss`]:
+/// The Lagrangian of Eq. 3 as a loss (as the tests' candle reference:
 /// `−mean p(a) + α·mean (p(s) − p(s') − ζ)⁺ + β·mean (p(e) − slack)⁺`) with `p = σ(mlp(x))`
 /// or `clamp(mlp(x), 0, 1)` by `head` (`slack` absolute: [`crate::RewardConfig::expert_slack`]
 /// times ζ), and its gradient added into `grads` (for the clamp, the gradient that

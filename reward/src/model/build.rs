@@ -9,13 +9,12 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use super::state::{DiscTrain, Flat, GoalTrain, ProxTrain, Training};
-use super::{FastNets, RewardModel};
+use super::{FastNets, Nets, RewardModel};
 use crate::config::{Method, ObsScaling, RewardConfig};
 use crate::data::{Demos, InputEncoder, Ring};
 use crate::error::Result;
 use crate::losses;
-use crate::nets::{DiscConfig, Discriminator, Proximity};
-use crate::nn::{LstmConfig, ParamStore};
+use crate::params::Params;
 
 pub(super) fn row_hash(bits: impl Iterator<Item = u32>) -> u64 {
     // FNV-1a: deterministic across runs and platforms, unlike std's RandomState.
@@ -34,115 +33,69 @@ pub(super) fn raw_bits<'a>(s: &'a [f32], a: &'a [f32]) -> impl Iterator<Item = u
 }
 
 /// The networks of a method, initialised in the order that fixes their weights and the
-/// store's parameter order: discriminator, proximity, GoalPro's members.
-struct Nets {
-    store: ParamStore,
-    disc: Option<Discriminator>,
-    prox: Option<Proximity>,
-    goal: Vec<Proximity>,
-    /// Store variables of the discriminator, then of the discriminator and proximity.
-    n_disc: usize,
-    n_prox: usize,
-}
-
-impl Nets {
-    fn init(config: &RewardConfig, enc: &InputEncoder, rng: &mut ChaCha8Rng) -> Result<Self> {
-        let m = config.method;
-        let mut store = ParamStore::default();
-        let (h, od) = (config.hidden, enc.obs_dim);
-        let disc = if m.has_discriminator() {
-            let lstm = m.conditioned().then(|| LstmConfig {
+/// buffers' order: discriminator, proximity, GoalPro's members.
+pub(super) fn init_nets(
+    config: &RewardConfig,
+    enc: &InputEncoder,
+    rng: &mut ChaCha8Rng,
+) -> (Params, Nets) {
+    let m = config.method;
+    let mut params = Params::default();
+    let (h, od) = (config.hidden, enc.obs_dim);
+    let disc = m.has_discriminator().then(|| {
+        let shape = losses::DiscShape {
+            sa_in: enc.sa_in(),
+            hidden: h,
+            lstm: m.conditioned().then_some(mpg_nn::LstmShape {
                 input: enc.sa_in(),
                 hidden: config.lstm_hidden,
                 layers: config.lstm_layers,
-            });
-            Some(Discriminator::init(
-                &DiscConfig {
-                    sa_in: enc.sa_in(),
-                    hidden: h,
-                    lstm,
-                },
-                &mut store,
-                rng,
-            )?)
-        } else {
-            None
+            }),
         };
-        let n_disc = store.vars().len();
-        let prox = if m.has_proximity() {
-            Some(Proximity::init(od, h, &mut store, "prox", rng)?.with_head(config.prox_head))
-        } else {
-            None
-        };
-        let n_prox = store.vars().len();
-        let mut goal = Vec::new();
-        if m == Method::GoalPro {
-            for i in 0..config.goalpro_ensemble {
-                goal.push(Proximity::init(
-                    od,
-                    h,
-                    &mut store,
-                    &format!("goal{i}"),
-                    rng,
-                )?);
-            }
+        (shape, params.discriminator(&shape, rng))
+    });
+    let prox = m
+        .has_proximity()
+        .then(|| params.proximity(od, h, "prox", rng));
+    let mut goal = Vec::new();
+    if m == Method::GoalPro {
+        for i in 0..config.goalpro_ensemble {
+            goal.push(params.proximity(od, h, &format!("goal{i}"), rng));
         }
-        Ok(Nets {
-            store,
-            disc,
-            prox,
-            goal,
-            n_disc,
-            n_prox,
-        })
     }
+    let nets = Nets {
+        disc,
+        prox,
+        goal,
+        prox_sizes: [od, h, h, 1],
+    };
+    (params, nets)
+}
 
-    /// The hand-written training state over the networks' variables.
-    fn training(&self, config: &RewardConfig, enc: &InputEncoder) -> Result<Training> {
-        let m = config.method;
-        let (h, od) = (config.hidden, enc.obs_dim);
-        let vars = self.store.vars();
-        let (n_disc, n_prox) = (self.n_disc, self.n_prox);
-        let disc = match &self.disc {
-            Some(_) => Some(DiscTrain::new(
-                losses::DiscShape {
-                    sa_in: enc.sa_in(),
-                    hidden: h,
-                    lstm: m.conditioned().then_some(mpg_nn::LstmShape {
-                        input: enc.sa_in(),
-                        hidden: config.lstm_hidden,
-                        layers: config.lstm_layers,
-                    }),
-                },
-                vars[..n_disc].to_vec(),
-                config.lr,
-            )?),
-            None => None,
-        };
-        let prox = self.prox.as_ref().map(|_| ProxTrain {
-            flat: Flat::new(vars[n_disc..n_prox].to_vec(), config.lr),
-            sizes: vec![od, h, h, 1],
-            ws: losses::ProxScratch::default(),
-            x: Vec::new(),
-        });
-        let per = if self.goal.is_empty() {
-            0
-        } else {
-            (vars.len() - n_prox) / self.goal.len()
-        };
-        let goal = (0..self.goal.len())
-            .map(|i| GoalTrain {
-                flat: Flat::new(
-                    vars[n_prox + i * per..n_prox + (i + 1) * per].to_vec(),
-                    config.lr,
-                ),
-                sizes: vec![od, h, h, 1],
-                tape: Default::default(),
-                d: Vec::new(),
-            })
-            .collect();
-        Ok(Training { disc, prox, goal })
-    }
+/// The hand-written training state over the networks' buffers.
+fn training(params: &Params, nets: &Nets, config: &RewardConfig) -> Result<Training> {
+    let sizes = nets.prox_sizes.to_vec();
+    let disc = match &nets.disc {
+        Some((shape, range)) => Some(DiscTrain::new(*shape, params, range.clone(), config.lr)?),
+        None => None,
+    };
+    let prox = nets.prox.as_ref().map(|r| ProxTrain {
+        flat: Flat::new(params, r.clone(), config.lr),
+        sizes: sizes.clone(),
+        ws: losses::ProxScratch::default(),
+        x: Vec::new(),
+    });
+    let goal = nets
+        .goal
+        .iter()
+        .map(|r| GoalTrain {
+            flat: Flat::new(params, r.clone(), config.lr),
+            sizes: sizes.clone(),
+            tape: Default::default(),
+            d: Vec::new(),
+        })
+        .collect();
+    Ok(Training { disc, prox, goal })
 }
 
 /// SQIL's lookup of the target demos' raw (s, a) rows: by [`row_hash`], the row indices
@@ -201,8 +154,8 @@ impl RewardModel {
             config.goalpro_gamma,
         )?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let nets = Nets::init(&config, &enc, &mut rng)?;
-        let training = nets.training(&config, &enc)?;
+        let (params, nets) = init_nets(&config, &enc, &mut rng);
+        let training = training(&params, &nets, &config)?;
         let (sqil_index, sqil_rows) = if m == Method::Sqil {
             sqil_index(target, &enc)
         } else {
@@ -221,10 +174,8 @@ impl RewardModel {
             pool: pool.clone(),
             enc,
             demos,
-            store: nets.store,
-            disc: nets.disc,
-            prox: nets.prox,
-            goal: nets.goal,
+            params,
+            nets,
             training,
             rng,
             sqil_index,

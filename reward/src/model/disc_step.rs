@@ -9,7 +9,6 @@ use crate::config::Method;
 use crate::data::sample_row;
 use crate::error::{Result, RewardError};
 use crate::losses;
-use crate::nn::accuracy;
 
 impl RewardModel {
     /// One discriminator step; `false` if the method has none or there are no negatives.
@@ -91,7 +90,7 @@ impl RewardModel {
         };
         let lv = losses::disc_grads(
             &dt.shape,
-            &dt.flat.params,
+            dt.flat.params(&self.params),
             &batch,
             &mut dt.ws,
             &mut dt.flat.grads,
@@ -106,7 +105,7 @@ impl RewardModel {
             let gp = self.penalty_step(dt, &sa, &demo_rows, coef)?;
             acc.disc_penalty.add(gp as f32);
         }
-        dt.flat.step()?;
+        dt.flat.step(&mut self.params)?;
         let lv = lv as f32;
         let zv = &dt.ws.logits;
         acc.disc_loss.add(lv);
@@ -144,7 +143,7 @@ impl RewardModel {
         }
         let gp = losses::disc_grad_penalty(
             &dt.shape,
-            &dt.flat.params,
+            dt.flat.params(&self.params),
             &x_hat,
             &e_hat,
             coef,
@@ -197,6 +196,19 @@ impl RewardModel {
             kinds.push(0);
         }
     }
+}
+
+/// Fraction of rows whose logit sign matches the 0/1 label.
+fn accuracy(z: &[f32], y: &[f32]) -> f32 {
+    if z.is_empty() {
+        return 0.0;
+    }
+    let ok = z
+        .iter()
+        .zip(y)
+        .filter(|(z, y)| (**z > 0.0) == (**y > 0.5))
+        .count();
+    ok as f32 / z.len() as f32
 }
 
 /// The step's accuracy on all rows of the batch, on its other-task negatives (kind 0) and

@@ -16,12 +16,14 @@ use serde::{Deserialize, Serialize};
 use crate::config::{Method, RewardConfig};
 use crate::data::{Demos, InputEncoder, Ring};
 use crate::error::Result;
-use crate::fast::{FastDisc, Scratch};
-use crate::nets::{Discriminator, Proximity};
-use crate::nn::ParamStore;
-use mpg_nn::FastMlp;
+use crate::fast::{FastDisc, Scratch, dense_flops};
+use crate::losses::DiscShape;
+use crate::params::Params;
+use mpg_nn::{Act, Dense};
 
 mod build;
+#[cfg(test)]
+mod candle_ref;
 mod disc_step;
 mod pretrain;
 mod prox_step;
@@ -140,12 +142,23 @@ struct StepAcc {
     prox_loss: Acc,
 }
 
-/// The fast copies of the networks used by `score`.
+/// What `score` keeps besides the weights: the discriminator's per-demo constants.
 #[derive(Debug, Clone, Default)]
 struct FastNets {
     disc: Option<FastDisc>,
-    prox: Option<FastMlp>,
-    goal: Vec<FastMlp>,
+}
+
+/// The activations of a proximity net: tanh, tanh, then the logit.
+const PROX_ACTS: [Act; 3] = [Act::Tanh, Act::Tanh, Act::Identity];
+
+/// Where each network's buffers lie among the model's [`Params`].
+#[derive(Debug, Clone, Default)]
+struct Nets {
+    disc: Option<(DiscShape, std::ops::Range<usize>)>,
+    prox: Option<std::ops::Range<usize>>,
+    goal: Vec<std::ops::Range<usize>>,
+    /// Widths of every proximity net (and GoalPro member): `obs, hidden, hidden, 1`.
+    prox_sizes: [usize; 4],
 }
 
 /// The learned reward of one target task: MPG or one of the baselines ([`Method`]).
@@ -175,10 +188,9 @@ pub struct RewardModel {
     pub(crate) pool: Dataset,
     enc: InputEncoder,
     demos: Demos,
-    pub(crate) store: ParamStore,
-    disc: Option<Discriminator>,
-    prox: Option<Proximity>,
-    goal: Vec<Proximity>,
+    /// Every network's weights: what trains, scores and is saved.
+    pub(crate) params: Params,
+    nets: Nets,
     /// The hand-written training state of the discriminator and proximity (see
     /// [`crate::losses`]).
     training: Training,
@@ -237,7 +249,7 @@ impl std::fmt::Debug for RewardModel {
             .field("method", &self.config.method)
             .field("env", &self.spec.id)
             .field("tasks", &self.demos.tasks.len())
-            .field("params", &self.store.num_params())
+            .field("params", &self.params.num_params())
             .field("policy_transitions", &self.policy_sa.len())
             .field("updates", &self.updates)
             .finish()
@@ -250,11 +262,7 @@ impl RewardModel {
     /// to report GFLOP/s. `d` once, every proximity net on `s` and `s'`.
     pub fn score_flops(&self) -> u64 {
         let d = self.fast.disc.as_ref().map_or(0, FastDisc::flops);
-        let p = match (&self.fast.prox, self.config.method) {
-            (Some(p), _) => 2 * p.flops(),
-            (None, Method::GoalPro) => self.fast.goal.iter().map(|g| 2 * g.flops()).sum(),
-            _ => 0,
-        };
+        let p = self.scored_prox().len() as u64 * 2 * dense_flops(&self.nets.prox_sizes);
         d + p
     }
 
@@ -281,7 +289,7 @@ impl RewardModel {
 
     /// Number of trainable scalars.
     pub fn num_params(&self) -> usize {
-        self.store.num_params()
+        self.params.num_params()
     }
 
     /// Task ids known to the discriminator (target first).
@@ -290,13 +298,29 @@ impl RewardModel {
     }
 
     /// Trainable parameters by name (for checkpoints and gradient checks).
-    pub(crate) fn params(&self) -> &ParamStore {
-        &self.store
+    pub(crate) fn params(&self) -> &Params {
+        &self.params
     }
 
-    /// Replace every weight (from a checkpoint) and refresh the scoring copies.
-    pub(crate) fn set_weights(&mut self, lookup: &crate::nn::WeightLookup<'_>) -> Result<()> {
-        self.store.assign(lookup)?;
+    /// Replace every weight (from a checkpoint) and refresh the discriminator's constants.
+    pub(crate) fn set_weights(&mut self, lookup: &crate::params::WeightLookup<'_>) -> Result<()> {
+        self.params.assign(lookup)?;
         self.refresh_fast()
+    }
+
+    /// The buffer ranges of the proximity nets scoring averages: the proximity, or
+    /// GoalPro's ensemble, or none.
+    fn scored_prox(&self) -> &[std::ops::Range<usize>] {
+        match (&self.nets.prox, self.config.method) {
+            (Some(p), _) => std::slice::from_ref(p),
+            (None, Method::GoalPro) => &self.nets.goal,
+            _ => &[],
+        }
+    }
+
+    /// The proximity net with buffers `range` as a dense view.
+    fn prox_net(&self, range: &std::ops::Range<usize>) -> Result<Dense<'_>> {
+        let params = &self.params.bufs()[range.clone()];
+        Ok(Dense::new(&self.nets.prox_sizes, &PROX_ACTS, params)?)
     }
 }

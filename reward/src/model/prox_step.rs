@@ -69,7 +69,7 @@ impl RewardModel {
         pt.flat.zero_grads();
         let lv = losses::prox_grads(
             &pt.sizes,
-            &pt.flat.params,
+            pt.flat.params(&self.params),
             x,
             losses::ProxGroups {
                 max: b,
@@ -86,7 +86,7 @@ impl RewardModel {
                 "proximity loss is {lv}: training diverged"
             )));
         }
-        pt.flat.step()?;
+        pt.flat.step(&mut self.params)?;
         acc.prox_loss.add(lv);
         Ok(true)
     }
@@ -114,14 +114,14 @@ impl RewardModel {
             let flat = &mut g.flat;
             let lv = losses::goal_grads(
                 &g.sizes,
-                &flat.params,
+                flat.params(&self.params),
                 &x,
                 &y,
                 (&mut g.tape, &mut g.d),
                 &mut flat.grads,
             )?;
             total += lv as f32;
-            flat.step()?;
+            flat.step(&mut self.params)?;
         }
         acc.prox_loss.add(total / goal.len().max(1) as f32);
         Ok(!goal.is_empty())

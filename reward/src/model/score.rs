@@ -1,17 +1,15 @@
-//! Scoring: the batched, allocation-free hot path, and the candle forward it is checked
-//! against.
+//! Scoring: the batched, allocation-free hot path over the networks' buffers, and the
+//! reference forward it is checked against.
 
-use candle_core::{Device, Tensor};
 use rayon::prelude::*;
 
 use super::build::{raw_bits, row_hash};
 use super::{EPS, RewardModel, Scores};
 use crate::config::{Method, ProxHead};
 use crate::error::{Result, RewardError};
-use crate::fast::Scratch;
-use crate::nets::Proximity;
-use crate::nn::to_vec;
-use mpg_nn::{FastMlp, grow};
+use crate::fast::{Scratch, forward_dense, sigmoid};
+use crate::losses::DiscShape;
+use mpg_nn::{Act, Dense, LstmTape, Tape, grow, lstm_forward};
 
 /// Rows per block of the scoring path; blocks run in parallel for large batches.
 const BLOCK: usize = 256;
@@ -154,7 +152,9 @@ impl RewardModel {
             self.score_sqil(obs, actions, reward, disc);
             return;
         }
-        if let Some(fd) = self.fast.disc.as_ref().filter(|_| !have_disc) {
+        if let Some(fd) = self.fast.disc.as_ref().filter(|_| !have_disc)
+            && let Some((_, range)) = &self.nets.disc
+        {
             let w = self.enc.sa_in();
             grow(&mut s.sa, m * w);
             for i in 0..m {
@@ -165,14 +165,10 @@ impl RewardModel {
                 );
             }
             let sa = std::mem::take(&mut s.sa);
-            fd.forward(&sa[..m * w], m, s, disc);
+            fd.forward(&self.params.bufs()[range.clone()], &sa[..m * w], m, s, disc);
             s.sa = sa;
         }
-        let nets: &[FastMlp] = match (&self.fast.prox, method) {
-            (Some(p), _) => std::slice::from_ref(p),
-            (None, Method::GoalPro) => &self.fast.goal,
-            _ => &[],
-        };
+        let nets = self.scored_prox();
         if !nets.is_empty() {
             grow(&mut s.obs, 2 * m * od);
             for i in 0..m {
@@ -186,9 +182,13 @@ impl RewardModel {
             grow(&mut s.out, 2 * m);
             grow(&mut s.ens, 2 * m * nets.len());
             let x = std::mem::take(&mut s.obs);
-            for (k, net) in nets.iter().enumerate() {
+            for (k, range) in nets.iter().enumerate() {
                 let (a, b) = (&mut s.a, &mut s.b);
-                net.forward(
+                let net = self
+                    .prox_net(range)
+                    .expect("the proximity buffers keep the layout they were built with");
+                forward_dense(
+                    net,
                     &x[..2 * m * od],
                     2 * m,
                     a,
@@ -288,9 +288,11 @@ impl RewardModel {
         Ok((r.iter().map(|&r| r as f64).sum::<f64>() / r.len() as f64) as f32)
     }
 
-    /// The same components as [`RewardModel::score`] computed by the autodiff library's
-    /// forward (slower; it checks the fast path): `(discriminator, proximity,
-    /// proximity_next)`, with zeros for components the method lacks. Not for SQIL.
+    /// The same components as [`RewardModel::score`] computed by the training passes'
+    /// layers (slower; it checks the fast path): the LSTM run on the demos, the head's
+    /// first layer on each row's concatenated `[embedding, (s, a) encoding]` rather than on
+    /// folded per-demo constants. `(discriminator, proximity, proximity_next)`, with zeros
+    /// for components the method lacks. Not for SQIL.
     pub fn score_reference(
         &self,
         obs: &[f32],
@@ -300,9 +302,8 @@ impl RewardModel {
         let n = obs.len() / self.enc.obs_dim.max(1);
         self.enc.validate(obs, actions, next_obs, &vec![0.0; n])?;
         let (od, ad, w) = (self.enc.obs_dim, self.enc.act_dim, self.enc.sa_in());
-        let dev = Device::Cpu;
         let mut d = vec![0.0; n];
-        if let Some(disc) = &self.disc {
+        if let Some((shape, range)) = &self.nets.disc {
             let mut sa = vec![0.0; n * w];
             for i in 0..n {
                 self.enc.sa(
@@ -311,52 +312,88 @@ impl RewardModel {
                     &mut sa[i * w..(i + 1) * w],
                 );
             }
-            let sa_t = Tensor::from_vec(sa, (n, w), &dev)?;
-            let k = self.demos.task_demos[0].len().min(self.config.score_demos);
-            let (emb, k) = if disc.encoder.is_some() {
-                let idx = self.demos.task_demos[0][..k].to_vec();
-                (disc.encode(&self.demo_tensor(&idx)?)?, k)
-            } else {
-                (None, 1)
-            };
-            for j in 0..k {
-                let idx = Tensor::from_vec(vec![j as u32; n], n, &dev)?;
-                let z = disc.logits(emb.as_ref(), &idx, &sa_t)?;
-                let p = to_vec(&candle_nn::ops::sigmoid(&z)?)?;
-                for (a, b) in d.iter_mut().zip(p) {
-                    *a += b / k as f32;
-                }
-            }
+            self.disc_reference(shape, &self.params.bufs()[range.clone()], &sa, n, &mut d)?;
         }
-        let nets: Vec<&Proximity> = match (&self.prox, self.config.method) {
-            (Some(p), _) => vec![p],
-            (None, Method::GoalPro) => self.goal.iter().collect(),
-            _ => vec![],
-        };
+        let nets = self.scored_prox();
         let (mut p, mut pn) = (vec![0.0; n], vec![0.0; n]);
-        let enc = |raw: &[f32]| -> Result<Tensor> {
+        let enc = |raw: &[f32]| -> Vec<f32> {
             let mut x = vec![0.0; n * od];
             for i in 0..n {
                 self.enc
                     .obs(&raw[i * od..(i + 1) * od], &mut x[i * od..(i + 1) * od]);
             }
-            Ok(Tensor::from_vec(x, (n, od), &dev)?)
+            x
         };
-        let (xs, xn) = (enc(obs)?, enc(next_obs)?);
-        for net in &nets {
+        let (xs, xn) = (enc(obs), enc(next_obs));
+        let head = match self.config.method {
+            Method::GoalPro => ProxHead::Sigmoid,
+            _ => self.config.prox_head,
+        };
+        let mut tape = Tape::default();
+        for r in nets {
+            let net = self.prox_net(r)?;
             for (dst, x) in [(&mut p, &xs), (&mut pn, &xn)] {
-                for (a, b) in dst.iter_mut().zip(to_vec(&net.forward(x)?)?) {
-                    *a += b / nets.len() as f32;
+                net.forward(x, n, &mut tape);
+                for (a, &z) in dst.iter_mut().zip(tape.output()) {
+                    *a += head.apply(z) / nets.len() as f32;
                 }
             }
         }
         Ok((d, p, pn))
     }
 
-    /// Proximity `p(s)` of raw observations (`rows × obs_dim`) with the candle forward; for
-    /// GoalPro the ensemble mean. An error for methods without a proximity.
+    /// `d` of `n` encoded rows `sa` averaged over the scored target demos, by the training
+    /// passes' layers (see [`RewardModel::score_reference`]), added into `d`.
+    fn disc_reference(
+        &self,
+        shape: &DiscShape,
+        params: &[Vec<f32>],
+        sa: &[f32],
+        n: usize,
+        d: &mut [f32],
+    ) -> Result<()> {
+        let h = shape.hidden;
+        let at = shape.lstm.map_or(0, |l| l.num_buffers());
+        let (emb, k, e) = match &shape.lstm {
+            Some(lstm) => {
+                let k = self.demos.task_demos[0].len().min(self.config.score_demos);
+                let (l, w) = (self.config.demo_len, self.enc.sa_in());
+                let mut x = Vec::with_capacity(k * l * w);
+                for &i in &self.demos.task_demos[0][..k] {
+                    x.extend_from_slice(&self.demos.seqs[i * l * w..(i + 1) * l * w]);
+                }
+                let mut tape = LstmTape::default();
+                let emb = lstm_forward(lstm, &params[..at], &x, k, l, &mut tape)?.to_vec();
+                (emb, k, lstm.hidden)
+            }
+            None => (Vec::new(), 1, 0),
+        };
+        let sa_sizes = [shape.sa_in, h, h];
+        let mut tape = Tape::default();
+        Dense::new(&sa_sizes, &[Act::Tanh, Act::Tanh], &params[at..at + 4])?
+            .forward(sa, n, &mut tape);
+        let hs = tape.output().to_vec();
+        let head_sizes = [e + h, h, 1];
+        let head = Dense::new(&head_sizes, &[Act::Tanh, Act::Identity], &params[at + 4..])?;
+        let mut x = vec![0.0; n * (e + h)];
+        for j in 0..k {
+            for (i, row) in x.chunks_exact_mut(e + h).enumerate() {
+                row[..e].copy_from_slice(&emb[j * e..(j + 1) * e]);
+                row[e..].copy_from_slice(&hs[i * h..(i + 1) * h]);
+            }
+            head.forward(&x, n, &mut tape);
+            for (a, &z) in d.iter_mut().zip(tape.output()) {
+                *a += sigmoid(z) / k as f32;
+            }
+        }
+        Ok(())
+    }
+
+    /// Proximity `p(s)` of raw observations (`rows × obs_dim`) with the reference forward
+    /// ([`RewardModel::score_reference`]); for GoalPro the ensemble mean. An error for
+    /// methods without a proximity.
     pub fn proximity(&self, obs: &[f32]) -> Result<Vec<f32>> {
-        if self.prox.is_none() && self.goal.is_empty() {
+        if self.nets.prox.is_none() && self.nets.goal.is_empty() {
             return Err(RewardError::InvalidConfig(format!(
                 "method `{}` has no proximity function",
                 self.config.method

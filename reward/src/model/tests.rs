@@ -2,59 +2,9 @@
 
 use super::*;
 use crate::RewardError;
-use crate::data::sample_row;
-use candle_core::{Device, Tensor};
 use mpg_envs::EnvOptions;
 use mpg_envs::dataset::{GenerateConfig, generate};
 use rand::{RngExt, SeedableRng};
-
-impl RewardModel {
-    /// Loss of one freshly sampled training batch of each network, for gradient checks:
-    /// `(discriminator loss, proximity loss)`.
-    #[cfg(test)]
-    pub(crate) fn losses_for_test(&mut self) -> Result<Vec<Tensor>> {
-        let mut out = Vec::new();
-        let b = self.config.batch_size;
-        let w = self.enc.sa_in();
-        let dev = Device::Cpu;
-        if let Some(disc) = &self.disc {
-            let idx: Vec<usize> = (0..self.demos.demo_task.len().min(4)).collect();
-            let emb = disc.encode(&self.demo_tensor(&idx)?)?;
-            let rows: Vec<u32> = (0..b).map(|r| (r % idx.len()) as u32).collect();
-            let mut sa = Vec::new();
-            let mut y = Vec::new();
-            for r in 0..b {
-                let t = r % self.demos.num_tasks();
-                let (_, row) = sample_row(&self.demos.task_sa[t], w, &mut self.rng);
-                sa.extend_from_slice(row);
-                y.push((r % 2) as f32);
-            }
-            let z = disc.logits(
-                emb.as_ref(),
-                &Tensor::from_vec(rows, b, &dev)?,
-                &Tensor::from_vec(sa, (b, w), &dev)?,
-            )?;
-            out.push(crate::nn::bce_with_logits(
-                &z,
-                &Tensor::from_vec(y, b, &dev)?,
-            )?);
-        }
-        if let Some(p) = &self.prox {
-            let od = self.enc.obs_dim;
-            let x = Tensor::from_vec(self.demos.target_states[..4 * od].to_vec(), (4, od), &dev)?;
-            let v = p.forward(&x)?;
-            let n = |i| v.narrow(0, i, 1);
-            out.push(crate::nn::proximity_loss(
-                &n(0)?,
-                &n(1)?,
-                &n(2)?,
-                &n(3)?,
-                (100.0, 5.0, 1e-3, 0.0),
-            )?);
-        }
-        Ok(out)
-    }
-}
 
 fn _assert_send_sync() {
     fn f<T: Send + Sync>() {}
@@ -131,11 +81,11 @@ fn random_batch(n: usize, seed: u64) -> (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>)
 fn every_parameter_receives_gradient() {
     for m in [Method::Mpg, Method::Gail] {
         let mut model = grid_model(m);
-        let losses = model.losses_for_test().unwrap();
+        let (nets, losses) = model.losses_for_test().unwrap();
         let mut seen = std::collections::HashSet::new();
         for loss in losses {
             let grads = loss.backward().unwrap();
-            for (name, var) in model.params().named() {
+            for (name, var) in nets.store.named() {
                 if let Some(g) = grads.get(var.as_tensor()) {
                     let norm = g
                         .sqr()
@@ -150,7 +100,7 @@ fn every_parameter_receives_gradient() {
                 }
             }
         }
-        for (name, _) in model.params().named() {
+        for (name, _, _) in model.params().named() {
             assert!(seen.contains(name), "{m}: `{name}` got no gradient");
         }
     }
@@ -195,11 +145,16 @@ fn fast_forward_equals_candle_forward() {
         model.update(2).unwrap();
         let mut s = Scores::new();
         model.score(&o, &a, &n2, &d, &mut s).unwrap();
-        let (rd, rp, rpn) = model.score_reference(&o, &a, &n2).unwrap();
+        let (rd, rp, rpn) = model.score_candle(&o, &a, &n2).unwrap();
+        let (td, tp, tpn) = model.score_reference(&o, &a, &n2).unwrap();
         for i in 0..d.len() {
             assert!((s.discriminator[i] - rd[i]).abs() < 1e-5, "{m} d[{i}]");
             assert!((s.proximity[i] - rp[i]).abs() < 1e-5, "{m} p[{i}]");
             assert!((s.proximity_next[i] - rpn[i]).abs() < 1e-5, "{m} p'[{i}]");
+            // The reference forward on the training passes' layers agrees with candle too.
+            assert!((td[i] - rd[i]).abs() < 1e-5, "{m} reference d[{i}]");
+            assert!((tp[i] - rp[i]).abs() < 1e-5, "{m} reference p[{i}]");
+            assert!((tpn[i] - rpn[i]).abs() < 1e-5, "{m} reference p'[{i}]");
         }
         // Large batches take the parallel path: same numbers.
         let (o2, a2, n22, d2) = random_batch(2500, 2);
@@ -332,4 +287,34 @@ fn bad_inputs_are_clear_errors() {
     // An empty batch is fine.
     model.score(&[], &[], &[], &[], &mut s).unwrap();
     assert!(s.is_empty());
+}
+
+#[test]
+fn flat_init_draws_the_candle_init_bit_for_bit() {
+    let spec =
+        mpg_envs::registry::spec("MPG-GridCorners-BottomLeft-v0", &EnvOptions::default()).unwrap();
+    let enc = InputEncoder::new(&spec).unwrap();
+    for method in Method::ALL {
+        let config = RewardConfig {
+            method,
+            hidden: 24,
+            lstm_hidden: 12,
+            lstm_layers: 2,
+            ..Default::default()
+        };
+        let (mut r1, mut r2) = (ChaCha8Rng::seed_from_u64(7), ChaCha8Rng::seed_from_u64(7));
+        let cn = super::candle_ref::candle_init(&config, &enc, &mut r1).unwrap();
+        let (params, _) = super::build::init_nets(&config, &enc, &mut r2);
+        let want: Vec<_> = cn.store.named().collect();
+        assert_eq!(want.len(), params.len(), "{method}");
+        for ((name, var), (n, shape, v)) in want.into_iter().zip(params.named()) {
+            assert_eq!(name, n, "{method}");
+            assert_eq!(var.dims(), shape, "{method} {n}");
+            let c = crate::nn::to_vec(var.as_tensor()).unwrap();
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&c), bits(v), "{method} {n}");
+        }
+        // The stream is left where the candle init left it: training draws the same.
+        assert_eq!(r1.random::<u64>(), r2.random::<u64>(), "{method}");
+    }
 }

@@ -69,7 +69,7 @@ impl RewardModel {
                 Ok(())
             })?;
             st.disc_steps = n;
-            self.refresh_fast_parts(true, false)?;
+            self.refresh_disc()?;
             st.disc_seconds = t.elapsed().as_secs_f64();
         }
         st.relabelled = self.route_pending()?;
@@ -85,7 +85,6 @@ impl RewardModel {
                 Ok(())
             })?;
             st.prox_steps = n;
-            self.refresh_fast_parts(false, true)?;
             st.prox_seconds = t.elapsed().as_secs_f64();
         }
         self.updates += 1;
@@ -104,7 +103,11 @@ impl RewardModel {
         let relabel = m.has_proximity() && m.has_discriminator();
         let mut d = vec![0.0; n];
         let scored = relabel && self.fast.disc.is_some();
-        if relabel && let Some(fd) = &self.fast.disc {
+        if relabel
+            && let Some(fd) = &self.fast.disc
+            && let Some((_, range)) = &self.nets.disc
+        {
+            let params = &self.params.bufs()[range.clone()];
             let mut sa = vec![0.0; n * self.enc.sa_in()];
             let w = self.enc.sa_in();
             for i in 0..n {
@@ -119,7 +122,7 @@ impl RewardModel {
             sa.par_chunks(chunk * w)
                 .zip(d.par_chunks_mut(chunk))
                 .for_each_init(Scratch::default, |s, (sa_c, d_c)| {
-                    fd.forward(sa_c, d_c.len(), s, d_c)
+                    fd.forward(params, sa_c, d_c.len(), s, d_c)
                 });
         }
         let mut count = 0;
