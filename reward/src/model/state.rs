@@ -116,33 +116,30 @@ impl RewardModel {
     /// their buffers.
     pub(super) fn refresh_disc(&mut self) -> Result<()> {
         self.routed = None;
-        {
-            self.fast.disc = match &self.nets.disc {
-                Some((shape, range)) => {
-                    let params = &self.params.bufs()[range.clone()];
-                    let k = self.demos.task_demos[0].len().min(self.config.score_demos);
-                    // The hand-written LSTM forward (held equal to candle's by the gradient
-                    // tests): this runs after every update.
-                    let (emb, k) = match &shape.lstm {
-                        Some(lstm) => {
-                            let (l, w) = (self.config.demo_len, self.enc.sa_in());
-                            let mut x = Vec::with_capacity(k * l * w);
-                            for &i in &self.demos.task_demos[0][..k] {
-                                x.extend_from_slice(&self.demos.seqs[i * l * w..(i + 1) * l * w]);
-                            }
-                            let n = lstm.num_buffers();
-                            let mut tape = mpg_nn::LstmTape::default();
-                            let emb =
-                                mpg_nn::lstm_forward(lstm, &params[..n], &x, k, l, &mut tape)?;
-                            (emb.to_vec(), k)
+        self.fast.disc = match &self.nets.disc {
+            Some((shape, range)) => {
+                let params = &self.params.bufs()[range.clone()];
+                let k = self.demos.task_demos[0].len().min(self.config.score_demos);
+                // The hand-written LSTM forward (held equal to candle's by the gradient
+                // tests): this runs after every update.
+                let (emb, k) = match &shape.lstm {
+                    Some(lstm) => {
+                        let (l, w) = (self.config.demo_len, self.enc.sa_in());
+                        let mut x = Vec::with_capacity(k * l * w);
+                        for &i in &self.demos.task_demos[0][..k] {
+                            x.extend_from_slice(&self.demos.seqs[i * l * w..(i + 1) * l * w]);
                         }
-                        None => (Vec::new(), 1),
-                    };
-                    Some(FastDisc::new(shape, params, &emb, k)?)
-                }
-                None => None,
-            };
-        }
+                        let n = lstm.num_buffers();
+                        let mut tape = mpg_nn::LstmTape::default();
+                        let emb = mpg_nn::lstm_forward(lstm, &params[..n], &x, k, l, &mut tape)?;
+                        (emb.to_vec(), k)
+                    }
+                    None => (Vec::new(), 1),
+                };
+                Some(FastDisc::new(shape, params, &emb, k)?)
+            }
+            None => None,
+        };
         Ok(())
     }
 
