@@ -1,5 +1,5 @@
 //! The scoring forward on the networks' own buffers ([`crate::params::Params`]): the
-//! proximity nets through [`forward_dense`], the discriminator through [`FastDisc`], which
+//! proximity nets through [`Dense::forward_buffers`](mpg_nn::Dense::forward_buffers), the discriminator through [`FastDisc`], which
 //! keeps only what depends on the cached target demos.
 //!
 //! Tests hold every output equal to the candle forward within 1e-5. Buffers live in a
@@ -16,34 +16,6 @@ use crate::losses::DiscShape;
 
 /// The activations of the discriminator's (s, a) encoder: tanh after both layers.
 const SA_ACTS: [Act; 2] = [Act::Tanh, Act::Tanh];
-
-/// `x (n × sizes[0]) → out (n × sizes[L])` through `net`, the hidden layers alternating
-/// between `a` and `b` (grown as needed, never shrunk), as [`mpg_nn::FastMlp::forward`].
-pub fn forward_dense(
-    net: Dense<'_>,
-    x: &[f32],
-    n: usize,
-    a: &mut Vec<f32>,
-    b: &mut Vec<f32>,
-    out: &mut [f32],
-) {
-    let sizes = net.sizes();
-    let w = sizes.iter().skip(1).copied().max().unwrap_or(0);
-    grow(a, n * w);
-    grow(b, n * w);
-    let last = sizes.len().saturating_sub(2);
-    for i in 0..sizes.len().saturating_sub(1) {
-        // Layers alternate between the two buffers: layer i reads what layer i−1 wrote.
-        let (src, dst): (&[f32], &mut [f32]) = if i == 0 {
-            (x, if i == last { &mut out[..] } else { &mut a[..] })
-        } else if i % 2 == 1 {
-            (&a[..], if i == last { &mut out[..] } else { &mut b[..] })
-        } else {
-            (&b[..], if i == last { &mut out[..] } else { &mut a[..] })
-        };
-        net.layer(i, src, n, dst);
-    }
-}
 
 /// Floating-point operations of one row through dense layers of `sizes` (a multiply-add
 /// counts 2; activations are not counted).
@@ -149,7 +121,7 @@ impl FastDisc {
         grow(&mut s.h, n * h);
         grow(&mut s.z, n * h);
         grow(&mut s.row, h);
-        forward_dense(net, sa, n, &mut s.a, &mut s.b, &mut s.h[..n * h]);
+        net.forward_buffers(sa, n, &mut s.a, &mut s.b, &mut s.h[..n * h]);
         gemm(n, h, h, &s.h, (h, 1), w_sa, (h, 1), 0.0, &mut s.z, h);
         let inv_k = 1.0 / self.k as f32;
         for (i, o) in out[..n].iter_mut().enumerate() {
@@ -179,7 +151,7 @@ pub struct Scratch {
     pub out: Vec<f32>,
     /// Per-net outputs of an ensemble.
     pub ens: Vec<f32>,
-    /// Hidden-layer buffers of [`forward_dense`].
+    /// Hidden-layer buffers of [`Dense::forward_buffers`](mpg_nn::Dense::forward_buffers).
     pub a: Vec<f32>,
     /// The other hidden-layer buffer.
     pub b: Vec<f32>,

@@ -87,6 +87,35 @@ impl<'a> Dense<'a> {
         self.acts[l].forward(y);
     }
 
+    /// `x (n × sizes[0]) → out (n × sizes[L])` without a tape: the hidden layers alternate
+    /// between `a` and `b` (grown as needed, never shrunk, so steady-state scoring does not
+    /// allocate). The forward of every scoring path ([`crate::FastMlp::forward`] and views
+    /// over a model's own buffers alike).
+    pub fn forward_buffers(
+        &self,
+        x: &[f32],
+        n: usize,
+        a: &mut Vec<f32>,
+        b: &mut Vec<f32>,
+        out: &mut [f32],
+    ) {
+        let w = self.sizes.iter().skip(1).copied().max().unwrap_or(0);
+        crate::layers::mlp::grow(a, n * w);
+        crate::layers::mlp::grow(b, n * w);
+        let last = self.sizes.len().saturating_sub(2);
+        for i in 0..self.sizes.len().saturating_sub(1) {
+            // Layers alternate between the two buffers: layer i reads what layer i−1 wrote.
+            let (src, dst): (&[f32], &mut [f32]) = if i == 0 {
+                (x, if i == last { &mut out[..] } else { &mut a[..] })
+            } else if i % 2 == 1 {
+                (&a[..], if i == last { &mut out[..] } else { &mut b[..] })
+            } else {
+                (&b[..], if i == last { &mut out[..] } else { &mut a[..] })
+            };
+            self.layer(i, src, n, dst);
+        }
+    }
+
     /// The layer widths, input first.
     pub fn sizes(&self) -> &'a [usize] {
         self.sizes

@@ -84,11 +84,6 @@ impl FastMlp {
         self.sizes.last().copied().unwrap_or(0)
     }
 
-    /// Widest layer output.
-    fn width(&self) -> usize {
-        self.sizes.iter().skip(1).copied().max().unwrap_or(0)
-    }
-
     /// `x (n × input) → out (n × output)`, with hidden layers in `a` and `b` (grown as
     /// needed, never shrunk).
     ///
@@ -102,22 +97,7 @@ impl FastMlp {
         b: &mut Vec<f32>,
         out: &mut [f32],
     ) {
-        let w = self.width();
-        grow(a, n * w);
-        grow(b, n * w);
-        let net = self.dense();
-        let last = self.sizes.len().saturating_sub(2);
-        for i in 0..self.sizes.len().saturating_sub(1) {
-            // Layers alternate between the two buffers: layer i reads what layer i−1 wrote.
-            let (src, dst): (&[f32], &mut [f32]) = if i == 0 {
-                (x, if i == last { &mut out[..] } else { &mut a[..] })
-            } else if i % 2 == 1 {
-                (&a[..], if i == last { &mut out[..] } else { &mut b[..] })
-            } else {
-                (&b[..], if i == last { &mut out[..] } else { &mut a[..] })
-            };
-            net.layer(i, src, n, dst);
-        }
+        self.dense().forward_buffers(x, n, a, b, out);
     }
 
     /// [`FastMlp::forward`] with the lengths checked: `x` holds exactly `batch` rows of the

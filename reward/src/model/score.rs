@@ -7,7 +7,7 @@ use super::build::{raw_bits, row_hash};
 use super::{EPS, RewardModel, Scores};
 use crate::config::{Method, ProxHead};
 use crate::error::{Result, RewardError};
-use crate::fast::{Scratch, forward_dense, sigmoid};
+use crate::fast::{Scratch, sigmoid};
 use crate::losses::DiscShape;
 use mpg_nn::{Act, Dense, LstmTape, Tape, grow, lstm_forward};
 
@@ -187,8 +187,7 @@ impl RewardModel {
                 let net = self
                     .prox_net(range)
                     .expect("the proximity buffers keep the layout they were built with");
-                forward_dense(
-                    net,
+                net.forward_buffers(
                     &x[..2 * m * od],
                     2 * m,
                     a,
