@@ -74,7 +74,6 @@ pub(crate) fn reward_model_dir(path: &Path) -> Result<PathBuf, CliError> {
 
 /// Run `mpg heatmap`.
 pub fn run(a: Args) -> CliResult {
-    crate::train::single_threaded_tensors();
     let (model, stats) = model_to_draw(&a)?;
     let (id, method) = (model.spec().id.clone(), model.method());
     let maps = match model.spec().family {

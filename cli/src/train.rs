@@ -229,20 +229,6 @@ pub fn train_one(a: &Args) -> CliResult<(RunResult, PathBuf)> {
     Ok((result, out))
 }
 
-/// Make candle's matrix products single-threaded unless the user chose otherwise. Its pool
-/// spin-waits on a barrier after every product; with the small (batch 128, width 256)
-/// products of the reward and policy nets on a shared 2-core machine, the spinning cost
-/// several times the reward-pretraining time measured with one thread (docs/BENCHMARKS.md).
-/// Must run before the first tensor operation (the pool is sized once) and before any thread
-/// starts.
-pub fn single_threaded_tensors() {
-    if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
-        // SAFETY: called at the start of a command, before this process starts any thread, so
-        // no other thread can read the environment concurrently.
-        unsafe { std::env::set_var("CANDLE_NUM_THREADS", "1") };
-    }
-}
-
 /// Run `mpg train`.
 pub fn run(a: Args) -> CliResult {
     if a.print_config {
@@ -253,7 +239,6 @@ pub fn run(a: Args) -> CliResult {
         println!("{text}");
         return Ok(());
     }
-    single_threaded_tensors();
     let (r, out) = train_one(&a)?;
     let t = &r.train;
     // Only the files this method wrote (DemoConditioned-BC has no PPO policy or checkpoint).
