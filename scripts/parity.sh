@@ -4,6 +4,11 @@
 #
 #   scripts/parity.sh record OUT [MPG]   run MPG (default target/release/mpg) and write OUT/
 #   scripts/parity.sh check REF [MPG]    record into a temp dir and compare with REF/
+#   scripts/parity.sh manifest REF       the sha256 of every file of a recording, one a line
+#   scripts/parity.sh verify FILE [MPG]  record into a temp dir and compare with a manifest
+#
+# docs/parity/769155a.sha256 is the manifest of the binary from before the restructure of
+# issue 29 (commit 769155a); every commit of that restructure verifies against it.
 #
 # What is recorded: every id's observations as IEEE-754 bits under the expert and random
 # policies, the family defaults (`--print-config`), the preset datasets' bytes, and three
@@ -13,7 +18,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-mode=${1:?usage: parity.sh record|check DIR [MPG]}
+mode=${1:?usage: parity.sh record|check|manifest|verify DIR [MPG]}
 dir=${2:?usage: parity.sh record|check DIR [MPG]}
 mpg=$(realpath "${3:-target/release/mpg}")
 steps=${PARITY_STEPS:-16384}
@@ -50,8 +55,25 @@ record() {
     (cd "$data" && find . -name '*.npz' -print0 | sort -z | xargs -0 sha256sum) > "$out/datasets.sha256"
 }
 
+manifest() {
+    (cd "$1" && find . -path ./work -prune -o -path ./data -prune -o -type f -print0 \
+        | sort -z | xargs -0 sha256sum)
+}
+
 case $mode in
     record) record "$dir" ;;
+    manifest) manifest "$dir" ;;
+    verify)
+        tmp=$(mktemp -d)
+        record "$tmp"
+        if diff <(manifest "$tmp") "$dir"; then
+            echo "parity: identical to $dir"
+            rm -rf "$tmp"
+        else
+            echo "parity: differs from $dir (new recording kept in $tmp)" >&2
+            exit 1
+        fi
+        ;;
     check)
         tmp=$(mktemp -d)
         record "$tmp"
@@ -63,5 +85,5 @@ case $mode in
             exit 1
         fi
         ;;
-    *) echo "usage: parity.sh record|check DIR [MPG]" >&2; exit 2 ;;
+    *) echo "usage: parity.sh record|check|manifest|verify DIR [MPG]" >&2; exit 2 ;;
 esac
