@@ -252,7 +252,12 @@ impl ActorCritic {
 
     /// An inference copy with the given observation scaling.
     pub fn snapshot(&self, norm: &ObsNormalizer) -> Result<PolicySnapshot> {
-        PolicySnapshot::new(self.clone(), norm.clone())
+        self.clone().into_snapshot(norm)
+    }
+
+    /// [`ActorCritic::snapshot`] for a caller done with these weights: no second copy.
+    pub fn into_snapshot(self, norm: &ObsNormalizer) -> Result<PolicySnapshot> {
+        PolicySnapshot::new(self, norm.clone())
     }
 }
 

@@ -90,7 +90,7 @@ impl SavedPolicy {
             env: meta.env,
             options: meta.options,
             spec,
-            snapshot: ac.snapshot(&meta.norm)?,
+            snapshot: ac.into_snapshot(&meta.norm)?,
             deterministic: true,
             rng: ChaCha8Rng::seed_from_u64(0),
             out: ActOutput::default(),

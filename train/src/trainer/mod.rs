@@ -186,7 +186,7 @@ impl Trainer {
         if let Some(avg) = &self.avg {
             ac.params_mut().0.clone_from_slice(avg);
         }
-        ac.snapshot(&self.norm)
+        ac.into_snapshot(&self.norm)
     }
 
     /// The actor weights the run evaluates and saves (see [`Trainer::policy`]).
