@@ -12,6 +12,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use mpg_train::CurveRow;
+use mpg_train::diagnostics::KEYS;
 use mpg_train::plot::{PALETTE, Series, line_chart};
 use serde_json::{Value, json};
 
@@ -87,15 +88,39 @@ fn find_results(dir: &Path, out: &mut Vec<PathBuf>) {
     }
 }
 
-fn curve_of(run_dir: &Path) -> Vec<(f64, f64)> {
+/// A run's evaluation points, and the reward diagnostics of its last row that has them
+/// (`mpg_train::diagnostics`).
+fn curve_of(run_dir: &Path) -> (Vec<(f64, f64)>, BTreeMap<String, f64>) {
     let Ok(text) = std::fs::read_to_string(run_dir.join("curve.jsonl")) else {
-        return Vec::new();
+        return (Vec::new(), BTreeMap::new());
     };
     let rows: Vec<CurveRow> = text
         .lines()
         .filter_map(|l| serde_json::from_str(l).ok())
         .collect();
-    eval_points(&rows)
+    let diag = rows
+        .iter()
+        .rev()
+        .map(|r| {
+            KEYS.iter()
+                .filter_map(|&k| Some((k.to_string(), r.reward_stats.get(k)?.as_f64()?)))
+                .collect::<BTreeMap<_, _>>()
+        })
+        .find(|m| !m.is_empty())
+        .unwrap_or_default();
+    (eval_points(&rows), diag)
+}
+
+/// The mean over runs of each diagnostic, over the runs that report it.
+fn mean_diagnostics(runs: &[&BTreeMap<String, f64>]) -> serde_json::Map<String, Value> {
+    let mut out = serde_json::Map::new();
+    for k in KEYS {
+        let v: Vec<f64> = runs.iter().filter_map(|m| m.get(k).copied()).collect();
+        if !v.is_empty() {
+            out.insert(k.into(), json!(v.iter().sum::<f64>() / v.len() as f64));
+        }
+    }
+    out
 }
 
 /// Evaluations averaged at the end of a run: the mean of the last [`TAIL_EVALS`] evaluation
@@ -139,8 +164,16 @@ pub fn build_many(dirs: &[PathBuf], out: &Path) -> CliResult<Value> {
     }
     let source = |k: usize| (dirs.len() > 1).then(|| dirs[k].display().to_string());
     // (env, method, source) → runs (seed, success, steps, wall, curve, final evaluation's
-    // episodes)
-    type Run = (u64, f64, u64, f64, Vec<(f64, f64)>, u64);
+    // episodes, last diagnostics)
+    type Run = (
+        u64,
+        f64,
+        u64,
+        f64,
+        Vec<(f64, f64)>,
+        u64,
+        BTreeMap<String, f64>,
+    );
     let mut groups: BTreeMap<(String, String, Option<String>), Vec<Run>> = BTreeMap::new();
     for (k, f) in &files {
         let v: Value = std::fs::read(f)
@@ -162,6 +195,7 @@ pub fn build_many(dirs: &[PathBuf], out: &Path) -> CliResult<Value> {
             .or(v["wall_clock_s"].as_f64())
             .unwrap_or(0.0);
         let run_dir = f.parent().unwrap_or(&dirs[*k]);
+        let (curve, diag) = curve_of(run_dir);
         groups
             .entry((env.to_string(), method.to_string(), source(*k)))
             .or_default()
@@ -170,8 +204,9 @@ pub fn build_many(dirs: &[PathBuf], out: &Path) -> CliResult<Value> {
                 s,
                 v["env_steps"].as_u64().unwrap_or(0),
                 wall,
-                curve_of(run_dir),
+                curve,
                 v["final_eval"]["episodes"].as_u64().unwrap_or(0),
+                diag,
             ));
     }
     let mut rows = Vec::new();
@@ -225,6 +260,7 @@ pub fn build_many(dirs: &[PathBuf], out: &Path) -> CliResult<Value> {
             ],
             "wall_clock_s_mean": wall,
             "colour": colour,
+            "diagnostics": mean_diagnostics(&runs.iter().map(|r| &r.6).collect::<Vec<_>>()),
         }));
     }
     let paired = paired_rows(&rows);
@@ -350,6 +386,7 @@ pub fn markdown(report: &Value) -> String {
          final one alone for runs without a curve, such as BC); ± is the 95% confidence \
          interval over seeds (Student's t). Curves: mean success vs env steps, shaded 95% CI.\n",
     );
+    diagnostics_table(report, &mut s);
     let paired = report["paired"].as_array().cloned().unwrap_or_default();
     if !paired.is_empty() {
         s.push_str(
@@ -392,6 +429,48 @@ pub fn markdown(report: &Value) -> String {
         ));
     }
     s
+}
+
+/// The rows' reward diagnostics at their last evaluation, when any row has them.
+fn diagnostics_table(report: &Value, s: &mut String) {
+    let rows: Vec<&Value> = report["rows"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter(|r| r["diagnostics"].as_object().is_some_and(|m| !m.is_empty()))
+        .collect();
+    if rows.is_empty() {
+        return;
+    }
+    s.push_str(&format!(
+        "\n| env | method | {} |\n|---|---|{}\n",
+        KEYS.join(" | "),
+        "---|".repeat(KEYS.len())
+    ));
+    for r in rows {
+        let cells: Vec<String> = KEYS
+            .iter()
+            .map(|k| match r["diagnostics"][k].as_f64() {
+                Some(v) => format!("{v:.3}"),
+                None => "–".into(),
+            })
+            .collect();
+        s.push_str(&format!(
+            "| {} | {} | {} |\n",
+            r["env"].as_str().unwrap_or(""),
+            r["label"].as_str().or(r["method"].as_str()).unwrap_or(""),
+            cells.join(" | ")
+        ));
+    }
+    s.push_str(
+        "\nReward diagnostics at each run's last evaluation, mean over the runs that report \
+         them (`mpg_train::diagnostics`): prox_rank_* are Spearman's correlation of the \
+         proximity's distance reading with the steps still to go to success (held-out expert \
+         episodes; the policy's successful episodes), 1 = perfect order; prox_violation_share \
+         is the share of rollout transitions with p(s) > p(s') + ζ; shaping_std_ratio is \
+         std(λΔp) / std(d); disc_auc_* the discriminator's ROC AUC of held-out expert \
+         transitions against pool and policy ones.\n",
+    );
 }
 
 /// Run `mpg report`.

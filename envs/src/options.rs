@@ -26,8 +26,10 @@ pub use crate::factorworld::options::{FactorOptions, Split};
 pub struct EnvOptions {
     /// Episode length in steps; the family's horizon (see `suite.md`) when unset.
     pub horizon: Option<u32>,
-    /// End the episode (`terminated = true`) on the first step that succeeds. Off by default,
-    /// as in the suite: the policy must learn to stay at the goal.
+    /// End the episode (`terminated = true`) on the first step that succeeds. Off by default
+    /// for outside users, as Meta-World's gymnasium envs (which truncate only); the paper's
+    /// envs end at success, so the trainer's family defaults for the paper's families
+    /// (`mpg train`, `mpg experiment`) turn it on.
     pub terminate_on_success: bool,
     /// FactorWorld only: whether the goal position appears in `obs[36:39]` (zeros otherwise).
     /// The paper hides it, so the default is `false`.

@@ -102,6 +102,25 @@ pub struct DemoCondPolicy {
     x: Vec<f32>,
 }
 
+impl Clone for DemoCondPolicy {
+    /// The same trained policy with scratch buffers of its own (one per thread).
+    fn clone(&self) -> Self {
+        DemoCondPolicy {
+            kind: self.kind.clone(),
+            obs_dim: self.obs_dim,
+            mean: self.mean.clone(),
+            inv_std: self.inv_std.clone(),
+            enc_sizes: self.enc_sizes.clone(),
+            pol_sizes: self.pol_sizes.clone(),
+            params: self.params.clone(),
+            n_enc: self.n_enc,
+            embedding: self.embedding.clone(),
+            tape: Tape::default(),
+            x: Vec::new(),
+        }
+    }
+}
+
 fn init_layer(rng: &mut ChaCha8Rng, inp: usize, out: usize, scale: f32) -> [Vec<f32>; 2] {
     let b = scale / (inp as f32).sqrt();
     [

@@ -14,6 +14,7 @@ use std::str::FromStr;
 use serde::{Deserialize, Serialize};
 
 use crate::config::Absorbing;
+use crate::diagnostics::{self, Probe, ProbeRows};
 use crate::error::{Result, TrainError};
 use crate::reward::{RewardSource, RewardStats, Transitions};
 use mpg_envs::EnvSpec;
@@ -108,6 +109,11 @@ pub struct LoopConfig {
     pub warmup_steps: usize,
     /// Discriminator and proximity steps of each online update (one update per iteration).
     pub updates_per_iteration: usize,
+    /// Held-out expert episodes of the target the reward is probed with at each evaluation
+    /// (`crate::diagnostics`); 0 turns the probe off. Probing only reads the model.
+    pub probe_episodes: usize,
+    /// Pool transitions in the probe (evenly spaced over the pool).
+    pub probe_pool_rows: usize,
 }
 
 impl Default for LoopConfig {
@@ -116,6 +122,8 @@ impl Default for LoopConfig {
             pretrain_steps: 200,
             warmup_steps: 2000,
             updates_per_iteration: 10,
+            probe_episodes: 10,
+            probe_pool_rows: 2048,
         }
     }
 }
@@ -130,6 +138,8 @@ pub struct LearnedReward {
     scores: Scores,
     dones: Vec<f32>,
     pretrain: Option<Stats>,
+    probe: Option<Probe>,
+    probe_scores: Scores,
 }
 
 impl fmt::Debug for LearnedReward {
@@ -168,7 +178,15 @@ impl LearnedReward {
             scores: Scores::new(),
             dones: Vec::new(),
             pretrain: None,
+            probe: None,
+            probe_scores: Scores::new(),
         }
+    }
+
+    /// Probe the reward with `probe` at every [`RewardSource::diagnose`] (see
+    /// [`crate::diagnostics`]).
+    pub fn set_probe(&mut self, probe: Probe) {
+        self.probe = Some(probe);
     }
 
     /// Pretrain on the demos alone (`config.pretrain_steps` steps); `progress(step, steps)`
@@ -206,6 +224,23 @@ fn stats_json(st: &Stats) -> RewardStats {
         Ok(serde_json::Value::Object(m)) => m,
         _ => RewardStats::new(),
     }
+}
+
+/// Score `rows` with `model` into `out`; empty rows give empty scores.
+fn score_rows<'a>(
+    model: &RewardModel,
+    rows: &ProbeRows,
+    out: &'a mut Scores,
+) -> Result<&'a Scores> {
+    if rows.is_empty() {
+        out.reward.clear();
+        out.discriminator.clear();
+        out.proximity.clear();
+        out.proximity_next.clear();
+        return Ok(out);
+    }
+    model.score(&rows.obs, &rows.actions, &rows.next_obs, &rows.dones, out)?;
+    Ok(out)
 }
 
 /// Written beside the model's checkpoint: the adapter's own counters.
@@ -264,6 +299,94 @@ impl RewardSource for LearnedReward {
         )?;
         out.copy_from_slice(&self.scores.reward);
         Ok(())
+    }
+
+    fn diagnose(&mut self, batch: &Transitions<'_>) -> Result<RewardStats> {
+        let mut m = RewardStats::new();
+        let method = self.model.method();
+        let c = self.model.config().clone();
+        let put = |m: &mut RewardStats, k: &str, v: Option<f64>| {
+            if let Some(v) = v.filter(|v| v.is_finite()) {
+                m.insert(k.into(), v.into());
+            }
+        };
+        // The proximity's distance reading: MPG's p grows away from the expert's states,
+        // GoalPro's p (a discounted progress) shrinks, so one is read with its sign flipped.
+        let distance_sign = if method.has_proximity() {
+            Some(1.0)
+        } else if method == Method::GoalPro {
+            Some(-1.0)
+        } else {
+            None
+        };
+        let sc = &self.scores;
+        let fresh = sc.len() == batch.len && batch.len > 0;
+        if fresh && method.has_proximity() {
+            let broken = sc
+                .proximity
+                .iter()
+                .zip(&sc.proximity_next)
+                .filter(|&(&p, &q)| p - q - c.zeta > 0.0)
+                .count();
+            put(
+                &mut m,
+                "prox_violation_share",
+                Some(broken as f64 / sc.len() as f64),
+            );
+        }
+        if fresh && matches!(method, Method::Mpg | Method::NoMultitask) {
+            let shaping: Vec<f64> = (sc.proximity.iter().zip(&sc.proximity_next))
+                .map(|(&p, &q)| (c.lambda * (p - q)) as f64)
+                .collect();
+            let d: Vec<f64> = sc.discriminator.iter().map(|&v| v as f64).collect();
+            let ratio = match (diagnostics::std_dev(&shaping), diagnostics::std_dev(&d)) {
+                (Some(a), Some(b)) if b > 0.0 => Some(a / b),
+                _ => None,
+            };
+            put(&mut m, "shaping_std_ratio", ratio);
+        }
+        if fresh && let Some(sign) = distance_sign {
+            let to_go =
+                diagnostics::rollout_steps_to_success(batch.num_envs, batch.dones, batch.successes);
+            let dist: Vec<f32> = sc.proximity.iter().map(|&p| sign * p).collect();
+            let (x, y) = diagnostics::known_pairs(&dist, &to_go);
+            put(&mut m, "prox_rank_policy", diagnostics::spearman(&x, &y));
+        }
+        let Some(probe) = &self.probe else {
+            return Ok(m);
+        };
+        if fresh && let (Some(sign), Some(truth)) = (distance_sign, &probe.truth) {
+            let od = batch.obs_dim;
+            let to_go: Vec<Option<f64>> = batch.obs.chunks_exact(od).map(|o| truth(o)).collect();
+            let dist: Vec<f32> = sc.proximity.iter().map(|&p| sign * p).collect();
+            let (x, y) = diagnostics::known_pairs(&dist, &to_go);
+            put(&mut m, "prox_rank_true", diagnostics::spearman(&x, &y));
+        }
+        let expert = score_rows(&self.model, &probe.expert, &mut self.probe_scores)?;
+        if let Some(sign) = distance_sign {
+            let dist: Vec<f32> = expert.proximity.iter().map(|&p| sign * p).collect();
+            let (x, y) = diagnostics::known_pairs(&dist, &probe.expert_to_go);
+            put(&mut m, "prox_rank_expert", diagnostics::spearman(&x, &y));
+        }
+        if method.has_discriminator() {
+            let pos = expert.discriminator.clone();
+            if fresh {
+                put(
+                    &mut m,
+                    "disc_auc_policy",
+                    diagnostics::auc(&pos, &self.scores.discriminator),
+                );
+            }
+            if !probe.pool.is_empty() {
+                let pool = score_rows(&self.model, &probe.pool, &mut self.probe_scores)?;
+                put(
+                    &mut m,
+                    "disc_auc_pool",
+                    diagnostics::auc(&pos, &pool.discriminator),
+                );
+            }
+        }
+        Ok(m)
     }
 
     fn absorbing_reward(&mut self, kind: Absorbing) -> Result<Option<f32>> {
@@ -401,6 +524,7 @@ mod tests {
             pretrain_steps: 3,
             warmup_steps: 4,
             updates_per_iteration: 2,
+            ..Default::default()
         };
         let mut r = LearnedReward::new(rc, lc, &spec, &target, &pool, 0).unwrap();
         r.pretrain(&mut |_, _| {}).unwrap();
@@ -469,5 +593,91 @@ mod tests {
         r2.relabel(&tr, &mut out2).unwrap();
         assert_eq!(out, out2);
         assert_eq!(r2.observed(), 4);
+    }
+
+    /// The probe reads the model against held-out truth and changes nothing it scores.
+    #[test]
+    fn diagnose_reports_the_probe_and_only_reads_the_model() {
+        let id = "MPG-GridCorners-BottomLeft-v0";
+        let spec = registry::spec(id, &EnvOptions::default()).unwrap();
+        let target = demos(id, 3, 0);
+        let pool = demos("MPG-GridCorners-TopRight-v0", 4, 100);
+        let heldout = demos(id, 3, 5_000);
+        let rc = RewardConfig {
+            hidden: 32,
+            lstm_hidden: 16,
+            demo_len: 8,
+            batch_size: 32,
+            ..Default::default()
+        };
+        let lc = LoopConfig {
+            pretrain_steps: 20,
+            ..Default::default()
+        };
+        let mut r = LearnedReward::new(rc.clone(), lc.clone(), &spec, &target, &pool, 0).unwrap();
+        r.pretrain(&mut |_, _| {}).unwrap();
+        // The rollout: the held-out expert episodes laid out as one env.
+        let n = heldout.num_steps();
+        let dones: Vec<bool> = (0..n)
+            .map(|i| heldout.terminals[i] || heldout.timeouts[i])
+            .collect();
+        let tr = Transitions {
+            len: n,
+            obs_dim: heldout.obs_dim,
+            act_dim: heldout.act_dim,
+            num_envs: 1,
+            obs: &heldout.observations,
+            actions: &heldout.actions,
+            next_obs: &heldout.next_observations,
+            dones: &dones,
+            terminated: &heldout.terminals,
+            env_rewards: &heldout.rewards,
+            successes: &heldout.successes,
+        };
+        let mut before = vec![0.0f32; n];
+        r.relabel(&tr, &mut before).unwrap();
+        let bare = r.diagnose(&tr).unwrap();
+        assert!(bare.contains_key("prox_violation_share") && bare.contains_key("prox_rank_policy"));
+        assert!(
+            !bare.contains_key("disc_auc_pool"),
+            "no probe, no probe figures: {bare:?}"
+        );
+
+        r.set_probe(Probe::new(&heldout, &pool, 64));
+        let m = r.diagnose(&tr).unwrap();
+        for k in ["disc_auc_pool", "disc_auc_policy"] {
+            let v = m[k].as_f64().unwrap();
+            assert!((0.0..=1.0).contains(&v), "{k} = {v}");
+        }
+        // The rollout is the probe's own episodes: the policy-state ranking is the expert one.
+        assert_eq!(m["prox_rank_expert"], m["prox_rank_policy"]);
+        let rank = m["prox_rank_expert"].as_f64().unwrap();
+        assert!((-1.0..=1.0).contains(&rank), "{rank}");
+        let share = m["prox_violation_share"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&share), "{share}");
+        assert!(m["shaping_std_ratio"].as_f64().unwrap() >= 0.0);
+        // Against the same rows as positives and negatives the AUC is exactly one half.
+        assert_eq!(m["disc_auc_policy"].as_f64().unwrap(), 0.5);
+
+        let mut after = vec![0.0f32; n];
+        r.relabel(&tr, &mut after).unwrap();
+        assert_eq!(before, after, "diagnose must not change the reward");
+
+        // GAIL has no proximity: no proximity figures, the discriminator's still.
+        let gail = RewardConfig {
+            method: Method::Gail,
+            ..rc
+        };
+        let mut g = LearnedReward::new(gail, lc, &spec, &target, &pool, 0).unwrap();
+        g.pretrain(&mut |_, _| {}).unwrap();
+        g.set_probe(Probe::new(&heldout, &pool, 64));
+        g.relabel(&tr, &mut before).unwrap();
+        let gm = g.diagnose(&tr).unwrap();
+        assert!(gm.contains_key("disc_auc_pool"), "{gm:?}");
+        assert!(
+            !gm.keys()
+                .any(|k| k.starts_with("prox_") || k.starts_with("shaping")),
+            "{gm:?}"
+        );
     }
 }

@@ -29,6 +29,7 @@ pub mod bc;
 mod candle_ref;
 pub mod config;
 pub mod democond;
+pub mod diagnostics;
 pub mod error;
 pub mod eval;
 pub mod gae;

@@ -82,6 +82,13 @@ pub trait RewardSource: Send {
     fn absorbing_reward(&mut self, _kind: crate::Absorbing) -> Result<Option<f32>> {
         Ok(None)
     }
+    /// What the reward knows, measured against ground truth ([`crate::diagnostics`]), for
+    /// `batch`, the rollout last given to [`RewardSource::relabel`]; called at evaluation
+    /// iterations. It only reads the reward. The default (a reward with nothing learned to
+    /// probe) reports nothing.
+    fn diagnose(&mut self, _batch: &Transitions<'_>) -> Result<RewardStats> {
+        Ok(RewardStats::new())
+    }
     /// Save the reward's learned state into `dir` (created by the caller) for resuming.
     fn save(&self, dir: &Path) -> Result<()>;
     /// Restore the state written by [`RewardSource::save`].

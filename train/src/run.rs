@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::TrainConfig;
 use crate::democond::{self, DemoCondConfig};
+use crate::diagnostics::Probe;
 use crate::error::{Result, TrainError};
 use crate::eval::Evaluator;
 use crate::learned::{LearnedReward, LoopConfig, NoRl, RewardConfig, Stats, TrainMethod};
@@ -35,8 +36,43 @@ pub struct RunConfig {
     pub loop_: LoopConfig,
     /// Env options of the target env (training and evaluation).
     pub options: EnvOptions,
-    /// DemoConditioned-BC (`--method democond-bc`).
+    /// DemoConditioned-BC (`--method democond-bc`, and the policy start `start.from =
+    /// "democond"`).
     pub democond: DemoCondConfig,
+    /// What the RL policy's BC initialisation (and auxiliary BC loss) learns from.
+    pub start: PolicyStart,
+}
+
+/// The data the RL policy is cloned from before RL and held to by the auxiliary BC loss.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PolicyStart {
+    /// `demos`: the target demos (the paper's BC initialisation); `democond`: the target
+    /// demos plus the successful episodes of a DemoConditioned-BC policy trained on the pool
+    /// and the target demos (`democond` settings) — RL then starts from, and is held near,
+    /// the stronger behaviour model. The reward learns from the target demos either way.
+    pub from: StartFrom,
+    /// DemoConditioned-BC episodes to keep (successful ones; at most 3 attempts each).
+    pub episodes: usize,
+}
+
+impl Default for PolicyStart {
+    fn default() -> Self {
+        PolicyStart {
+            from: StartFrom::Demos,
+            episodes: 100,
+        }
+    }
+}
+
+/// See [`PolicyStart::from`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StartFrom {
+    /// The target demos alone.
+    Demos,
+    /// The target demos and DemoConditioned-BC's successful episodes.
+    Democond,
 }
 
 impl Default for RunConfig {
@@ -68,6 +104,7 @@ impl RunConfig {
             loop_: LoopConfig::default(),
             options: EnvOptions::default(),
             democond: DemoCondConfig::default(),
+            start: PolicyStart::default(),
         }
     }
 
@@ -116,6 +153,7 @@ struct Complete {
     loop_: LoopConfig,
     options: EnvOptions,
     democond: DemoCondConfig,
+    start: PolicyStart,
 }
 
 /// `base` overlaid with the JSON document `json` (unknown fields are an error).
@@ -129,6 +167,7 @@ fn parse_overlay(base: &RunConfig, json: &str) -> serde_json::Result<RunConfig> 
         loop_: c.loop_,
         options: c.options,
         democond: c.democond,
+        start: c.start,
     })
 }
 
@@ -255,6 +294,31 @@ pub fn prepare_data(dir: &Path, env_id: &str, progress: DataProgress<'_>) -> Res
     })
 }
 
+/// The data the reward is probed with ([`crate::diagnostics`]): held-out expert episodes
+/// of `id` under the run's options, on seeds one slot past every preset file's and the
+/// alias target's so that no demo shares an episode with them, and a sample of the pool.
+fn probe_for(id: &str, config: &RunConfig, data: &RunData) -> Result<Probe> {
+    let family = mpg_envs::registry::lookup(id)?.family;
+    let preset = dataset::preset(family.preset_name())?;
+    let seed = (preset.targets.len() + preset.pool.len() + 1) as u64 * PRESET_SEED_STRIDE;
+    let cfg = GenerateConfig {
+        episodes: config.loop_.probe_episodes,
+        seed,
+        ..Default::default()
+    };
+    let expert = dataset::generate(id, &config.options, &cfg, &|_| {})?;
+    let probe = Probe::new(&expert, &data.pool, config.loop_.probe_pool_rows);
+    Ok(match family {
+        Family::Maze2D => {
+            // Ground truth from the cells the target demos visit (relabelled states join the
+            // expert set as training goes; the demos' cells are the part that never moves).
+            let field = mpg_envs::maze::StateSetDistance::new(&data.target.observations);
+            probe.with_truth(std::sync::Arc::new(move |o| field.cells(o).map(f64::from)))
+        }
+        _ => probe,
+    })
+}
+
 /// An empty dataset of the same widths (a family whose pool is only the target task).
 fn empty_like(d: &Dataset) -> Dataset {
     Dataset {
@@ -305,6 +369,9 @@ pub struct RunResult {
     pub target_demos: (usize, usize),
     /// Pool: tasks and episodes.
     pub pool: (usize, usize),
+    /// With the policy start `democond`: its episodes added to the BC data.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start_episodes: Option<usize>,
 }
 
 /// Train `method` on `env_id` with `data` into `out` (checkpoints, curve, result.json),
@@ -335,6 +402,9 @@ pub fn run(
                 &data.pool,
                 config.train.seed,
             )?;
+            if config.loop_.probe_episodes > 0 {
+                r.set_probe(probe_for(id, &config, data)?);
+            }
             let tp = Instant::now();
             let st = if resume && has_checkpoint {
                 // The checkpoint holds the trained reward; pretraining again would be lost.
@@ -352,11 +422,16 @@ pub fn run(
         }
         TrainMethod::DemoCondBc => return run_democond(id, &spec, &config, data, out, t0),
     };
+    let start = match config.start.from {
+        StartFrom::Demos => None,
+        StartFrom::Democond => Some(democond_start(id, &spec, &config, data)?),
+    };
+    let bc_demos = start.as_ref().map_or(&data.target, |s| &s.0);
     let mut trainer = Trainer::new(
         config.train.clone(),
         id,
         &config.options,
-        Some(&data.target),
+        Some(bc_demos),
         reward,
     )?
     .with_output_dir(out);
@@ -371,12 +446,50 @@ pub fn run(
         resumed,
         target_demos: (data.target.num_episodes(), data.target.num_steps()),
         pool: (data.pool_stems.len(), data.pool.num_episodes()),
+        start_episodes: start.as_ref().map(|s| s.1),
     };
     let json =
         serde_json::to_vec_pretty(&result).map_err(|e| TrainError::InvalidInput(e.to_string()))?;
     dataset::write_atomic(&out.join("result.json"), &json)?;
     Ok(result)
 }
+
+/// The policy start `democond`: DemoConditioned-BC trained as `--method democond-bc` trains
+/// it, its successful episodes on training seeds (a range no evaluation or demo uses), and
+/// the target demos with them; with how many of its episodes were kept.
+fn democond_start(
+    id: &str,
+    spec: &mpg_envs::EnvSpec,
+    config: &RunConfig,
+    data: &RunData,
+) -> Result<(Dataset, usize)> {
+    let (policy, _) = democond::train(
+        spec,
+        &data.target,
+        &data.pool,
+        &config.democond,
+        config.train.seed,
+    )?;
+    let cfg = GenerateConfig {
+        episodes: config.start.episodes.max(1),
+        seed: START_SEED + config.train.seed * PRESET_SEED_STRIDE,
+        max_attempts_factor: 3,
+        ..Default::default()
+    };
+    let make = |_: &dyn mpg_envs::Env| -> mpg_envs::Result<Box<dyn mpg_envs::Policy>> {
+        Ok(Box::new(policy.clone()))
+    };
+    let rollouts = dataset::generate_with(id, &config.options, &cfg, &make, &|_| {})?;
+    let kept = rollouts.num_episodes();
+    let mut d = data.target.clone();
+    if kept > 0 {
+        d.extend(&rollouts)?;
+    }
+    Ok((d, kept))
+}
+
+/// First env seed of the policy-start episodes: far past every preset's and evaluation's.
+const START_SEED: u64 = 1 << 40;
 
 /// DemoConditioned-BC: no RL, so no trainer; pretrain, fine-tune, evaluate, report.
 fn run_democond(
@@ -445,6 +558,7 @@ fn run_democond(
         resumed: false,
         target_demos: (data.target.num_episodes(), data.target.num_steps()),
         pool: (data.pool_stems.len(), data.pool.num_episodes()),
+        start_episodes: None,
     };
     let json =
         serde_json::to_vec_pretty(&result).map_err(|e| TrainError::InvalidInput(e.to_string()))?;
@@ -455,6 +569,51 @@ fn run_democond(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The `democond` start clones DemoConditioned-BC's successful episodes beside the
+    /// target demos, the same ones each time.
+    #[test]
+    fn the_democond_start_adds_its_successful_episodes() {
+        let id = "MPG-GridCorners-BottomLeft-v0";
+        let gen_ = |id: &str, n: usize, seed: u64| {
+            let cfg = GenerateConfig {
+                episodes: n,
+                seed,
+                ..Default::default()
+            };
+            dataset::generate(id, &EnvOptions::default(), &cfg, &|_| {}).unwrap()
+        };
+        let target = gen_(id, 3, 0);
+        let mut pool = gen_("MPG-GridCorners-TopRight-v0", 6, 100);
+        pool.extend(&gen_("MPG-GridCorners-TopLeft-v0", 6, 200))
+            .unwrap();
+        let data = RunData {
+            target: target.clone(),
+            pool,
+            target_stem: PathBuf::new(),
+            pool_stems: Vec::new(),
+            generated: Vec::new(),
+        };
+        let mut config = RunConfig::defaults_for(Family::GridCorners);
+        config.democond.pool_steps = 200;
+        config.democond.finetune_steps = 200;
+        config.democond.hidden = vec![32];
+        config.start = PolicyStart {
+            from: StartFrom::Democond,
+            episodes: 8,
+        };
+        let spec = mpg_envs::registry::spec(id, &config.options).unwrap();
+        let (d, kept) = democond_start(id, &spec, &config, &data).unwrap();
+        assert!(kept > 0 && kept <= 8, "{kept} episodes kept");
+        assert_eq!(d.num_episodes(), target.num_episodes() + kept);
+        for e in target.num_episodes()..d.num_episodes() {
+            assert!(
+                d.episode(e).successes.iter().any(|&s| s),
+                "episode {e} failed"
+            );
+        }
+        assert_eq!(democond_start(id, &spec, &config, &data).unwrap().0, d);
+    }
 
     #[test]
     fn json_overlays_the_family_defaults() {
@@ -537,6 +696,11 @@ mod tests {
         // policy row beside another task's demo is a real negative there.
         let fw = RunConfig::defaults_for(Family::FactorWorld);
         let mut bs = RunConfig::defaults_for(Family::BlockStacking);
+        // suite.md: the paper's runs end an episode at success, in every family of the paper.
+        for c in [&fw, &bs] {
+            assert!(c.options.terminate_on_success);
+            assert_eq!(c.train.absorbing, crate::config::Absorbing::Expert);
+        }
         assert!(fw.reward.policy_negatives_on_target);
         assert!(!bs.reward.policy_negatives_on_target);
         bs.reward.policy_negatives_on_target = true;

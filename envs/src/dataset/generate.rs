@@ -51,15 +51,15 @@ struct Rollout {
     successes: Vec<bool>,
 }
 
-fn rollout(id: &str, options: &EnvOptions, seed: u64, expert: bool) -> Result<Rollout> {
+/// Makes the policy of one episode, given the env it will act in (the scripted expert
+/// comes from its env).
+pub type PolicyMaker<'a> = &'a (dyn Fn(&dyn crate::Env) -> Result<Box<dyn crate::Policy>> + Sync);
+
+fn rollout(id: &str, options: &EnvOptions, seed: u64, make: PolicyMaker<'_>) -> Result<Rollout> {
     let mut env = crate::registry::make(id, options)?;
     let spec = env.spec().clone();
     let (od, ad) = (spec.obs_dim(), spec.act_dim());
-    let mut policy: Box<dyn crate::Policy> = if expert {
-        env.expert()?
-    } else {
-        Box::new(crate::RandomPolicy::new(&spec))
-    };
+    let mut policy = make(env.as_ref())?;
     let mut obs = vec![0.0; od];
     let mut next = vec![0.0; od];
     let mut act = vec![0.0; ad];
@@ -103,6 +103,43 @@ pub fn generate(
     config: &GenerateConfig,
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<Dataset> {
+    let expert = config.expert;
+    let make = move |env: &dyn crate::Env| -> Result<Box<dyn crate::Policy>> {
+        if expert {
+            env.expert()
+        } else {
+            Ok(Box::new(crate::RandomPolicy::new(env.spec())))
+        }
+    };
+    let d = generate_with(id, options, config, &make, progress)?;
+    if d.num_episodes() < config.episodes {
+        return Err(EnvError::Expert(format!(
+            "{id}: only {} of {} episodes succeeded in {} attempts",
+            d.num_episodes(),
+            config.episodes,
+            max_attempts(config)
+        )));
+    }
+    Ok(d)
+}
+
+fn max_attempts(config: &GenerateConfig) -> usize {
+    config
+        .episodes
+        .saturating_mul(config.max_attempts_factor.max(1))
+}
+
+/// [`generate`] with any policy (`make` builds one per episode; `config.expert` is not
+/// read): a trained policy's episodes, e.g. DemoConditioned-BC's as the start of another
+/// policy. Where [`generate`] fails when too few attempts succeed, this returns the
+/// episodes kept when the attempts ran out (possibly none).
+pub fn generate_with(
+    id: &str,
+    options: &EnvOptions,
+    config: &GenerateConfig,
+    make: PolicyMaker<'_>,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<Dataset> {
     let mut options = options.clone();
     if config.stop_on_success {
         options.terminate_on_success = true;
@@ -113,20 +150,11 @@ pub fn generate(
             "episodes must be at least 1".into(),
         ));
     }
-    let max_attempts = config
-        .episodes
-        .saturating_mul(config.max_attempts_factor.max(1));
+    let max_attempts = max_attempts(config);
     let batch = (rayon::current_num_threads() * 4).max(8);
     let mut kept: Vec<Rollout> = Vec::with_capacity(config.episodes);
     let mut next_seed = 0usize;
-    while kept.len() < config.episodes {
-        if next_seed >= max_attempts {
-            return Err(EnvError::Expert(format!(
-                "{id}: only {} of {} episodes succeeded in {max_attempts} attempts",
-                kept.len(),
-                config.episodes
-            )));
-        }
+    while kept.len() < config.episodes && next_seed < max_attempts {
         let want = (config.episodes - kept.len()).min(batch).max(1);
         let n = if config.only_successful {
             want.max(batch.min(max_attempts - next_seed))
@@ -136,14 +164,7 @@ pub fn generate(
         let n = n.min(max_attempts - next_seed);
         let results: Vec<Result<Rollout>> = (next_seed..next_seed + n)
             .into_par_iter()
-            .map(|j| {
-                rollout(
-                    id,
-                    &options,
-                    config.seed.wrapping_add(j as u64),
-                    config.expert,
-                )
-            })
+            .map(|j| rollout(id, &options, config.seed.wrapping_add(j as u64), make))
             .collect();
         next_seed += n;
         for r in results {

@@ -44,7 +44,7 @@ use std::path::Path;
 use crate::error::{EnvError, Result};
 
 pub use episodes::{Dataset, Episode};
-pub use generate::{GenerateConfig, generate};
+pub use generate::{GenerateConfig, PolicyMaker, generate, generate_with};
 pub use io::{DatasetMeta, FORMAT_VERSION, load, paths, save};
 pub use preset::{Preset, preset, preset_stem};
 

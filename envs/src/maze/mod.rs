@@ -149,25 +149,40 @@ impl MazeMap {
     pub fn distance_field(&self, k: usize) -> &[u16] {
         self.dist[k].get_or_init(|| {
             let (tr, tc) = TARGETS[k].1;
-            let mut d = vec![UNREACHABLE; self.rows * self.cols];
-            let mut queue = std::collections::VecDeque::new();
-            d[tr * self.cols + tc] = 0;
-            queue.push_back((tr as i64, tc as i64));
-            while let Some((r, c)) = queue.pop_front() {
-                let here = d[r as usize * self.cols + c as usize];
-                for (dr, dc) in [(1, 0), (-1, 0), (0, 1), (0, -1)] {
-                    let (nr, nc) = (r + dr, c + dc);
-                    if !self.is_wall(nr, nc) {
-                        let i = nr as usize * self.cols + nc as usize;
-                        if d[i] == UNREACHABLE {
-                            d[i] = here + 1;
-                            queue.push_back((nr, nc));
-                        }
+            self.distance_from(&[(tr as i64, tc as i64)])
+        })
+    }
+
+    /// BFS distance (in 4-connected cell steps) from every cell to the nearest of `cells`
+    /// (wall and off-map cells among them are skipped), row-major; [`UNREACHABLE`] where no
+    /// path leads. The true temporal distance to a set of states, in cells: the ground truth
+    /// a proximity function is measured against.
+    pub fn distance_from(&self, cells: &[(i64, i64)]) -> Vec<u16> {
+        let mut d = vec![UNREACHABLE; self.rows * self.cols];
+        let mut queue = std::collections::VecDeque::new();
+        for &(r, c) in cells {
+            if !self.is_wall(r, c) {
+                let i = r as usize * self.cols + c as usize;
+                if d[i] == UNREACHABLE {
+                    d[i] = 0;
+                    queue.push_back((r, c));
+                }
+            }
+        }
+        while let Some((r, c)) = queue.pop_front() {
+            let here = d[r as usize * self.cols + c as usize];
+            for (dr, dc) in [(1, 0), (-1, 0), (0, 1), (0, -1)] {
+                let (nr, nc) = (r + dr, c + dc);
+                if !self.is_wall(nr, nc) {
+                    let i = nr as usize * self.cols + nc as usize;
+                    if d[i] == UNREACHABLE {
+                        d[i] = here + 1;
+                        queue.push_back((nr, nc));
                     }
                 }
             }
-            d
-        })
+        }
+        d
     }
 
     /// The grid distance from cell `(r, c)` to target `k`.
@@ -200,6 +215,38 @@ impl MazeMap {
             }
         }
         best
+    }
+}
+
+/// The maze distance, in cells, from any observation to the nearest cell a set of
+/// observations visits (e.g. a dataset's): [`MazeMap::distance_from`] read through the
+/// observation layout.
+#[derive(Debug, Clone)]
+pub struct StateSetDistance {
+    field: Vec<u16>,
+}
+
+impl StateSetDistance {
+    /// The distance field of the cells of `observations` (rows of [`OBS_DIM`]).
+    pub fn new(observations: &[f32]) -> Self {
+        let cells: Vec<(i64, i64)> = observations
+            .chunks_exact(OBS_DIM)
+            .map(observed_cell)
+            .collect();
+        StateSetDistance {
+            field: MazeMap::get().distance_from(&cells),
+        }
+    }
+
+    /// Cells from `obs`'s cell to the set; `None` in a wall, off the map or unreachable.
+    pub fn cells(&self, obs: &[f32]) -> Option<u16> {
+        let map = MazeMap::get();
+        let (r, c) = observed_cell(obs);
+        if obs.len() < OBS_DIM || map.is_wall(r, c) {
+            return None;
+        }
+        let d = self.field[r as usize * map.cols + c as usize];
+        (d != UNREACHABLE).then_some(d)
     }
 }
 
@@ -481,6 +528,29 @@ pub(crate) fn entries() -> Vec<Entry> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn distance_to_a_state_set_is_the_nearest_sources_bfs() {
+        let m = MazeMap::get();
+        let (red, green) = (TARGETS[0].1, TARGETS[1].1);
+        let cell = |(r, c): (usize, usize)| (r as i64, c as i64);
+        // One source: the target's own field.
+        assert_eq!(m.distance_from(&[cell(red)]), m.distance_field(0));
+        // Two sources: the nearer one everywhere; walls in the list are skipped.
+        let both = m.distance_from(&[cell(red), (0, 0), cell(green)]);
+        for (i, &d) in both.iter().enumerate() {
+            assert_eq!(d, m.distance_field(0)[i].min(m.distance_field(1)[i]));
+        }
+        // Through observations: 0 on a visited cell, the field elsewhere, None in a wall.
+        let at = |(r, c): (usize, usize)| observation([r as f32, c as f32], [0.0, 0.0]);
+        let set = StateSetDistance::new(&at(red));
+        assert_eq!(set.cells(&at(red)), Some(0));
+        assert_eq!(
+            set.cells(&at(START)),
+            Some(m.distance(0, START.0 as i64, START.1 as i64))
+        );
+        assert_eq!(set.cells(&observation([0.0, 0.0], [0.0, 0.0])), None);
+    }
 
     #[test]
     fn map_matches_the_spec() {

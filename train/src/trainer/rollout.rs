@@ -269,6 +269,19 @@ impl Trainer {
     }
 }
 
+impl Trainer {
+    /// The reward's diagnostics for the rollout it last relabelled.
+    pub(super) fn diagnose(&mut self) -> Result<RewardStats> {
+        let (od, ad, n) = (
+            self.spec.obs_dim(),
+            self.spec.act_dim(),
+            self.config.num_envs,
+        );
+        let tr = transitions(&self.buf, od, ad, n);
+        self.reward.diagnose(&tr)
+    }
+}
+
 fn transitions(b: &Rollout, obs_dim: usize, act_dim: usize, num_envs: usize) -> Transitions<'_> {
     Transitions {
         len: b.env_rewards.len(),

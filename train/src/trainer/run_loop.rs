@@ -93,7 +93,7 @@ impl Trainer {
         let pool = self.venv.step_pool();
         let (eps, succ, ret) = pool.install(|| self.collect(&mut rng))?;
         let t1 = Instant::now();
-        let reward_stats = on_pool(|| self.relabel())?;
+        let mut reward_stats = on_pool(|| self.relabel())?;
         let t2 = Instant::now();
         if self.avg.is_none() {
             // The average starts where BC left the policy.
@@ -123,6 +123,9 @@ impl Trainer {
         } else {
             None
         };
+        if eval.is_some() {
+            reward_stats.extend(on_pool(|| self.diagnose())?);
+        }
         let n = self.buf.rewards.len().max(1) as f64;
         Ok(CurveRow {
             iteration: self.iteration,
