@@ -41,6 +41,7 @@ pub mod registry;
 pub mod sim;
 mod space;
 mod spec;
+pub mod stacking;
 pub mod vec_env;
 
 pub use env::{Env, Policy, RandomPolicy, Rng, StepOutcome, Task, TaskEnv};

@@ -51,6 +51,7 @@ pub fn entries() -> &'static [Entry] {
         let mut v = crate::maze::entries();
         v.extend(crate::grid::entries());
         v.extend(crate::factorworld::entries());
+        v.extend(crate::stacking::entries());
         v
     })
 }

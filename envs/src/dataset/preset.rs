@@ -30,21 +30,24 @@ const PRESETS: [(Family, PresetFn); 4] = [
     (Family::Maze2D, crate::maze::preset::preset),
     (Family::GridCorners, crate::grid::preset::preset),
     (Family::FactorWorld, crate::factorworld::preset::preset),
-    (Family::BlockStacking, block_stacking),
+    (Family::BlockStacking, crate::stacking::preset::preset),
 ];
 
-/// Block Stacking has a family and a preset name but no environment yet.
-fn block_stacking() -> Result<Preset> {
-    Err(EnvError::NotImplemented(
-        "Block Stacking is not built yet".into(),
-    ))
-}
-
 /// The preset of a family by name (`maze2d`, `grid`, `factorworld`, `blockstacking`).
+/// `blockstacking:T` is Block Stacking's preset with a pool of T tasks (the paper's
+/// task-diversity study); no other preset takes an argument.
 pub fn preset(name: &str) -> Result<Preset> {
-    match PRESETS.iter().find(|(f, _)| f.preset_name() == name) {
-        Some((_, make)) => make(),
-        None => {
+    let (family, arg) = match name.split_once(':') {
+        Some((f, a)) => (f, Some(a)),
+        None => (name, None),
+    };
+    match (PRESETS.iter().find(|(f, _)| f.preset_name() == family), arg) {
+        (Some((Family::BlockStacking, _)), Some(a)) => crate::stacking::preset::with_argument(a),
+        (Some(_), Some(_)) => Err(EnvError::InvalidOptions(format!(
+            "preset `{family}` takes no argument (`{name}`)"
+        ))),
+        (Some((_, make)), None) => make(),
+        (None, _) => {
             let names: Vec<&str> = PRESETS.iter().map(|(f, _)| f.preset_name()).collect();
             Err(EnvError::InvalidOptions(format!(
                 "unknown preset `{name}` ({})",
@@ -67,8 +70,11 @@ mod tests {
     fn presets_are_found_by_family_name() {
         assert_eq!(preset("maze2d").unwrap().family, Family::Maze2D);
         assert_eq!(preset("grid").unwrap().targets[0].1, 1);
-        let e = preset("blockstacking").unwrap_err().to_string();
-        assert!(e.contains("Block Stacking is not built yet"), "{e}");
+        assert_eq!(preset("blockstacking").unwrap().pool.len(), 3);
+        assert_eq!(preset("blockstacking:8").unwrap().pool.len(), 8);
+        assert!(preset("blockstacking:0").is_err());
+        let e = preset("maze2d:3").unwrap_err().to_string();
+        assert!(e.contains("takes no argument"), "{e}");
         let e = preset("nope").unwrap_err().to_string();
         assert!(
             e.contains("unknown preset `nope` (maze2d, grid, factorworld, blockstacking)"),
