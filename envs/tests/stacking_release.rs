@@ -47,8 +47,8 @@ fn expert_stacks_on_every_id() {
     // 20 episodes per id here; `mpg eval ID --policy expert --episodes 100` gives the
     // figures of docs/BENCHMARKS.md.
     for id in IDS {
-        let ok = expert_success(id, 20);
-        assert!(ok >= 19, "{id}: expert success {ok}/20");
+        let ok = expert_success(id, 100);
+        assert!(ok >= 95, "{id}: expert success {ok}/100");
     }
 }
 
@@ -85,31 +85,4 @@ fn random_actions_rarely_stack() {
         }
     }
     assert!(ok <= 2, "random policy stacked {ok}/100");
-}
-
-#[test]
-#[ignore = "diagnostic"]
-fn diag_failures() {
-    let mut env = stacking::make_task_env(IDS[20], TARGET, &EnvOptions::default()).unwrap();
-    let mut expert = env.expert().unwrap();
-    let mut obs = vec![0.0; OBS_DIM];
-    let mut a = [0.0; 3];
-    for seed in [18u64, 32, 51, 69, 87] {
-        env.reset(Some(seed), &mut obs).unwrap();
-        expert.reset(seed);
-        eprintln!("seed {seed} start {:?}", &obs[0..23]);
-        for t in 0..500 {
-            expert.act(&obs, &mut a).unwrap();
-            env.step(&a, &mut obs).unwrap();
-            if t % 50 == 0 || t == 499 {
-                eprintln!(
-                    "t{t} a {a:?} hand {:?} f {:.4} top {:?} bot {:?}",
-                    &obs[0..3],
-                    obs[7],
-                    &obs[8..11],
-                    &obs[11..14]
-                );
-            }
-        }
-    }
 }

@@ -6,7 +6,7 @@
 //! that, so a block that slips or lands off target is picked up again. Its only memory is
 //! how many steps the fingers have been squeezing the block (it lifts only once the grip
 //! has settled) and a short latch while the fingers open over the target. The sub-goals
-//! carry noise drawn per episode (travel heights, where over each block it descends) and
+//! carry noise drawn per episode (travel heights, where over the bottom block it lets go) and
 //! every movement gets a little Gaussian noise, so demos differ beyond the start state.
 
 use rand::{RngExt, SeedableRng};
@@ -27,9 +27,20 @@ const GRASP_CLEARANCE: f32 = 0.004;
 /// When placing, the carried block is let go this far above its resting height.
 const DROP_GAP: f32 = 0.003;
 /// Steps the fingers squeeze before the lift.
-const SQUEEZE_STEPS: u32 = 6;
+const SQUEEZE_STEPS: u32 = 8;
 /// Steps the fingers open over the target before anything else is decided.
 const RELEASE_STEPS: u32 = 10;
+/// The last centimetres of a descent (the fingertips pass a block's top face in them), taken at [`SLOW_SPEED`].
+const SLOW_ZONE: f32 = 0.05;
+/// Action magnitude of the slow part of a descent.
+const SLOW_SPEED: f32 = 0.4;
+/// Horizontal tolerance over a block before descending onto it.
+const FETCH_TOL: f32 = 0.0025;
+/// Horizontal tolerance over the bottom block before lowering the carried one.
+const PLACE_TOL: f32 = 0.004;
+/// Horizontal moves slow down linearly over the last 1 / (100 × this) metres: a held block
+/// sways between the two independently servoed fingers when the hand stops short.
+const BRAKE: f32 = 0.25;
 /// Hand height of the retreat (the success test wants the hand 0.2 over the top block).
 const RETREAT_Z: f32 = 0.4;
 
@@ -48,7 +59,6 @@ pub struct StackingExpert {
 struct SubGoals {
     travel_empty: f32,
     travel_carry: f32,
-    grasp_dx: f32,
     place_dx: f32,
 }
 
@@ -57,7 +67,6 @@ impl SubGoals {
         SubGoals {
             travel_empty: rng.random_range(0.17..0.22),
             travel_carry: rng.random_range(0.2..0.25),
-            grasp_dx: rng.random_range(-0.003..0.003),
             place_dx: rng.random_range(-0.004..0.004),
         }
     }
@@ -93,17 +102,33 @@ impl StackingExpert {
         }
     }
 
-    /// Move the hand to `target` the way the phases do: up to `travel` first while far
-    /// away horizontally, then across, then down.
-    fn go(hand: Vector, target: Vector, travel: f32) -> (f32, f32) {
+    /// Move the hand to `target` the way the phases do: up to `travel` first while more
+    /// than `tol` away horizontally, then across, then down, slowly over the last few
+    /// centimetres. Once below the travel height the tolerance widens (`tol` × 3), so a
+    /// small sway on the way down is corrected there rather than by climbing back up.
+    fn go(hand: Vector, target: Vector, travel: f32, tol: f32) -> (f32, f32) {
         let dx = target.x - hand.x;
-        if dx.abs() > 0.004 {
+        let tol = if hand.z < travel - 0.01 {
+            3.0 * tol
+        } else {
+            tol
+        };
+        if dx.abs() > tol {
             if hand.z < travel - 0.02 {
                 return (0.0, toward(travel - hand.z));
             }
-            return (toward(dx), toward(travel - hand.z));
+            return (toward(dx * BRAKE), toward(travel - hand.z));
         }
-        (toward(dx), toward(target.z - hand.z))
+        let dz = target.z - hand.z;
+        let az = toward(dz);
+        // Rapier's speculative contacts push on a corner the fingers only pass close to
+        // when they sweep past it fast.
+        let az = if dz < 0.0 && dz > -SLOW_ZONE {
+            az.max(-SLOW_SPEED)
+        } else {
+            az
+        };
+        (toward(dx * BRAKE), az)
     }
 
     /// The action (dx, dz, grip) for an observation already checked.
@@ -121,7 +146,7 @@ impl StackingExpert {
             self.release -= 1;
             return [0.0, 0.0, OPEN];
         }
-        let on_block = finger < OPEN_FINGER - 0.005
+        let on_block = finger < OPEN_FINGER - 0.0015
             && (top.x - hand.x).abs() < 0.015
             && (top.z + hold_dz - hand.z).abs() < 0.015;
         self.squeeze = if on_block { self.squeeze + 1 } else { 0 };
@@ -130,8 +155,8 @@ impl StackingExpert {
             let place_x = bottom.x + g.place_dx;
             let rest_z = bottom.z + 2.0 * HALF + DROP_GAP;
             let target = Vector::new(hand.x + place_x - top.x, 0.0, hand.z + rest_z - top.z);
-            let (ax, az) = Self::go(hand, target, g.travel_carry);
-            if (top.x - place_x).abs() < 0.004 && (top.z - rest_z).abs() < 0.0015 {
+            let (ax, az) = Self::go(hand, target, g.travel_carry, PLACE_TOL);
+            if (top.x - place_x).abs() < PLACE_TOL && (top.z - rest_z).abs() < 0.0015 {
                 self.release = RELEASE_STEPS;
                 return [0.0, 0.0, OPEN];
             }
@@ -146,8 +171,8 @@ impl StackingExpert {
             return [0.0, toward(RETREAT_Z - hand.z), OPEN];
         }
         // Fetching: over the top block, down with open fingers, close.
-        let grasp = Vector::new(top.x + g.grasp_dx, 0.0, top.z + hold_dz);
-        let aligned = (hand.x - grasp.x).abs() < 0.004;
+        let grasp = Vector::new(top.x, 0.0, top.z + hold_dz);
+        let aligned = (hand.x - grasp.x).abs() < 2.0 * FETCH_TOL;
         if aligned && (hand.z - grasp.z).abs() < 0.003 {
             return [toward(grasp.x - hand.x), 0.0, CLOSE];
         }
@@ -155,7 +180,7 @@ impl StackingExpert {
             // Closed away from the block (a missed or lost grasp): open before moving on.
             return [0.0, toward(g.travel_empty - hand.z).max(0.0), OPEN];
         }
-        let (ax, az) = Self::go(hand, grasp, g.travel_empty);
+        let (ax, az) = Self::go(hand, grasp, g.travel_empty, FETCH_TOL);
         [ax, az, OPEN]
     }
 }
