@@ -533,14 +533,19 @@ mod tests {
             RunConfig::default(),
             RunConfig::defaults_for(Family::FactorWorld)
         );
-        // Block Stacking takes FactorWorld's defaults but one: its tasks share a scene, so a
-        // policy row beside another task's demo is a real negative there.
+        // Block Stacking: the paper's column (c_thresh 0.9, the base's; 100 pretraining
+        // epochs against the others' 5, so 20 times the reward pretraining), and episodes
+        // that end at success with the absorbing state valued as Maze2D's. Its tasks share a
+        // scene, so a policy row beside another task's demo is a real negative there.
         let fw = RunConfig::defaults_for(Family::FactorWorld);
-        let mut bs = RunConfig::defaults_for(Family::BlockStacking);
+        let bs = RunConfig::defaults_for(Family::BlockStacking);
         assert!(fw.reward.policy_negatives_on_target);
         assert!(!bs.reward.policy_negatives_on_target);
-        bs.reward.policy_negatives_on_target = true;
-        assert_eq!(bs, fw);
+        assert_eq!((bs.reward.c_thresh, fw.reward.c_thresh), (0.9, 0.8));
+        assert_eq!(bs.loop_.pretrain_steps, 20 * fw.loop_.pretrain_steps);
+        assert!(bs.options.terminate_on_success && !fw.options.terminate_on_success);
+        assert_eq!(bs.train.absorbing, crate::config::Absorbing::Expert);
+        assert_eq!(bs.options.horizon, None, "the env's own horizon of 500");
         let maze = RunConfig::defaults_for(Family::Maze2D);
         assert!(!maze.reward.policy_negatives_on_target);
         assert!(maze.options.terminate_on_success);
