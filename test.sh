@@ -19,8 +19,12 @@ cargo test --release --locked
 
 step "C ABI: header up to date, C/C++ tests under valgrind, C/CLI parity"
 ./scripts/gen_header.sh --check
-cargo build --release --locked -q -p mpg-ffi -p mpg-cli
+# The library on its own, as docs/ABI.md's commands build it (with mpg-cli in the same build,
+# features unify differently and the doc check would rebuild it).
+cargo build --release --locked -q -p mpg-ffi
+cargo build --release --locked -q -p mpg-cli
 tests/c/run.sh
+tests/c/doc_commands.sh
 
 # The wheel reuses the release build above (same target dir and profile).
 step "Python package: maturin wheel in .venv, pytest (check_env on every id, parity, errors)"

@@ -4,7 +4,8 @@
  * Ownership: every handle made by an mpg_*_new / mpg_*_load / mpg_*_generate function is owned
  * by the caller and released by the matching mpg_*_free (freeing NULL is a no-op).
  * Errors: every fallible function returns an MpgStatus; MPG_STATUS_OK is 0. On failure,
- * mpg_last_error_message() gives this thread's message. Outputs are written only on success.
+ * mpg_last_error_message() gives this thread's message (at most MPG_ERROR_MESSAGE_MAX bytes
+ * with its NUL). Outputs are written only on success.
  * Threading: a handle must not be used by two threads at once; distinct handles are
  * independent. MpgDataset is immutable and may be read concurrently.
  * Versioning: compare MPG_ABI_VERSION_MAJOR with mpg_abi_version() >> 16 at start-up.
@@ -27,7 +28,13 @@
 /**
  * Minor version of the ABI: bumped when functions or fields are added.
  */
-#define MPG_ABI_VERSION_MINOR 1
+#define MPG_ABI_VERSION_MINOR 2
+
+/**
+ * The longest last-error message in bytes, with its NUL: a buffer of this size always
+ * holds the whole message. Longer messages are cut at a character boundary when stored.
+ */
+#define MPG_ERROR_MESSAGE_MAX 1024
 
 /**
  * Result of every fallible function. Values are stable; retired values are never reused.
@@ -282,7 +289,7 @@ typedef struct MpgVecEnvConfig {
    */
   uint32_t autoreset;
   /**
-   * Worker threads; 0 means one per core.
+   * Worker threads; 0 means one per core; more than 256 is `MPG_STATUS_INVALID_OPTIONS`.
    */
   uint32_t num_threads;
 } MpgVecEnvConfig;
@@ -311,7 +318,10 @@ const char *mpg_status_str(uint32_t status);
 /**
  * Copy the calling thread's last error message into `buf` (`len` bytes, NUL-terminated).
  * `out_len` (may be NULL) receives the message length without the NUL, also when the buffer
- * is too small. The message is empty if no call on this thread has failed.
+ * is too small. A message is never longer than `MPG_ERROR_MESSAGE_MAX - 1` bytes, so a buffer
+ * of `MPG_ERROR_MESSAGE_MAX` always holds it; a shorter buffer (`len > 0`) receives the
+ * message's beginning, NUL-terminated as `snprintf` does, and the call returns
+ * `MPG_STATUS_BUFFER_TOO_SMALL`. The message is empty if no call on this thread has failed.
  */
 MpgStatus mpg_last_error_message(char *buf, size_t len, size_t *out_len);
 
@@ -351,7 +361,8 @@ MpgStatus mpg_dataset_generate(const char *id,
 MpgStatus mpg_dataset_load(const char *path, struct MpgDataset **out);
 
 /**
- * Save as `path.npz` + `path.json`, atomically.
+ * Save as `path.npz` + `path.json`, atomically, into a directory that exists (a missing one
+ * is `MPG_STATUS_IO` naming it; nothing is created).
  */
 MpgStatus mpg_dataset_save(const struct MpgDataset *ds, const char *path);
 
@@ -502,7 +513,8 @@ MpgStatus mpg_reward_new(const char *method,
 void mpg_reward_free(struct MpgReward *r);
 
 /**
- * Pretrain on the demos for `steps` steps; `*stats` (may be NULL) receives what was done.
+ * Pretrain on the demos for `steps` steps (`1..=100000`, else `MPG_STATUS_INVALID_ARGUMENT`);
+ * `*stats` (may be NULL) receives what was done.
  */
 MpgStatus mpg_reward_pretrain(struct MpgReward *r, size_t steps, struct MpgRewardStats *stats);
 
@@ -521,8 +533,8 @@ MpgStatus mpg_reward_observe(struct MpgReward *r,
                              size_t n);
 
 /**
- * Run `steps` update steps on the observed transitions; `*stats` (may be NULL) receives the
- * losses and accuracies.
+ * Run `steps` update steps (`1..=100000`, as [`mpg_reward_pretrain`]) on the observed
+ * transitions; `*stats` (may be NULL) receives the losses and accuracies.
  */
 MpgStatus mpg_reward_update(struct MpgReward *r, size_t steps, struct MpgRewardStats *stats);
 

@@ -35,6 +35,7 @@ mod env;
 pub mod error;
 pub mod factorworld;
 pub mod grid;
+pub mod json;
 pub mod maze;
 mod options;
 pub mod registry;

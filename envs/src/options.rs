@@ -47,12 +47,29 @@ impl EnvOptions {
     /// let o = mpg_envs::EnvOptions::from_json(r#"{"horizon": 100}"#).unwrap();
     /// assert_eq!(o.horizon, Some(100));
     /// assert!(mpg_envs::EnvOptions::from_json(r#"{"horizn": 100}"#).is_err());
+    /// assert!(mpg_envs::EnvOptions::from_json("[100]").is_err());
     /// ```
     pub fn from_json(s: &str) -> Result<Self> {
         if s.trim().is_empty() {
             return Ok(Self::default());
         }
-        serde_json::from_str(s).map_err(|e| EnvError::InvalidOptions(e.to_string()))
+        crate::json::from_object_str(s).map_err(|e| EnvError::InvalidOptions(e.to_string()))
+    }
+
+    /// Options from an already parsed JSON value: an object, or `null` for the defaults.
+    /// Every other value (`[3]` among them) is an error, as in [`EnvOptions::from_json`].
+    ///
+    /// ```
+    /// use serde_json::json;
+    /// let o = mpg_envs::EnvOptions::from_value(json!({"horizon": 100})).unwrap();
+    /// assert_eq!(o.horizon, Some(100));
+    /// assert!(mpg_envs::EnvOptions::from_value(json!([100])).is_err());
+    /// ```
+    pub fn from_value(v: serde_json::Value) -> Result<Self> {
+        if v.is_null() {
+            return Ok(Self::default());
+        }
+        crate::json::from_object_value(v).map_err(|e| EnvError::InvalidOptions(e.to_string()))
     }
 
     /// The options as a JSON value (for dataset metadata and HTTP responses).

@@ -34,13 +34,17 @@ pub enum AutoReset {
     Disabled,
 }
 
+/// The most worker threads a [`VecEnv`] may ask for; more is an error in every front door
+/// (the pool spawns them all, and a thread per core is what the default `0` gives).
+pub const MAX_THREADS: usize = 256;
+
 /// How a [`VecEnv`] runs.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct VecEnvConfig {
     /// Autoreset mode.
     pub autoreset: AutoReset,
-    /// Worker threads; 0 means one per core.
+    /// Worker threads; 0 means one per core; at most [`MAX_THREADS`].
     pub num_threads: usize,
     /// Force the serial path (`Some(true)`) or the pool (`Some(false)`); `None` decides from
     /// the measured cost of a step.
@@ -328,6 +332,13 @@ impl VecEnv {
                 "num_envs must be at least 1".into(),
             ));
         }
+        if config.num_threads > MAX_THREADS {
+            // One rule for every door: a count past the limit is refused, never clamped.
+            return Err(EnvError::InvalidOptions(format!(
+                "num_threads {} is larger than the limit of {MAX_THREADS}",
+                config.num_threads
+            )));
+        }
         if num_envs > 1 << 20 {
             return Err(EnvError::InvalidOptions(format!(
                 "num_envs {num_envs} is larger than the limit of {}",
@@ -347,7 +358,7 @@ impl VecEnv {
         let threads = if config.num_threads == 0 {
             cores
         } else {
-            config.num_threads.min(1024)
+            config.num_threads
         };
         let pool = shared_pool(threads)?;
         let (od, id_) = (spec.obs_dim(), spec.info_keys.len());
@@ -711,5 +722,20 @@ mod tests {
         assert!(v.step(&[1.0, 1.0]).is_err());
         v.reset_masked(&[true, true], None).unwrap();
         v.step(&[1.0, 1.0]).unwrap();
+    }
+
+    #[test]
+    fn thread_counts_past_the_limit_are_refused() {
+        let o = EnvOptions::default();
+        let cfg = |num_threads| VecEnvConfig {
+            num_threads,
+            ..Default::default()
+        };
+        let id = "MPG-GridCorners-TopLeft-v0";
+        assert!(VecEnv::new(id, &o, 2, cfg(2)).is_ok());
+        for bad in [MAX_THREADS + 1, usize::MAX] {
+            let e = VecEnv::new(id, &o, 2, cfg(bad)).err().unwrap();
+            assert!(matches!(e, EnvError::InvalidOptions(_)), "{e}");
+        }
     }
 }

@@ -67,13 +67,15 @@ pub unsafe extern "C" fn mpg_dataset_load(
     }}
 }
 
-/// Save as `path.npz` + `path.json`, atomically.
+/// Save as `path.npz` + `path.json`, atomically, into a directory that exists (a missing one
+/// is `MPG_STATUS_IO` naming it; nothing is created).
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn mpg_dataset_save(ds: *const MpgDataset, path: *const c_char) -> MpgStatus {
     ffi_boundary! {{
         let d = try_ref(ds)?;
         // SAFETY: forwarded caller promises.
         let path = unsafe { str_arg(path, "path")? };
+        dataset::require_parent_dir(Path::new(path))?;
         dataset::save(&d.data, Path::new(path), &d.options, &d.policy, d.seed, true)?;
         Ok(())
     }}

@@ -135,11 +135,24 @@ thread_local! {
     static LAST_ERROR: RefCell<String> = const { RefCell::new(String::new()) };
 }
 
+/// The longest last-error message in bytes, with its NUL: a buffer of this size always
+/// holds the whole message. Longer messages are cut at a character boundary when stored.
+pub const MPG_ERROR_MESSAGE_MAX: usize = 1024;
+
+/// The longest prefix of `msg` that is at most `max` bytes and ends on a character boundary.
+fn prefix(msg: &str, max: usize) -> &str {
+    let mut end = msg.len().min(max);
+    while !msg.is_char_boundary(end) {
+        end -= 1;
+    }
+    &msg[..end]
+}
+
 fn set_last_error(msg: &str) {
     LAST_ERROR.with(|e| {
         let mut e = e.borrow_mut();
         e.clear();
-        e.push_str(msg);
+        e.push_str(prefix(msg, MPG_ERROR_MESSAGE_MAX - 1));
     });
 }
 
@@ -162,6 +175,10 @@ pub(crate) fn report_panic(payload: Box<dyn Any + Send>) -> MpgStatus {
 
 /// Copy the thread's last error message into `buf` (see `mpg_last_error_message`).
 ///
+/// Unlike other string outputs, a short buffer still receives the message's beginning
+/// (NUL-terminated, cut at a character boundary), as `snprintf` does: an error path that
+/// prints whatever it got must never print an uninitialised buffer.
+///
 /// Not through the boundary: reporting an error must not overwrite it.
 pub(crate) unsafe fn copy_last_error(
     buf: *mut c_char,
@@ -169,8 +186,29 @@ pub(crate) unsafe fn copy_last_error(
     out_len: *mut usize,
 ) -> MpgStatus {
     let msg = LAST_ERROR.with(|e| e.borrow().clone());
-    // SAFETY: forwarded caller promises.
-    match std::panic::catch_unwind(|| unsafe { crate::write_str(&msg, buf, len, out_len) }) {
+    let copy = || -> FfiResult {
+        // SAFETY: optional out-pointer from the caller.
+        if let Some(o) = unsafe { out_len.as_mut() } {
+            *o = msg.len();
+        }
+        if len == 0 {
+            return if msg.is_empty() && buf.is_null() {
+                Ok(())
+            } else {
+                Err(FfiError::new(MpgStatus::BufferTooSmall, ""))
+            };
+        }
+        // SAFETY: the caller promises `len` writable bytes at `buf`.
+        let out = unsafe { crate::slice_out(buf as *mut u8, len, "buffer")? };
+        let part = prefix(&msg, len - 1);
+        out[..part.len()].copy_from_slice(part.as_bytes());
+        out[part.len()] = 0;
+        if part.len() < msg.len() {
+            return Err(FfiError::new(MpgStatus::BufferTooSmall, ""));
+        }
+        Ok(())
+    };
+    match std::panic::catch_unwind(copy) {
         Ok(Ok(())) => MpgStatus::Ok,
         Ok(Err(e)) => e.status,
         Err(_) => MpgStatus::Panic,

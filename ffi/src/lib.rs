@@ -42,13 +42,13 @@ mod handle;
 pub mod reward;
 pub mod vec_env;
 
-pub use error::MpgStatus;
 pub(crate) use error::{FfiError, FfiResult};
+pub use error::{MPG_ERROR_MESSAGE_MAX, MpgStatus};
 
 /// Major version of the ABI: bumped on any incompatible change.
 pub const MPG_ABI_VERSION_MAJOR: u32 = 0;
 /// Minor version of the ABI: bumped when functions or fields are added.
-pub const MPG_ABI_VERSION_MINOR: u32 = 1;
+pub const MPG_ABI_VERSION_MINOR: u32 = 2;
 
 /// Borrow a NUL-terminated UTF-8 string argument.
 pub(crate) unsafe fn str_arg<'a>(p: *const c_char, what: &str) -> FfiResult<&'a str> {
@@ -75,8 +75,21 @@ pub(crate) unsafe fn opt_str_arg<'a>(p: *const c_char, what: &str) -> FfiResult<
     }
 }
 
+/// A length from C that no buffer of `T` can have (more than `isize::MAX` bytes) is a shape
+/// error before any slice is made of it: a slice that long does not exist.
+fn check_buffer_len<T>(len: usize, what: &str) -> FfiResult {
+    match len.checked_mul(std::mem::size_of::<T>()) {
+        Some(bytes) if bytes <= isize::MAX as usize => Ok(()),
+        _ => Err(FfiError::new(
+            MpgStatus::Shape,
+            format!("{what}: a length of {len} elements is larger than any buffer"),
+        )),
+    }
+}
+
 /// Borrow `len` elements at `p`; NULL is allowed only for `len == 0`.
 pub(crate) unsafe fn slice_arg<'a, T>(p: *const T, len: usize, what: &str) -> FfiResult<&'a [T]> {
+    check_buffer_len::<T>(len, what)?;
     if p.is_null() {
         if len == 0 {
             return Ok(&[]);
@@ -89,6 +102,7 @@ pub(crate) unsafe fn slice_arg<'a, T>(p: *const T, len: usize, what: &str) -> Ff
 
 /// Borrow `len` writable elements at `p`.
 pub(crate) unsafe fn slice_out<'a, T>(p: *mut T, len: usize, what: &str) -> FfiResult<&'a mut [T]> {
+    check_buffer_len::<T>(len, what)?;
     if p.is_null() {
         if len == 0 {
             return Ok(&mut []);
@@ -168,7 +182,10 @@ pub extern "C" fn mpg_status_str(status: u32) -> *const c_char {
 
 /// Copy the calling thread's last error message into `buf` (`len` bytes, NUL-terminated).
 /// `out_len` (may be NULL) receives the message length without the NUL, also when the buffer
-/// is too small. The message is empty if no call on this thread has failed.
+/// is too small. A message is never longer than `MPG_ERROR_MESSAGE_MAX - 1` bytes, so a buffer
+/// of `MPG_ERROR_MESSAGE_MAX` always holds it; a shorter buffer (`len > 0`) receives the
+/// message's beginning, NUL-terminated as `snprintf` does, and the call returns
+/// `MPG_STATUS_BUFFER_TOO_SMALL`. The message is empty if no call on this thread has failed.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn mpg_last_error_message(
     buf: *mut c_char,

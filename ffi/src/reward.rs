@@ -4,7 +4,7 @@ use std::ffi::c_char;
 use std::path::Path;
 use std::sync::{Arc, RwLock};
 
-use mpg_reward::{RewardConfig, RewardModel, Scores, Stats};
+use mpg_reward::{RewardConfig, RewardModel, Scores, Stats, check_train_steps};
 
 use crate::dataset::MpgDataset;
 use crate::handle::{Castable, OwnershipBox, free_box, set_boxed, try_opt_ref, try_ref};
@@ -123,10 +123,10 @@ pub unsafe extern "C" fn mpg_reward_new(
         // SAFETY: forwarded caller promises.
         let env_id = unsafe { str_arg(env_id, "env_id")? };
         let cfg_text = unsafe { opt_str_arg(config_json, "config_json")? };
-        let mut config: RewardConfig = if cfg_text.trim().is_empty() {
+        let mut config = if cfg_text.trim().is_empty() {
             RewardConfig::default()
         } else {
-            serde_json::from_str(cfg_text).map_err(|e| FfiError::new(MpgStatus::InvalidOptions, format!("invalid reward config: {e}")))?
+            RewardConfig::from_json(cfg_text)?
         };
         if !method.is_null() {
             let m = unsafe { str_arg(method, "method")? };
@@ -149,7 +149,8 @@ pub unsafe extern "C" fn mpg_reward_free(r: *mut MpgReward) {
     unsafe { free_box(r) }
 }
 
-/// Pretrain on the demos for `steps` steps; `*stats` (may be NULL) receives what was done.
+/// Pretrain on the demos for `steps` steps (`1..=100000`, else `MPG_STATUS_INVALID_ARGUMENT`);
+/// `*stats` (may be NULL) receives what was done.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn mpg_reward_pretrain(
     r: *mut MpgReward,
@@ -158,6 +159,7 @@ pub unsafe extern "C" fn mpg_reward_pretrain(
 ) -> MpgStatus {
     ffi_boundary! {{
         let r = try_ref(r)?;
+        let steps = check_train_steps(steps)?;
         let s = r.model.write().map_err(|_| FfiError::poisoned())?.pretrain(steps, &mut |_, _| {})?;
         // SAFETY: optional out-pointer.
         if let Some(o) = unsafe { stats.as_mut() } { *o = (&s).into(); }
@@ -190,8 +192,8 @@ pub unsafe extern "C" fn mpg_reward_observe(
     }}
 }
 
-/// Run `steps` update steps on the observed transitions; `*stats` (may be NULL) receives the
-/// losses and accuracies.
+/// Run `steps` update steps (`1..=100000`, as [`mpg_reward_pretrain`]) on the observed
+/// transitions; `*stats` (may be NULL) receives the losses and accuracies.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn mpg_reward_update(
     r: *mut MpgReward,
@@ -200,6 +202,7 @@ pub unsafe extern "C" fn mpg_reward_update(
 ) -> MpgStatus {
     ffi_boundary! {{
         let r = try_ref(r)?;
+        let steps = check_train_steps(steps)?;
         let s = r.model.write().map_err(|_| FfiError::poisoned())?.update(steps)?;
         // SAFETY: optional out-pointer.
         if let Some(o) = unsafe { stats.as_mut() } { *o = (&s).into(); }

@@ -60,7 +60,7 @@ pub struct MpgVecEnvConfig {
     /// An [`MpgAutoreset`] value. A plain integer on purpose: a C caller can store any value
     /// in an enum field, and an out-of-range one must be an error here, not undefined behaviour.
     pub autoreset: u32,
-    /// Worker threads; 0 means one per core.
+    /// Worker threads; 0 means one per core; more than 256 is `MPG_STATUS_INVALID_OPTIONS`.
     pub num_threads: u32,
 }
 

@@ -303,8 +303,16 @@ impl RewardConfig {
 
     /// Parse from JSON (unknown fields are an error) and validate.
     pub fn from_json(json: &str) -> Result<Self> {
-        let c: RewardConfig =
-            serde_json::from_str(json).map_err(|e| RewardError::InvalidConfig(e.to_string()))?;
+        let c: RewardConfig = mpg_envs::json::from_object_str(json)
+            .map_err(|e| RewardError::InvalidConfig(e.to_string()))?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// As [`RewardConfig::from_json`], from an already parsed JSON value (an object).
+    pub fn from_value(value: serde_json::Value) -> Result<Self> {
+        let c: RewardConfig = mpg_envs::json::from_object_value(value)
+            .map_err(|e| RewardError::InvalidConfig(e.to_string()))?;
         c.validate()?;
         Ok(c)
     }
@@ -375,6 +383,30 @@ impl RewardConfig {
     }
 }
 
+/// The most gradient steps one `pretrain` or `update` call of a front door may ask for.
+///
+/// A single call holds the model for its whole run, so an unbounded count is a way to hang a
+/// server or a C program; longer training is several calls.
+pub const MAX_TRAIN_STEPS: usize = 100_000;
+
+/// The one rule every front door (C, Python, HTTP) applies to the step count of a
+/// `pretrain` or `update` request: within `1..=MAX_TRAIN_STEPS`. A 0-step call would do
+/// nothing and report success, so it is refused as the mistake it almost always is.
+///
+/// ```
+/// assert!(mpg_reward::check_train_steps(10).is_ok());
+/// assert!(mpg_reward::check_train_steps(0).is_err());
+/// assert!(mpg_reward::check_train_steps(mpg_reward::MAX_TRAIN_STEPS + 1).is_err());
+/// ```
+pub fn check_train_steps(steps: usize) -> Result<usize> {
+    if steps == 0 || steps > MAX_TRAIN_STEPS {
+        return Err(RewardError::InvalidValue(format!(
+            "steps must be within 1..={MAX_TRAIN_STEPS}, got {steps}"
+        )));
+    }
+    Ok(steps)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -434,5 +466,22 @@ mod tests {
         assert!(RewardConfig::from_json(r#"{"prox_head":"relu"}"#).is_err());
         let back = RewardConfig::from_json(&c.to_json()).unwrap();
         assert_eq!(back, c);
+    }
+
+    #[test]
+    fn configs_are_objects_and_steps_are_bounded() {
+        assert!(RewardConfig::from_json("{}").is_ok());
+        for bad in ["[\"gail\"]", "[]", "3"] {
+            let e = RewardConfig::from_json(bad).unwrap_err();
+            assert!(matches!(e, RewardError::InvalidConfig(_)), "{bad}: {e}");
+        }
+        assert!(RewardConfig::from_value(serde_json::json!([1])).is_err());
+        assert_eq!(check_train_steps(MAX_TRAIN_STEPS).unwrap(), MAX_TRAIN_STEPS);
+        for bad in [0, MAX_TRAIN_STEPS + 1, usize::MAX] {
+            assert!(matches!(
+                check_train_steps(bad),
+                Err(RewardError::InvalidValue(_))
+            ));
+        }
     }
 }

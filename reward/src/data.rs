@@ -154,11 +154,14 @@ impl InputEncoder {
         dones: &[f32],
     ) -> Result<usize> {
         let n = dones.len();
+        // Saturating: `n` comes from the caller, and no slice of f32 is usize::MAX long, so
+        // an overflowing product is a shape error and never a false match.
         let check = |what: &'static str, len: usize, width: usize| {
-            if len != n * width {
+            let expected = n.saturating_mul(width);
+            if len != expected {
                 Err(RewardError::Shape {
                     what,
-                    expected: n * width,
+                    expected,
                     got: len,
                 })
             } else {

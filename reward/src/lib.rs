@@ -65,7 +65,7 @@ mod nn;
 pub mod oracle;
 pub mod params;
 
-pub use config::{Method, ObsScaling, ProxHead, RewardConfig};
+pub use config::{MAX_TRAIN_STEPS, Method, ObsScaling, ProxHead, RewardConfig, check_train_steps};
 pub use error::{Result, RewardError};
 pub use model::{RewardModel, Scores, Stats, UpdateStats};
 

@@ -38,7 +38,7 @@ echo "-- C tests under valgrind"
 echo "-- C reward tests under valgrind"
 "${VG[@]}" "$OUT/test_reward" "$OUT"
 echo "-- C++ tests under valgrind"
-"${VG[@]}" "$OUT/test_cpp"
+"${VG[@]}" "$OUT/test_cpp" "$OUT"
 for ex in "$ROOT"/examples/c/*.c "$ROOT"/examples/cpp/*.cpp; do
     [ -e "$ex" ] || continue
     name=$(basename "${ex%.*}")

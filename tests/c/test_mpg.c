@@ -124,6 +124,10 @@ static void test_error_paths(void) {
     CHECK_STATUS(mpg_env_new("MPG-Maze2D-v0", "{not json", &env), MPG_STATUS_INVALID_OPTIONS);
     CHECK_STATUS(mpg_env_new("MPG-Maze2D-v0", "{\"horizn\": 3}", &env), MPG_STATUS_INVALID_OPTIONS);
     CHECK(last_error_contains("horizn"));
+    /* options are a JSON object: an array does not fill the fields in order */
+    CHECK_STATUS(mpg_env_new("MPG-Maze2D-v0", "[3]", &env), MPG_STATUS_INVALID_OPTIONS);
+    CHECK(last_error_contains("object"));
+    CHECK(env == NULL);
     /* NULL arguments */
     CHECK_STATUS(mpg_env_new(NULL, NULL, &env), MPG_STATUS_NULL_PARAMETER);
     CHECK_STATUS(mpg_env_new("MPG-Maze2D-v0", NULL, NULL), MPG_STATUS_NULL_PARAMETER);
@@ -176,6 +180,17 @@ static void test_error_paths(void) {
     CHECK_STATUS(mpg_env_new("MPG-Nope-v0", NULL, &env), MPG_STATUS_UNKNOWN_ID);
     CHECK_STATUS(mpg_last_error_message(msg, sizeof msg, &need), MPG_STATUS_BUFFER_TOO_SMALL);
     CHECK(need > sizeof msg);
+    /* a short buffer still gets the message's beginning, NUL-terminated (as snprintf) */
+    CHECK(strlen(msg) == sizeof msg - 1);
+    char whole[MPG_ERROR_MESSAGE_MAX];
+    CHECK_OK(mpg_last_error_message(whole, sizeof whole, &need));
+    CHECK(strlen(whole) == need && strncmp(whole, msg, sizeof msg - 1) == 0);
+    /* a message past the maximum is cut to fit MPG_ERROR_MESSAGE_MAX */
+    static char long_id[4000];
+    memset(long_id, 'x', sizeof long_id - 1);
+    CHECK_STATUS(mpg_env_new(long_id, NULL, &env), MPG_STATUS_UNKNOWN_ID);
+    CHECK_OK(mpg_last_error_message(whole, sizeof whole, &need));
+    CHECK(need == MPG_ERROR_MESSAGE_MAX - 1 && strlen(whole) == need);
     mpg_env_free(env);
 }
 
@@ -220,7 +235,15 @@ static void test_vec_env(void) {
     bad_mode.autoreset = 99;
     CHECK_STATUS(mpg_vec_env_new("MPG-Maze2D-v0", NULL, 2, &bad_mode, &bad), MPG_STATUS_INVALID_ARGUMENT);
     CHECK_STATUS(mpg_vec_env_new("MPG-Maze2D-v0", NULL, 0, NULL, &bad), MPG_STATUS_INVALID_OPTIONS);
+    /* the thread-count limit every door applies: refused, not clamped */
+    MpgVecEnvConfig many = cfg;
+    many.num_threads = 100000;
+    CHECK_STATUS(mpg_vec_env_new("MPG-Maze2D-v0", NULL, 2, &many, &bad), MPG_STATUS_INVALID_OPTIONS);
+    CHECK(last_error_contains("num_threads"));
+    CHECK_STATUS(mpg_vec_env_new("MPG-Maze2D-v0", "[3]", 2, NULL, &bad), MPG_STATUS_INVALID_OPTIONS);
     CHECK(bad == NULL);
+    /* a length no buffer can have is a shape error, not an overflow */
+    CHECK_STATUS(mpg_vec_env_step(v, acts, ((size_t)1 << 63) + 1, obs, N * 12, rew, term, trunc, succ, N), MPG_STATUS_SHAPE);
     mpg_vec_env_free(v);
 }
 
@@ -234,6 +257,15 @@ static void test_datasets(const char *dir) {
     snprintf(stem, sizeof stem, "%s/grid_demo", dir);
     CHECK_OK(mpg_dataset_save(ds, stem));
     CHECK_OK(mpg_dataset_load(stem, &back));
+    /* saving into a directory that does not exist names it and creates nothing */
+    char missing[512], missing_stem[600];
+    snprintf(missing, sizeof missing, "%s/no_such_dir", dir);
+    snprintf(missing_stem, sizeof missing_stem, "%s/sub/demo", missing);
+    CHECK_STATUS(mpg_dataset_save(ds, missing_stem), MPG_STATUS_IO);
+    CHECK(last_error_contains("no_such_dir/sub"));
+    FILE *gone = fopen(missing, "r");
+    CHECK(gone == NULL);
+    if (gone) fclose(gone);
     size_t len = 0;
     uint64_t seed = 0;
     CHECK_OK(mpg_dataset_episode_len(back, 1, &len, &seed));

@@ -21,6 +21,9 @@ int main(int argc, char **argv) {
     CHECK_STATUS(mpg_reward_new("telepathy", "MPG-GridCorners-BottomLeft-v0", SMALL, target, pool, 0, &r), MPG_STATUS_INVALID_ARGUMENT);
     CHECK(last_error_contains("telepathy"));
     CHECK_STATUS(mpg_reward_new("mpg", "MPG-GridCorners-BottomLeft-v0", "{\"hiden\": 3}", target, pool, 0, &r), MPG_STATUS_INVALID_OPTIONS);
+    CHECK_STATUS(mpg_reward_new("mpg", "MPG-GridCorners-BottomLeft-v0", "[32]", target, pool, 0, &r), MPG_STATUS_INVALID_OPTIONS);
+    CHECK(last_error_contains("object"));
+    CHECK_STATUS(mpg_reward_new("mpg", "MPG-GridCorners-BottomLeft-v0", "{\"batch_size\": 0}", target, pool, 0, &r), MPG_STATUS_INVALID_OPTIONS);
     CHECK_STATUS(mpg_reward_new("mpg", "MPG-Nope-v0", SMALL, target, pool, 0, &r), MPG_STATUS_UNKNOWN_ID);
     CHECK_STATUS(mpg_reward_new("mpg", "MPG-GridCorners-BottomLeft-v0", SMALL, NULL, pool, 0, &r), MPG_STATUS_NULL_PARAMETER);
     CHECK(r == NULL);
@@ -29,6 +32,11 @@ int main(int argc, char **argv) {
     mpg_dataset_free(pool);
 
     MpgRewardStats st;
+    /* the step-count rule every door applies */
+    CHECK_STATUS(mpg_reward_pretrain(r, 0, &st), MPG_STATUS_INVALID_ARGUMENT);
+    CHECK(last_error_contains("1..=100000"));
+    CHECK_STATUS(mpg_reward_pretrain(r, 100001, &st), MPG_STATUS_INVALID_ARGUMENT);
+    CHECK_STATUS(mpg_reward_update(r, 0, &st), MPG_STATUS_INVALID_ARGUMENT);
     CHECK_OK(mpg_reward_pretrain(r, 5, &st));
     CHECK(st.disc_steps == 5 && isfinite(st.disc_loss));
 
@@ -42,6 +50,11 @@ int main(int argc, char **argv) {
     }
     /* wrong lengths and NaN inputs */
     CHECK_STATUS(mpg_reward_score(r, obs, 5, act, 2, next, 6, done, 2, rew, NULL, NULL, NULL), MPG_STATUS_SHAPE);
+    /* a row count whose product overflows is a shape error, not a panic */
+    const size_t huge = ((size_t)1 << 63) + 1;
+    CHECK_STATUS(mpg_reward_score(r, obs, 6, act, 2, next, 6, done, huge, rew, NULL, NULL, NULL), MPG_STATUS_SHAPE);
+    CHECK_STATUS(mpg_reward_observe(r, obs, 6, act, 2, next, 6, done, huge), MPG_STATUS_SHAPE);
+    CHECK_STATUS(mpg_reward_observe(r, obs, huge, act, 2, next, 6, done, 2), MPG_STATUS_SHAPE);
     float bad[6] = {3, NAN, 0, 2, 1, 2};
     CHECK_STATUS(mpg_reward_score(r, bad, 6, act, 2, next, 6, done, 2, rew, NULL, NULL, NULL), MPG_STATUS_INVALID_ARGUMENT);
     CHECK_STATUS(mpg_reward_observe(r, bad, 6, act, 2, next, 6, done, 2), MPG_STATUS_INVALID_ARGUMENT);

@@ -25,6 +25,7 @@ pub struct DatasetMeta {
     /// Env ids of the tasks; `task_ids` index this list.
     pub tasks: Vec<String>,
     /// The options the envs were made with.
+    #[serde(deserialize_with = "crate::json::object")]
     pub options: EnvOptions,
     /// The policy that acted (`expert:<name>` or `random`).
     pub policy: String,
@@ -148,6 +149,30 @@ pub fn save(
     Ok(meta)
 }
 
+/// Check that the directory a dataset at `stem` would be written into exists.
+///
+/// [`save`] creates missing directories, as the CLI's `--out runs/x/demos` wants; a front
+/// door that saves where a library user asked (C's `mpg_dataset_save`, Python's
+/// `mpg.save_dataset`) calls this first, so a mistyped directory is an error naming it
+/// rather than a new tree of directories somewhere under the process's working directory.
+pub fn require_parent_dir(stem: &Path) -> Result<()> {
+    let (npz, _) = paths(stem);
+    let dir = npz
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    if dir.is_dir() {
+        return Ok(());
+    }
+    Err(EnvError::io(
+        dir,
+        std::io::Error::new(
+            std::io::ErrorKind::NotFound,
+            "the directory to save the dataset into does not exist (create it first)",
+        ),
+    ))
+}
+
 fn read_npy<T: npyz::Deserialize>(
     zip: &mut zip::ZipArchive<Cursor<&[u8]>>,
     name: &str,
@@ -180,7 +205,15 @@ fn read_npy<T: npyz::Deserialize>(
 pub fn load(stem: &Path) -> Result<(Dataset, DatasetMeta)> {
     let (npz_path, json_path) = paths(stem);
     let json = std::fs::read(&json_path).map_err(|e| EnvError::io(&json_path, e))?;
-    let meta: DatasetMeta = serde_json::from_slice(&json)
+    let npz = std::fs::read(&npz_path).map_err(|e| EnvError::io(&npz_path, e))?;
+    load_bytes(&json, &npz, stem)
+}
+
+/// [`load`] on the two files' bytes already in memory (`json` the metadata, `npz` the
+/// arrays); `stem` only names the files in errors. Every check of [`load`] applies.
+pub fn load_bytes(json: &[u8], bytes: &[u8], stem: &Path) -> Result<(Dataset, DatasetMeta)> {
+    let (npz_path, json_path) = paths(stem);
+    let meta: DatasetMeta = serde_json::from_slice(json)
         .map_err(|e| EnvError::format(&json_path, format!("bad metadata: {e}")))?;
     if meta.format_version != FORMAT_VERSION {
         return Err(EnvError::format(
@@ -191,7 +224,6 @@ pub fn load(stem: &Path) -> Result<(Dataset, DatasetMeta)> {
             ),
         ));
     }
-    let bytes = std::fs::read(&npz_path).map_err(|e| EnvError::io(&npz_path, e))?;
     if bytes.len() as u64 != meta.npz_bytes {
         return Err(EnvError::format(
             &npz_path,
@@ -202,13 +234,13 @@ pub fn load(stem: &Path) -> Result<(Dataset, DatasetMeta)> {
             ),
         ));
     }
-    if crc32fast::hash(&bytes) != meta.npz_crc32 {
+    if crc32fast::hash(bytes) != meta.npz_crc32 {
         return Err(EnvError::format(
             &npz_path,
             "checksum does not match its metadata (corrupted or replaced)",
         ));
     }
-    let mut zip = zip::ZipArchive::new(Cursor::new(&bytes[..]))
+    let mut zip = zip::ZipArchive::new(Cursor::new(bytes))
         .map_err(|e| EnvError::format(&npz_path, format!("not a valid npz: {e}")))?;
     let (t, e) = (meta.num_steps as u64, meta.num_episodes as u64);
     let (od, ad) = (meta.obs_dim as u64, meta.act_dim as u64);

@@ -45,7 +45,7 @@ use crate::error::{EnvError, Result};
 
 pub use episodes::{Dataset, Episode};
 pub use generate::{GenerateConfig, generate};
-pub use io::{DatasetMeta, FORMAT_VERSION, load, paths, save};
+pub use io::{DatasetMeta, FORMAT_VERSION, load, load_bytes, paths, require_parent_dir, save};
 pub use preset::{Preset, preset, preset_stem};
 
 /// Write `bytes` to `path` atomically: a temporary file in the same directory, fsync, rename
@@ -103,5 +103,17 @@ mod tests {
             files.push(std::fs::read(paths(&stem).0).unwrap());
         }
         assert_eq!(files[0], files[1]);
+    }
+
+    #[test]
+    fn a_missing_parent_directory_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        assert!(require_parent_dir(&dir.path().join("demo")).is_ok());
+        assert!(require_parent_dir(&dir.path().join("demo.npz")).is_ok());
+        let missing = dir.path().join("no").join("such");
+        let e = require_parent_dir(&missing.join("demo")).unwrap_err();
+        assert!(matches!(e, crate::EnvError::Io { .. }), "{e}");
+        assert!(e.to_string().contains("no/such"), "{e}");
+        assert!(!dir.path().join("no").exists());
     }
 }
