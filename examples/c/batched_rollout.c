@@ -9,7 +9,7 @@ int main(void) {
     MpgVecEnv *v = NULL;
     MpgVecEnvConfig cfg = mpg_vec_env_config_default();
     if (mpg_vec_env_new("MPG-GridCorners-BottomLeft-v0", NULL, N, &cfg, &v) != MPG_STATUS_OK) {
-        char msg[256];
+        char msg[MPG_ERROR_MESSAGE_MAX];
         mpg_last_error_message(msg, sizeof msg, NULL);
         fprintf(stderr, "mpg: %s\n", msg);
         return 1;

@@ -7,7 +7,7 @@ int main(void) {
     MpgPolicy *expert = NULL;
     if (mpg_env_new("MPG-Maze2D-v0", "{\"terminate_on_success\": true}", &env) != MPG_STATUS_OK ||
         mpg_policy_new(env, false, &expert) != MPG_STATUS_OK) {
-        char msg[256];
+        char msg[MPG_ERROR_MESSAGE_MAX];
         mpg_last_error_message(msg, sizeof msg, NULL);
         fprintf(stderr, "mpg: %s\n", msg);
         mpg_env_free(env);

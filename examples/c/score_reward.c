@@ -4,7 +4,7 @@
 #include "mpg.h"
 
 static int fail(const char *what) {
-    char msg[512];
+    char msg[MPG_ERROR_MESSAGE_MAX];
     mpg_last_error_message(msg, sizeof msg, NULL);
     fprintf(stderr, "%s: %s\n", what, msg);
     return 1;

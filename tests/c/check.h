@@ -9,7 +9,7 @@
 static int g_failures = 0;
 
 static void print_last_error(void) {
-    char msg[512];
+    char msg[MPG_ERROR_MESSAGE_MAX];
     size_t n = 0;
     mpg_last_error_message(msg, sizeof msg, &n);
     fprintf(stderr, "    last error: %s\n", msg);
@@ -30,7 +30,7 @@ static void print_last_error(void) {
 
 /* The last error message must be non-empty and contain `needle`. */
 static int last_error_contains(const char *needle) {
-    char msg[512];
+    char msg[MPG_ERROR_MESSAGE_MAX];
     size_t n = 0;
     if (mpg_last_error_message(msg, sizeof msg, &n) != MPG_STATUS_OK) return 0;
     return n > 0 && strstr(msg, needle) != NULL;

@@ -106,7 +106,7 @@ pub(crate) fn generate<'py>(
             let config: GenerateConfig = if config_json.trim().is_empty() {
                 GenerateConfig::default()
             } else {
-                serde_json::from_str(config_json).map_err(|e| {
+                mpg_envs::json::from_object_str(config_json).map_err(|e| {
                     mpg_envs::EnvError::InvalidOptions(format!("dataset config: {e}"))
                 })?
             };
@@ -131,6 +131,7 @@ pub(crate) fn save(
     Ok(py.detach(|| {
         guard(|| {
             let options = EnvOptions::from_json(options_json)?;
+            dataset::require_parent_dir(&stem)?;
             let meta = dataset::save(&d, &stem, &options, policy, seed, only_successful)?;
             serde_json::to_string(&meta)
                 .map_err(|e| Error::InvalidValue(format!("metadata is not serialisable: {e}")))
@@ -161,4 +162,18 @@ pub(crate) fn preset_json(name: &str) -> PyResult<String> {
         serde_json::to_string(&p)
             .map_err(|e| Error::InvalidValue(format!("preset is not serialisable: {e}")))
     })?)
+}
+
+/// The target demos and the multi-task pool of `id` as `mpg train` uses them: the family
+/// preset's counts and seeds, loaded from `dir` or generated there first
+/// (`mpg_train::run::prepare_data`). Returns `(target, pool)` dicts.
+#[pyfunction]
+pub(crate) fn preset_data<'py>(
+    py: Python<'py>,
+    id: &str,
+    dir: PathBuf,
+) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyDict>)> {
+    let data =
+        py.detach(|| guard(|| Ok(mpg_train::run::prepare_data(&dir, id, &|_, _, _| {})?)))?;
+    Ok((to_dict(py, data.target)?, to_dict(py, data.pool)?))
 }

@@ -42,6 +42,21 @@ pub(crate) enum Error {
 
 pub(crate) type Result<T, E = Error> = std::result::Result<T, E>;
 
+/// The trainer's data preparation fails with env errors, file errors or its own; each becomes
+/// the exception an env or dataset call would raise for the same fault.
+impl From<mpg_train::TrainError> for Error {
+    fn from(e: mpg_train::TrainError) -> Self {
+        use mpg_train::TrainError as T;
+        match e {
+            T::Env(e) => Error::Env(e),
+            T::Io { path, source } => Error::Env(EnvError::Io { path, source }),
+            T::Format { path, msg } => Error::Env(EnvError::Format { path, msg }),
+            T::NotImplemented(m) => Error::Env(EnvError::NotImplemented(m)),
+            other => Error::InvalidValue(other.to_string()),
+        }
+    }
+}
+
 /// Run `f`, turning a panic into [`Error::Panic`]: unwinding into the interpreter would abort
 /// it, and pyo3's own `PanicException` derives from `BaseException`, which `except Exception`
 /// does not catch.

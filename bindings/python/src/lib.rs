@@ -64,6 +64,7 @@ fn _mpg(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(spec_json, m)?)?;
     m.add_function(wrap_pyfunction!(dataset::generate, m)?)?;
     m.add_function(wrap_pyfunction!(dataset::save, m)?)?;
+    m.add_function(wrap_pyfunction!(dataset::preset_data, m)?)?;
     m.add_function(wrap_pyfunction!(dataset::load, m)?)?;
     m.add_function(wrap_pyfunction!(dataset::preset_json, m)?)?;
     m.add_class::<env::PyEnv>()?;

@@ -163,11 +163,13 @@ impl PyRewardModel {
         })?)
     }
 
-    /// Train on the demos alone for `steps` steps; returns the stats as JSON.
+    /// Train on the demos alone for `steps` steps (`1..=100000`, every door's rule); returns
+    /// the stats as JSON.
     fn pretrain(&self, py: Python<'_>, steps: usize) -> PyResult<String> {
         Ok(py.detach(|| {
             guard(|| {
                 let mut m = self.model.write().map_err(|_| Error::Poisoned)?;
+                let steps = mpg_reward::check_train_steps(steps)?;
                 stats_json(&m.pretrain(steps, &mut |_, _| {})?)
             })
         })?)
@@ -191,11 +193,12 @@ impl PyRewardModel {
         })?)
     }
 
-    /// `steps` online training steps; returns the stats as JSON.
+    /// `steps` online training steps (`1..=100000`); returns the stats as JSON.
     fn update(&self, py: Python<'_>, steps: usize) -> PyResult<String> {
         Ok(py.detach(|| {
             guard(|| {
                 let mut m = self.model.write().map_err(|_| Error::Poisoned)?;
+                let steps = mpg_reward::check_train_steps(steps)?;
                 stats_json(&m.update(steps)?)
             })
         })?)

@@ -90,7 +90,7 @@ impl PyVecEnv {
             let config: VecEnvConfig = if config_json.trim().is_empty() {
                 VecEnvConfig::default()
             } else {
-                serde_json::from_str(config_json).map_err(|e| {
+                mpg_envs::json::from_object_str(config_json).map_err(|e| {
                     mpg_envs::EnvError::InvalidOptions(format!("vector env config: {e}"))
                 })?
             };

@@ -1,6 +1,7 @@
 import importlib
 import importlib.util
 import os
+import tempfile
 import warnings
 
 import gymnasium as gym
@@ -10,6 +11,12 @@ import pytest
 import mpg
 
 ALL_IDS = mpg.ids()
+
+
+def pytest_configure(config):
+    # RewardModel's preset defaults generate demos into the data dir: keep them out of the
+    # user's cache, in one directory for the whole run.
+    os.environ["MPG_DATA_DIR"] = tempfile.mkdtemp(prefix="mpg-test-data-")
 
 
 def pytest_report_header(config):

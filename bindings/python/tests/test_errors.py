@@ -57,6 +57,16 @@ def test_unknown_and_bad_options():
         gym.make_vec("MPG-Maze2D-v0", num_envs=2, autoreset_mode="sometimes")
     with pytest.raises(mpg.InvalidOptionsError, match="num_envs"):
         mpg.MPGVectorEnv("MPG-Maze2D-v0", num_envs=0)
+    # the thread-count limit of every door: refused, not clamped
+    with pytest.raises(mpg.InvalidOptionsError, match="num_threads"):
+        mpg.MPGVectorEnv("MPG-Maze2D-v0", num_envs=2, num_threads=100_000)
+
+
+def test_saving_into_a_missing_directory_names_it(tmp_path):
+    data = mpg.datasets.generate("MPG-GridCorners-TopLeft-v0", episodes=1)
+    with pytest.raises(mpg.MpgIOError, match="no_such_dir"):
+        mpg.datasets.save(data, tmp_path / "no_such_dir" / "sub" / "demo")
+    assert not (tmp_path / "no_such_dir").exists()
 
 
 def test_unknown_keyword_reads_like_python():

@@ -117,3 +117,35 @@ def test_methods_come_from_the_core():
     assert METHODS == (
         "mpg", "gail", "mt-airl", "dvd", "goalpro", "sqil", "disc-only", "prox-only", "no-multitask"
     )
+
+
+def test_defaults_are_the_family_preset_as_mpg_train_uses_it(tmp_path):
+    """Without data arguments the model trains on the paper preset: its target count, its pool."""
+    model = mpg.RewardModel("mpg", GRID, data_dir=tmp_path, seed=2, **SMALL)
+    family = datasets.preset("grid")
+    target, pool = datasets.preset_data(GRID, tmp_path)  # the files the model was made from
+    assert sorted(p.name for p in tmp_path.iterdir() if p.suffix == ".npz")  # generated there
+    wanted = {t: n for t, n in family["targets"]}
+    assert len(target["episode_lengths"]) == wanted[GRID]
+    pool_tasks = {t for t, _ in family["pool"]} - {GRID}
+    assert pool_tasks and set(pool["tasks"]) == pool_tasks
+    assert len(pool["episode_lengths"]) == sum(n for t, n in family["pool"] if t != GRID)
+    assert set(model.tasks) == pool_tasks | {GRID}
+    # The same model as when given that data explicitly.
+    explicit = mpg.RewardModel("mpg", GRID, target=target, pool=pool, seed=2, **SMALL)
+    s, a, s2, d = transitions(seed=4)
+    np.testing.assert_array_equal(model(s, a, s2, d), explicit(s, a, s2, d))
+    # Only the pool left out: the given target, the preset's pool; `pool=[]`: no pool.
+    mine = datasets.generate(GRID, episodes=2, seed=9)
+    assert set(mpg.RewardModel("mpg", GRID, target=mine, data_dir=tmp_path, **SMALL).tasks) == pool_tasks | {GRID}
+    assert mpg.RewardModel("mpg", GRID, target=mine, pool=[], **SMALL).tasks == [GRID]
+
+
+def test_step_counts_follow_the_core_rule(data):
+    target, pool = data
+    model = mpg.RewardModel("mpg", GRID, target=target, pool=pool, **SMALL)
+    for bad in (0, 100_001):
+        with pytest.raises(mpg.InvalidValueError, match="1..=100000"):
+            model.pretrain(bad)
+        with pytest.raises(mpg.InvalidValueError, match="1..=100000"):
+            model.update(bad)

@@ -15,7 +15,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
-from typing import Any, Dict, List, Optional, Union
+from typing import Any, Dict, List, Optional, Tuple, Union
 
 import numpy as np
 
@@ -23,7 +23,7 @@ from . import _mpg
 from ._util import check_seed, options_json
 from .errors import InvalidValueError, UnimplementedError
 
-__all__ = ["generate", "save", "load", "preset", "episodes", "concat", "to_minari"]
+__all__ = ["generate", "save", "load", "preset", "preset_data", "default_data_dir", "episodes", "concat", "to_minari"]
 
 PathLike = Union[str, "os.PathLike[str]"]
 
@@ -132,6 +132,28 @@ def preset(name: str) -> Dict[str, Any]:
     """The paper's data for a family (``maze2d``, ``grid``, ``factorworld``): target and pool
     tasks with their demo counts."""
     return json.loads(_mpg.preset_json(name))
+
+
+def default_data_dir() -> str:
+    """Where :func:`preset_data` keeps the presets' demos by default: ``$MPG_DATA_DIR``, else
+    ``$XDG_CACHE_HOME/mpg/data``, else ``~/.cache/mpg/data``."""
+    env = os.environ.get("MPG_DATA_DIR")
+    if env:
+        return env
+    cache = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(cache, "mpg", "data")
+
+
+def preset_data(env_id: str, data_dir: Optional[PathLike] = None) -> Tuple[Dict[str, Any], Dict[str, Any]]:
+    """The target demos and the multi-task pool of ``env_id`` exactly as ``mpg train`` uses
+    them: the family preset's demo counts and seeds (:func:`preset`), loaded from ``data_dir``
+    (default :func:`default_data_dir`) or generated there once with the scripted experts. The
+    files are the ones ``mpg demos --preset FAMILY --out DIR`` writes. Returns ``(target, pool)``;
+    the pool holds every pool task of the family but the target (empty for a family without one).
+    """
+    d = os.fspath(data_dir) if data_dir is not None else default_data_dir()
+    target, pool = _mpg.preset_data(_mpg.canonical_id(env_id), d)
+    return target, pool
 
 
 def episodes(data: Dict[str, Any]) -> List[Dict[str, Any]]:

@@ -38,9 +38,13 @@ class RewardModel:
 
     ``target``: the target-task demos (a dataset dict from :mod:`mpg.datasets`, or a number of
     expert demos to generate). ``pool``: the multi-task pool (a dict, a list of dicts, or
-    ``None``); it must not contain the target task. ``config``: ``RewardConfig`` fields
-    (``lambda`` is a Python keyword: pass it as ``**{"lambda": 50}``); unknown ones raise
-    :class:`mpg.InvalidOptionsError`. Same arguments and ``seed`` give the same model.
+    ``[]`` for none); it must not contain the target task. Left out, each is the family's paper
+    preset, exactly as ``mpg train`` runs it (:func:`mpg.datasets.preset_data`: the preset's
+    target demo count and multi-task pool, generated once into ``data_dir``, default
+    :func:`mpg.datasets.default_data_dir`, and loaded from there afterwards). ``config``:
+    ``RewardConfig`` fields (``lambda`` is a Python keyword: pass it as ``**{"lambda": 50}``);
+    unknown ones raise :class:`mpg.InvalidOptionsError`. Same arguments and ``seed`` give the
+    same model.
     """
 
     def __init__(
@@ -48,17 +52,27 @@ class RewardModel:
         method: str = "mpg",
         env_id: str = "MPG-Maze2D-Red-v0",
         *,
-        target: Union[int, DatasetLike] = 5,
+        target: Optional[Union[int, DatasetLike]] = None,
         pool: Optional[DatasetLike] = None,
         seed: int = 0,
         env_options: Optional[Dict[str, Any]] = None,
+        data_dir: Optional[Union[str, "os.PathLike[str]"]] = None,
         **config: Any,
     ) -> None:
         env_id = _mpg.canonical_id(env_id)
         opts = dict(env_options or {})
         seed = check_seed(seed)
-        target_d = _dataset(target, env_id, seed, opts)
-        pool_d = None if pool is None else _dataset(pool, env_id, seed, opts)
+        # What `mpg train` uses, for whichever of the two is left out (loaded once).
+        preset = datasets.preset_data(env_id, data_dir) if target is None or pool is None else None
+        target_d = preset[0] if preset is not None and target is None else _dataset(target, env_id, seed, opts)  # type: ignore[arg-type]
+        pool_d: Optional[Dict[str, Any]]
+        if pool is None:
+            assert preset is not None
+            pool_d = preset[1] if len(preset[1]["episode_lengths"]) else None
+        elif not isinstance(pool, dict) and len(pool) == 0:
+            pool_d = None
+        else:
+            pool_d = _dataset(pool, env_id, seed, opts)
         cfg = dict(config)
         cfg["method"] = method
         self._raw = _mpg.RewardModel(
@@ -144,8 +158,9 @@ class RewardModel:
 
 
 def _steps(steps: Any) -> int:
+    # The range (1..=100000) is the core's rule, the same in every front door.
     if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
-        raise InvalidValueError(f"steps must be a non-negative int, got {steps!r}")
+        raise InvalidValueError(f"steps must be a positive int, got {steps!r}")
     return int(steps)
 
 

@@ -15,10 +15,11 @@ class RewardModel:
         method: str = "mpg",
         env_id: str = ...,
         *,
-        target: Union[int, DatasetLike] = 5,
+        target: Optional[Union[int, DatasetLike]] = None,
         pool: Optional[DatasetLike] = None,
         seed: int = 0,
         env_options: Optional[Dict[str, Any]] = None,
+        data_dir: Optional[Union[str, os.PathLike[str]]] = None,
         **config: Any,
     ) -> None: ...
     @classmethod
