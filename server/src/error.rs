@@ -70,6 +70,17 @@ impl ApiError {
     }
 }
 
+impl ApiError {
+    /// The message a client may see: a fault of the server is logged in full but answered
+    /// without its details (which name the server's files).
+    pub fn public_message(&self) -> String {
+        match self {
+            ApiError::Internal(_) => "internal error: see the server's log".to_string(),
+            e => e.to_string(),
+        }
+    }
+}
+
 impl From<mpg_envs::EnvError> for ApiError {
     fn from(e: mpg_envs::EnvError) -> Self {
         use mpg_envs::EnvError as E;
@@ -135,7 +146,7 @@ impl IntoResponse for ApiError {
         let body = ErrorBody {
             error: ErrorDetail {
                 code: self.code().to_string(),
-                message: self.to_string(),
+                message: self.public_message(),
             },
         };
         (self.status(), Json(body)).into_response()

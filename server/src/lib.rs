@@ -45,6 +45,8 @@ use utoipa_axum::routes;
 pub use error::ApiError;
 pub use metrics::Metrics;
 pub use models::MAX_BATCH;
+/// The observe log's format (`observed.f32`), for tools and fuzzing that read one.
+pub use models::log as observe_log;
 pub use openapi::openapi_json;
 
 /// Server settings; every limit has a default a single user never hits.
@@ -93,7 +95,7 @@ impl AppState {
     /// State for `config`, with every model found in its data directory loaded (and its
     /// observed transitions replayed).
     pub fn new(config: ServerConfig) -> Result<Arc<Self>, ApiError> {
-        let models = models::Models::load_all(&config.data_dir)?;
+        let models = models::Models::load_all(&config.data_dir);
         let metrics = Metrics::new();
         metrics.models.set(models.len() as i64);
         Ok(Arc::new(AppState {
@@ -137,6 +139,8 @@ fn routes() -> (OpenApiRouter<Arc<AppState>>, OpenApiRouter<Arc<AppState>>) {
         .routes(routes!(models::routes::observe))
         .routes(routes!(models::routes::update))
         .routes(routes!(models::routes::checkpoint))
+        .routes(routes!(models::routes::jobs))
+        .routes(routes!(models::routes::job))
         .routes(routes!(models::routes::metadata))
         .routes(routes!(models::routes::model_ready))
         .routes(routes!(models::routes::infer));
@@ -205,10 +209,20 @@ struct Live {
     live: bool,
 }
 
-/// `{"ready": true}` once models are loaded (they are before the socket opens).
+/// `{"ready": true}` once models are loaded (they are before the socket opens), with the model
+/// directories that failed to load and are not served.
 #[derive(Serialize, ToSchema)]
 struct Ready {
     ready: bool,
+    /// Model directories that failed to load, by name, with why; empty when all loaded.
+    broken_models: Vec<BrokenModel>,
+}
+
+/// A model directory that failed to load.
+#[derive(Serialize, ToSchema)]
+struct BrokenModel {
+    name: String,
+    error: String,
 }
 
 /// Open Inference Protocol server metadata.
@@ -231,8 +245,17 @@ async fn live() -> Json<Live> {
 /// Readiness (Open Inference Protocol).
 #[utoipa::path(get, path = "/v2/health/ready", tag = "health",
     responses((status = 200, description = "The server takes requests", body = Ready)))]
-async fn ready() -> Json<Ready> {
-    Json(Ready { ready: true })
+async fn ready(State(state): State<Arc<AppState>>) -> Json<Ready> {
+    let broken_models = state
+        .models
+        .broken()
+        .into_iter()
+        .map(|(name, error)| BrokenModel { name, error })
+        .collect();
+    Json(Ready {
+        ready: true,
+        broken_models,
+    })
 }
 
 /// Server metadata (Open Inference Protocol).

@@ -42,6 +42,31 @@ async fn call(
     (status, v)
 }
 
+/// Start a pretrain or update job and wait for it: the finished job.
+async fn train(r: &axum::Router, name: &str, kind: &str, steps: usize) -> Value {
+    let (s, v) = call(
+        r,
+        "POST",
+        &format!("/v1/models/{name}/{kind}"),
+        Some(json!({"steps": steps})),
+    )
+    .await;
+    assert_eq!(s, StatusCode::ACCEPTED, "{v}");
+    assert_eq!(v["status"], "running");
+    let url = format!("/v1/models/{name}/jobs/{}", v["id"]);
+    let t0 = std::time::Instant::now();
+    loop {
+        let (s, job) = call(r, "GET", &url, None).await;
+        assert_eq!(s, StatusCode::OK, "{job}");
+        if job["status"] != "running" {
+            assert_eq!(job["status"], "succeeded", "{job}");
+            return job;
+        }
+        assert!(t0.elapsed().as_secs() < 120, "job never ended: {job}");
+        tokio::time::sleep(std::time::Duration::from_millis(5)).await;
+    }
+}
+
 const SMALL: &str = r#"{"hidden": 32, "lstm_hidden": 16, "demo_len": 8, "batch_size": 32}"#;
 
 async fn create(r: &axum::Router, name: &str) {
@@ -74,14 +99,7 @@ async fn lifecycle_scoring_and_restart() {
     let dir = tempfile::tempdir().unwrap();
     let r = app(state(dir.path()));
     create(&r, "grid").await;
-    let (s, v) = call(
-        &r,
-        "POST",
-        "/v1/models/grid/pretrain",
-        Some(json!({"steps": 3})),
-    )
-    .await;
-    assert_eq!(s, StatusCode::OK, "{v}");
+    let v = train(&r, "grid", "pretrain", 3).await;
     assert_eq!(v["stats"]["disc_steps"], 3);
 
     let obs = [[3.0, 3.0, 0.0], [2.0, 1.0, 2.0]];
@@ -96,14 +114,8 @@ async fn lifecycle_scoring_and_restart() {
     .await;
     assert_eq!(s, StatusCode::OK, "{v}");
     assert_eq!(v["total_observed"], 2);
-    let (s, v) = call(
-        &r,
-        "POST",
-        "/v1/models/grid/update",
-        Some(json!({"steps": 2})),
-    )
-    .await;
-    assert_eq!(s, StatusCode::OK, "{v}");
+    let v = train(&r, "grid", "update", 2).await;
+    assert_eq!(v["stats"]["steps"], 2, "{v}");
 
     // OIP metadata and scoring.
     let (s, meta) = call(&r, "GET", "/v2/models/grid", None).await;

@@ -10,15 +10,20 @@
 //! nothing acknowledged is lost, even to SIGKILL.
 //!
 //! ## Files
-//! - [`store`]: the models by name, their directories, the observe log and its replay.
+//! - [`store`]: the models by name (a name is one model: creation reserves it), their
+//!   directories, and the replay of the observe log on start.
+//! - [`log`]: the observe log's format, appends and parsing.
+//! - [`jobs`]: a model's handle, what is answered while it trains, and its training jobs.
 //! - [`routes`]: the handlers, MPG's lifecycle routes and the protocol's inference routes.
 //! - [`kserve`]: the protocol's wire types (tensors, requests, responses, metadata).
 //! - [`batcher`]: the queue that scores small concurrent infer requests together.
 //!
-//! Imports point one way: `routes` → `store` → `batcher` → `kserve`.
+//! Imports point one way: `routes` → `jobs` ⇄ `store` → `log`, `batcher` → `kserve`.
 
 mod batcher;
+mod jobs;
 mod kserve;
+pub mod log;
 pub(crate) mod routes;
 mod store;
 

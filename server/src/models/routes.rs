@@ -17,13 +17,12 @@ use serde_json::{Value, json};
 use utoipa::ToSchema;
 
 use super::batcher;
+use super::jobs::{Job, JobKind, Model};
 use super::kserve::{
     Batch, InferRequest, InferResponse, ModelMetadata, ModelReady, OUTPUTS, OutputTensor, Tensor,
     TensorData, TensorMetadata, batch_from_tensors,
 };
-use super::store::{
-    DemoSource, Entry, ModelDescription, ModelInfo, describe, log_observed, models_dir,
-};
+use super::store::{DemoSource, Entry, ModelDescription, ModelInfo};
 use super::{MAX_BATCH, poisoned};
 use crate::error::{ErrorBody, io_error, task_failed};
 use crate::{ApiError, AppState, parse_body};
@@ -112,12 +111,6 @@ pub(crate) async fn create(
 ) -> Result<Response, ApiError> {
     let b: CreateModel = parse_body(body)?;
     crate::valid_name("model", &b.name)?;
-    if state.models.contains(&b.name)? {
-        return Err(ApiError::Conflict(format!(
-            "a model named `{}` exists; DELETE it first",
-            b.name
-        )));
-    }
     check_demos(&b.demos)?;
     let mut config: RewardConfig = match b.config {
         None | Some(Value::Null) => RewardConfig::default(),
@@ -128,9 +121,11 @@ pub(crate) async fn create(
         config.method = m.parse()?;
     }
     let spec = mpg_envs::registry::spec(&b.env_id, &Default::default())?;
-    let dir = models_dir(&state.config.data_dir).join(&b.name);
+    // The name is ours from here until the model is stored or the create fails.
+    let reservation = state.models.reserve(&b.name)?;
+    let dir = reservation.dir();
     let st = state.clone();
-    let entry = tokio::task::spawn_blocking(move || -> Result<Entry, ApiError> {
+    let made = tokio::task::spawn_blocking(move || -> Result<Entry, ApiError> {
         let demos = &b.demos;
         let target = match (&demos.target_dataset, demos.target_episodes) {
             (Some(name), _) => st.datasets.load(name)?,
@@ -154,25 +149,33 @@ pub(crate) async fn create(
             seed: b.seed,
             demos: b.demos,
         };
-        std::fs::create_dir_all(&dir).map_err(io_error(&dir))?;
-        model.save(&dir)?;
-        let bytes =
-            serde_json::to_vec_pretty(&info).map_err(|e| ApiError::Internal(e.to_string()))?;
-        // model.json last: a model directory without it is an unfinished create, ignored on load.
-        dataset::write_atomic(&dir.join("model.json"), &bytes)?;
+        let written = (|| -> Result<(), ApiError> {
+            std::fs::create_dir_all(&dir).map_err(io_error(&dir))?;
+            model.save(&dir)?;
+            let bytes =
+                serde_json::to_vec_pretty(&info).map_err(|e| ApiError::Internal(e.to_string()))?;
+            // model.json last: a directory without it is an unfinished create.
+            dataset::write_atomic(&dir.join("model.json"), &bytes)?;
+            Ok(())
+        })();
+        if let Err(e) = written {
+            // Leave no directory behind that would block the name.
+            let _ = std::fs::remove_dir_all(&dir);
+            return Err(e);
+        }
         Ok(Entry {
             info,
             model,
             dir,
             logged: 0,
+            deleted: false,
         })
     })
     .await
     .map_err(task_failed("create"))??;
-    let body = describe(&entry);
-    state.models.insert(entry)?;
+    let m = reservation.commit(made)?;
     state.metrics.models.set(state.models.len() as i64);
-    Ok((StatusCode::CREATED, Json(body)).into_response())
+    Ok((StatusCode::CREATED, Json(m.describe()?)).into_response())
 }
 
 /// `check_demos` admits no source without a target; this keeps that an error, not a panic.
@@ -205,9 +208,8 @@ pub(crate) async fn get(
     State(state): State<Arc<AppState>>,
     UrlPath(name): UrlPath<String>,
 ) -> Result<Json<ModelDescription>, ApiError> {
-    let e = state.models.get(&name)?;
-    let e = e.read().map_err(|_| poisoned())?;
-    Ok(Json(describe(&e)))
+    // From the view, not the entry: answered even while a job trains the model.
+    Ok(Json(state.models.get(&name)?.describe()?))
 }
 
 /// Delete a reward model and its directory.
@@ -221,13 +223,32 @@ pub(crate) async fn delete(
     State(state): State<Arc<AppState>>,
     UrlPath(name): UrlPath<String>,
 ) -> Result<StatusCode, ApiError> {
-    let removed = state.models.remove(&name)?;
-    let Some(e) = removed else {
-        return Err(ApiError::NotFound(format!("no model named `{name}`")));
+    let Some(m) = state.models.find(&name)? else {
+        crate::valid_name("model", &name)?;
+        return if state.models.remove_leftover(&name)? {
+            Ok(StatusCode::NO_CONTENT)
+        } else {
+            Err(ApiError::NotFound(format!("no model named `{name}`")))
+        };
     };
-    state.metrics.models.set(state.models.len() as i64);
-    let dir = e.read().map_err(|_| poisoned())?.dir.clone();
-    std::fs::remove_dir_all(&dir).map_err(io_error(&dir))?;
+    m.check_idle()?;
+    let st = state.clone();
+    tokio::task::spawn_blocking(move || -> Result<(), ApiError> {
+        // The write lock waits out every request that took the model before; those after
+        // find it deleted.
+        let mut g = m.slot.write().map_err(|_| poisoned())?;
+        if g.deleted {
+            return Err(ApiError::NotFound(format!("no model named `{name}`")));
+        }
+        g.deleted = true;
+        m.mark_deleted()?;
+        // The name stays reserved until the directory is gone, so a create cannot reuse it.
+        let _held = st.models.take(&name, &m)?;
+        st.metrics.models.set(st.models.len() as i64);
+        std::fs::remove_dir_all(&g.dir).map_err(io_error(&g.dir))
+    })
+    .await
+    .map_err(task_failed("delete"))??;
     Ok(StatusCode::NO_CONTENT)
 }
 
@@ -261,75 +282,128 @@ pub(crate) struct StepsBody {
     steps: usize,
 }
 
-/// The stats of a pretraining or update call.
-#[derive(Serialize, ToSchema)]
-pub(crate) struct TrainResponse {
-    model: String,
-    /// `steps`, `disc_steps`, `prox_steps`, losses and accuracies, `relabelled`,
-    /// `expert_states`, `policy_transitions`, `seconds`.
-    #[schema(value_type = Object)]
-    stats: mpg_reward::Stats,
-}
-
 async fn train(
     state: Arc<AppState>,
     name: String,
     body: Result<Bytes, BytesRejection>,
-    pretrain: bool,
-) -> Result<Json<TrainResponse>, ApiError> {
+    kind: JobKind,
+) -> Result<Response, ApiError> {
     let b: StepsBody = parse_body(body)?;
-    if b.steps == 0 || b.steps > 100_000 {
-        return Err(ApiError::BadRequest(
-            "steps must be within 1..=100000".into(),
-        ));
+    if b.steps == 0 || b.steps > MAX_STEPS {
+        return Err(ApiError::BadRequest(format!(
+            "steps must be within 1..={MAX_STEPS}"
+        )));
     }
-    let e = state.models.get(&name)?;
-    let stats = tokio::task::spawn_blocking(move || -> Result<mpg_reward::Stats, ApiError> {
-        let mut g = e.write().map_err(|_| poisoned())?;
-        let st = if pretrain {
-            g.model.pretrain(b.steps, &mut |_, _| {})?
-        } else {
-            g.model.update(b.steps)?
-        };
-        // Checkpoint before acknowledging: an acknowledged update survives a crash.
-        g.model.save(&g.dir)?;
-        Ok(st)
-    })
-    .await
-    .map_err(task_failed("training"))??;
-    Ok(Json(TrainResponse { model: name, stats }))
+    let m = state.models.get(&name)?;
+    let job = m.start_job(kind, b.steps)?;
+    let id = job.id();
+    let runner = m.clone();
+    // The job outlives the request: it runs on the blocking pool, never on the async workers,
+    // and its outcome is polled at the job's URL.
+    tokio::task::spawn_blocking(move || {
+        let r = run_job(&runner, kind, b.steps);
+        runner.finish_job(id, r);
+    });
+    let location = format!("/v1/models/{name}/jobs/{id}");
+    Ok((
+        StatusCode::ACCEPTED,
+        [(axum::http::header::LOCATION, location)],
+        Json(job),
+    )
+        .into_response())
 }
 
-/// Pretrain on the demos; checkpointed before the reply.
+fn run_job(m: &Model, kind: JobKind, steps: usize) -> Result<mpg_reward::Stats, ApiError> {
+    let mut g = m.slot.write().map_err(|_| poisoned())?;
+    if g.deleted {
+        return Err(ApiError::NotFound("the model was deleted".into()));
+    }
+    let st = match kind {
+        JobKind::Pretrain => g.model.pretrain(steps, &mut |_, _| {})?,
+        JobKind::Update => g.model.update(steps)?,
+    };
+    // Checkpoint before the job reads as succeeded: a succeeded job survives a crash.
+    let _save = m.save.lock().map_err(|_| poisoned())?;
+    g.model.save(&g.dir)?;
+    m.refresh(&g)?;
+    Ok(st)
+}
+
+/// Most steps of one pretrain or update job.
+const MAX_STEPS: usize = 100_000;
+
+/// Pretrain on the demos, as a job; checkpointed before the job succeeds.
 #[utoipa::path(post, operation_id = "pretrain_model", path = "/v1/models/{name}/pretrain", tag = "models",
     params(("name" = String, Path, description = "Model name")),
     request_body = StepsBody,
     responses(
-        (status = 200, description = "Training stats", body = TrainResponse),
+        (status = 202, description = "The job, training; poll its `Location`", body = Job),
         (status = 404, description = "No such model", body = ErrorBody),
+        (status = 409, description = "A job trains the model already", body = ErrorBody),
     ))]
 pub(crate) async fn pretrain(
     State(state): State<Arc<AppState>>,
     UrlPath(name): UrlPath<String>,
     body: Result<Bytes, BytesRejection>,
-) -> Result<Json<TrainResponse>, ApiError> {
-    train(state, name, body, true).await
+) -> Result<Response, ApiError> {
+    train(state, name, body, JobKind::Pretrain).await
 }
 
-/// Run online update steps on the observed transitions; checkpointed before the reply.
+/// Run online update steps on the observed transitions, as a job; checkpointed before the job
+/// succeeds.
 #[utoipa::path(post, operation_id = "update_model", path = "/v1/models/{name}/update", tag = "models",
     params(("name" = String, Path, description = "Model name")),
     request_body = StepsBody,
     responses(
-        (status = 200, description = "Training stats", body = TrainResponse),
+        (status = 202, description = "The job, training; poll its `Location`", body = Job),
         (status = 404, description = "No such model", body = ErrorBody),
+        (status = 409, description = "A job trains the model already", body = ErrorBody),
     ))]
 pub(crate) async fn update(
     State(state): State<Arc<AppState>>,
     UrlPath(name): UrlPath<String>,
     body: Result<Bytes, BytesRejection>,
-) -> Result<Json<TrainResponse>, ApiError> {
-    train(state, name, body, false).await
+) -> Result<Response, ApiError> {
+    train(state, name, body, JobKind::Update).await
+}
+
+/// A model's training job.
+#[utoipa::path(get, operation_id = "get_job", path = "/v1/models/{name}/jobs/{id}", tag = "models",
+    params(("name" = String, Path, description = "Model name"), ("id" = u64, Path, description = "Job id")),
+    responses(
+        (status = 200, description = "The job: running, succeeded (with its stats) or failed (with its error)", body = Job),
+        (status = 404, description = "No such model or job", body = ErrorBody),
+    ))]
+pub(crate) async fn job(
+    State(state): State<Arc<AppState>>,
+    UrlPath((name, id)): UrlPath<(String, String)>,
+) -> Result<Json<Job>, ApiError> {
+    let m = state.models.get(&name)?;
+    let none = || ApiError::NotFound(format!("model `{name}` has no job {id}"));
+    let id: u64 = id.parse().map_err(|_| none())?;
+    m.job(id)?.map(Json).ok_or_else(none)
+}
+
+/// A model's jobs.
+#[derive(Serialize, ToSchema)]
+pub(crate) struct JobList {
+    /// The running job and the last finished ones, oldest first.
+    jobs: Vec<Job>,
+}
+
+/// List a model's training jobs.
+#[utoipa::path(get, operation_id = "list_jobs", path = "/v1/models/{name}/jobs", tag = "models",
+    params(("name" = String, Path, description = "Model name")),
+    responses(
+        (status = 200, description = "The running job and the last finished ones", body = JobList),
+        (status = 404, description = "No such model", body = ErrorBody),
+    ))]
+pub(crate) async fn jobs(
+    State(state): State<Arc<AppState>>,
+    UrlPath(name): UrlPath<String>,
+) -> Result<Json<JobList>, ApiError> {
+    let jobs = state.models.get(&name)?.jobs()?;
+    Ok(Json(JobList { jobs }))
 }
 
 /// A checkpoint was written.
@@ -345,14 +419,24 @@ pub(crate) struct CheckpointResponse {
     responses(
         (status = 200, description = "Written", body = CheckpointResponse),
         (status = 404, description = "No such model", body = ErrorBody),
+        (status = 409, description = "A job trains the model", body = ErrorBody),
     ))]
 pub(crate) async fn checkpoint(
     State(state): State<Arc<AppState>>,
     UrlPath(name): UrlPath<String>,
 ) -> Result<Json<CheckpointResponse>, ApiError> {
-    let e = state.models.get(&name)?;
+    let m = state.models.get(&name)?;
+    m.check_idle()?;
     tokio::task::spawn_blocking(move || -> Result<(), ApiError> {
-        let g = e.read().map_err(|_| poisoned())?;
+        let g = m.slot.read().map_err(|_| poisoned())?;
+        if g.deleted {
+            return Err(ApiError::NotFound(format!(
+                "no model named `{}` (deleted)",
+                g.info.name
+            )));
+        }
+        // Saves one at a time: each reads the last generation and deletes older ones.
+        let _save = m.save.lock().map_err(|_| poisoned())?;
         g.model.save(&g.dir)?;
         Ok(())
     })
@@ -371,6 +455,7 @@ pub(crate) async fn checkpoint(
     responses(
         (status = 200, description = "One value per transition and output", body = InferResponse),
         (status = 404, description = "No such model", body = ErrorBody),
+        (status = 409, description = "A job trains the model", body = ErrorBody),
         (status = 429, description = "Batch over the limit", body = ErrorBody),
     ))]
 pub(crate) async fn infer(
@@ -379,7 +464,8 @@ pub(crate) async fn infer(
     body: Result<Bytes, BytesRejection>,
 ) -> Result<Json<InferResponse>, ApiError> {
     let req: InferRequest = parse_body(body)?;
-    let e = state.models.get(&name)?;
+    let m = state.models.get(&name)?;
+    m.check_idle()?;
     let mut wanted: Vec<usize> = Vec::with_capacity(4);
     match &req.outputs {
         None => wanted.extend(0..OUTPUTS.len()),
@@ -402,12 +488,9 @@ pub(crate) async fn infer(
             }
         }
     }
-    let (od, ad) = {
-        let g = e.read().map_err(|_| poisoned())?;
-        (g.model.spec().obs_dim(), g.model.spec().act_dim())
-    };
+    let (od, ad) = m.dims()?;
     let b = batch_from_tensors(req.inputs, od, ad)?;
-    let mut cols = batcher::score(e, b).await?;
+    let mut cols = batcher::score(m.slot.clone(), b).await?;
     let n = cols[0].len();
     state.metrics.scored.inc_by(n as u64);
     let outputs = wanted
@@ -508,6 +591,33 @@ fn batch_from_fields(b: ObserveBody, od: usize, ad: usize) -> Result<Batch, ApiE
     })
 }
 
+/// What `observe` refuses beyond shapes and finiteness: a `done` other than 0 or 1, and a box
+/// action outside the env's bounds (the env would have clipped it, so it was never taken).
+fn check_transitions(b: &Batch, space: &mpg_envs::Space) -> Result<(), ApiError> {
+    if let Some(i) = b.done.iter().position(|&d| d != 0.0 && d != 1.0) {
+        return Err(ApiError::BadRequest(format!(
+            "done[{i}] is {}, not 0 or 1",
+            b.done[i]
+        )));
+    }
+    if let mpg_envs::Space::Box { low, high } = space {
+        let ad = low.len().max(1);
+        for (r, a) in b.act.chunks(ad).enumerate() {
+            if let Some(j) = a
+                .iter()
+                .zip(low.iter().zip(high))
+                .position(|(v, (l, h))| v < l || v > h)
+            {
+                return Err(ApiError::BadRequest(format!(
+                    "action[{r}][{j}] = {} is outside the action bounds [{}, {}]",
+                    a[j], low[j], high[j]
+                )));
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Feed policy transitions; logged and fsynced before the reply.
 #[utoipa::path(post, operation_id = "observe_transitions", path = "/v1/models/{name}/observe", tag = "models",
     params(("name" = String, Path, description = "Model name")),
@@ -515,6 +625,7 @@ fn batch_from_fields(b: ObserveBody, od: usize, ad: usize) -> Result<Batch, ApiE
     responses(
         (status = 200, description = "Logged", body = ObserveResponse),
         (status = 404, description = "No such model", body = ErrorBody),
+        (status = 409, description = "A job trains the model", body = ErrorBody),
         (status = 429, description = "Batch over the limit", body = ErrorBody),
     ))]
 pub(crate) async fn observe(
@@ -523,11 +634,9 @@ pub(crate) async fn observe(
     body: Result<Bytes, BytesRejection>,
 ) -> Result<Json<ObserveResponse>, ApiError> {
     let mut b: ObserveBody = parse_body(body)?;
-    let e = state.models.get(&name)?;
-    let (od, ad) = {
-        let g = e.read().map_err(|_| poisoned())?;
-        (g.model.spec().obs_dim(), g.model.spec().act_dim())
-    };
+    let m = state.models.get(&name)?;
+    m.check_idle()?;
+    let (od, ad) = m.dims()?;
     let fields = [&b.obs, &b.action, &b.next_obs, &b.done];
     let batch = match b.inputs.take() {
         Some(_) if fields.iter().any(|f| f.is_some()) => {
@@ -538,13 +647,18 @@ pub(crate) async fn observe(
         Some(inputs) => batch_from_tensors(inputs, od, ad)?,
         None => batch_from_fields(b, od, ad)?,
     };
+    check_transitions(&batch, &m.action_space()?)?;
     let n = batch.done.len();
     let total = tokio::task::spawn_blocking(move || -> Result<usize, ApiError> {
-        let mut g = e.write().map_err(|_| poisoned())?;
-        // Validate through the model first, so a rejected batch is never logged.
-        g.model
-            .observe(&batch.obs, &batch.act, &batch.next, &batch.done)?;
-        log_observed(&mut g, &batch.obs, &batch.act, &batch.next, &batch.done)?;
+        let mut g = m.slot.write().map_err(|_| poisoned())?;
+        if g.deleted {
+            return Err(ApiError::NotFound(format!(
+                "no model named `{}` (deleted)",
+                g.info.name
+            )));
+        }
+        g.observe(&batch.obs, &batch.act, &batch.next, &batch.done)?;
+        m.refresh(&g)?;
         Ok(g.logged)
     })
     .await
@@ -567,10 +681,8 @@ pub(crate) async fn metadata(
     State(state): State<Arc<AppState>>,
     UrlPath(name): UrlPath<String>,
 ) -> Result<Json<ModelMetadata>, ApiError> {
-    let e = state.models.get(&name)?;
-    let g = e.read().map_err(|_| poisoned())?;
-    let s = g.model.spec();
-    let (od, ad) = (s.obs_dim() as i64, s.act_dim() as i64);
+    let (od, ad) = state.models.get(&name)?.dims()?;
+    let (od, ad) = (od as i64, ad as i64);
     let t = |name, shape: Vec<i64>| TensorMetadata {
         name,
         datatype: "FP32",

@@ -1,16 +1,17 @@
 //! The model store: every model by name, each in its own directory, with the log of what
 //! `observe` fed it and the replay of that log on start.
 
-use std::collections::HashMap;
-use std::io::Write;
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, RwLock};
+use std::sync::{Arc, Mutex, RwLock};
 
 use mpg_reward::{RewardConfig, RewardModel};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::batcher::{Scorer, Slot};
+use super::jobs::Model;
+use super::log::{self, LOG_FILE, parse_log, row_floats};
 use super::poisoned;
 use crate::ApiError;
 use crate::error::io_error;
@@ -58,6 +59,9 @@ pub(super) struct Entry {
     pub(super) dir: PathBuf,
     /// Rows in `observed.f32`.
     pub(super) logged: usize,
+    /// Set by DELETE under the write lock: a request that took the model before it was
+    /// deleted finds it gone (a 404) instead of writing into a removed directory.
+    pub(super) deleted: bool,
 }
 
 impl Scorer for Entry {
@@ -69,10 +73,19 @@ impl Scorer for Entry {
 /// A stored model's slot: the entry behind its lock, and its infer queue.
 pub(super) type ModelSlot = Slot<Entry>;
 
-/// Every model, by name.
+/// The names in use: loaded models, and names a create or delete is working on.
 #[derive(Default)]
+struct Names {
+    models: HashMap<String, Arc<Model>>,
+    reserved: HashSet<String>,
+}
+
+/// Every model, by name, and the directories that failed to load.
 pub(crate) struct Models {
-    map: RwLock<HashMap<String, Arc<ModelSlot>>>,
+    names: RwLock<Names>,
+    /// Model directories that failed to load, by name, with why (relative paths only).
+    broken: Mutex<BTreeMap<String, String>>,
+    dir: PathBuf,
 }
 
 /// Where the models of a data directory live.
@@ -80,142 +93,245 @@ pub(super) fn models_dir(data_dir: &Path) -> PathBuf {
     data_dir.join("models")
 }
 
-fn row_floats(model: &RewardModel) -> usize {
-    let s = model.spec();
-    2 * s.obs_dim() + s.act_dim() + 1
-}
-
-/// Append transitions to the model's log and fsync it.
-pub(super) fn log_observed(
-    e: &mut Entry,
-    obs: &[f32],
-    act: &[f32],
-    next: &[f32],
-    done: &[f32],
-) -> Result<(), ApiError> {
-    let s = e.model.spec();
-    let (od, ad) = (s.obs_dim(), s.act_dim());
-    let n = done.len();
-    let mut bytes = Vec::with_capacity(n * row_floats(&e.model) * 4);
-    for i in 0..n {
-        for v in obs[i * od..(i + 1) * od]
-            .iter()
-            .chain(&act[i * ad..(i + 1) * ad])
-            .chain(&next[i * od..(i + 1) * od])
-            .chain(std::iter::once(&done[i]))
-        {
-            bytes.extend_from_slice(&v.to_le_bytes());
-        }
+impl Entry {
+    /// Bytes of the log's acknowledged rows.
+    fn log_len(&self) -> u64 {
+        let s = self.model.spec();
+        (self.logged * 4 * row_floats(s.obs_dim(), s.act_dim())) as u64
     }
-    let path = e.dir.join("observed.f32");
-    let io = io_error(&path);
-    let mut f = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(&path)
-        .map_err(&io)?;
-    f.write_all(&bytes).map_err(&io)?;
-    f.sync_data().map_err(&io)?;
-    e.logged += n;
-    Ok(())
+
+    /// Append transitions to the log (fsynced), then feed them to the model; if the model
+    /// refuses them the log is cut back, so the log and the model never disagree.
+    pub(super) fn observe(
+        &mut self,
+        obs: &[f32],
+        act: &[f32],
+        next: &[f32],
+        done: &[f32],
+    ) -> Result<(), ApiError> {
+        let s = self.model.spec();
+        let bytes = log::encode_rows(obs, act, next, done, s.obs_dim(), s.act_dim());
+        let path = self.dir.join(LOG_FILE);
+        let len = self.log_len();
+        log::append(&path, len, &bytes)?;
+        if let Err(e) = self.model.observe(obs, act, next, done) {
+            log::truncate(&path, len)?;
+            return Err(e.into());
+        }
+        self.logged += done.len();
+        Ok(())
+    }
 }
 
-/// Replay the log into the model's buffer; a torn last row (a crash mid-append, never
-/// acknowledged) is dropped.
-fn replay(e: &mut Entry) -> Result<(), ApiError> {
-    let path = e.dir.join("observed.f32");
+/// Replay the log into the model's buffer. A torn tail (a crash mid-append, never
+/// acknowledged) is dropped, said in the log, and cut off the file; a corrupted row is an error.
+fn replay(e: &mut Entry) -> Result<(), String> {
+    let path = e.dir.join(LOG_FILE);
     let bytes = match std::fs::read(&path) {
         Ok(b) => b,
         Err(err) if err.kind() == std::io::ErrorKind::NotFound => return Ok(()),
-        Err(err) => return Err(io_error(&path)(err)),
+        Err(err) => return Err(format!("{LOG_FILE}: {err}")),
     };
-    let rf = row_floats(&e.model);
-    let rows = bytes.len() / (4 * rf);
     let s = e.model.spec();
-    let (od, ad) = (s.obs_dim(), s.act_dim());
-    let floats: Vec<f32> = bytes[..rows * rf * 4]
-        .chunks_exact(4)
-        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-        .collect();
-    let (mut o, mut a, mut n, mut d) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    for r in floats.chunks_exact(rf) {
-        o.extend_from_slice(&r[..od]);
-        a.extend_from_slice(&r[od..od + ad]);
-        n.extend_from_slice(&r[od + ad..2 * od + ad]);
-        d.push(r[rf - 1]);
+    let rows =
+        parse_log(&bytes, s.obs_dim(), s.act_dim()).map_err(|m| format!("{LOG_FILE}: {m}"))?;
+    if rows.done.is_empty() && rows.torn_bytes == 0 {
+        return Ok(());
     }
-    if rows > 0 {
-        e.model.observe(&o, &a, &n, &d)?;
+    if !rows.done.is_empty() {
+        e.model
+            .observe(&rows.obs, &rows.act, &rows.next, &rows.done)
+            .map_err(|m| format!("{LOG_FILE}: {m}"))?;
     }
-    e.logged = rows;
+    e.logged = rows.done.len();
+    if rows.torn_bytes > 0 {
+        tracing::warn!(
+            model = %e.info.name,
+            rows = e.logged,
+            dropped_bytes = rows.torn_bytes,
+            "observe log ends in a torn row (an append never acknowledged); dropped it"
+        );
+        log::truncate(&path, e.log_len()).map_err(|m| m.to_string())?;
+    }
     Ok(())
 }
 
+/// Load the model in `d`, named `name`, checking that its files agree.
+fn load_one(d: &Path, name: &str) -> Result<Entry, String> {
+    let bytes = std::fs::read(d.join("model.json"))
+        .map_err(|e| format!("model.json: {e} (an unfinished create?)"))?;
+    let info: ModelInfo = serde_json::from_slice(&bytes).map_err(|e| format!("model.json: {e}"))?;
+    if info.name != name {
+        return Err(format!(
+            "model.json names `{}`, but the directory is `{name}`",
+            info.name
+        ));
+    }
+    let model = RewardModel::load(d).map_err(|e| e.to_string())?;
+    if model.spec().id != info.env_id {
+        return Err(format!(
+            "model.json says env `{}`, the checkpoint is for `{}`",
+            info.env_id,
+            model.spec().id
+        ));
+    }
+    let mut entry = Entry {
+        info,
+        model,
+        dir: d.to_path_buf(),
+        logged: 0,
+        deleted: false,
+    };
+    replay(&mut entry)?;
+    Ok(entry)
+}
+
 impl Models {
-    /// Load every model under `data_dir/models/`.
-    pub(crate) fn load_all(data_dir: &Path) -> Result<Models, ApiError> {
-        let models = Models::default();
+    /// Load every model under `data_dir/models/`. A directory that fails to load is skipped,
+    /// logged, and listed by [`Models::broken`]; the others are served.
+    pub(crate) fn load_all(data_dir: &Path) -> Models {
         let dir = models_dir(data_dir);
-        let Ok(rd) = std::fs::read_dir(&dir) else {
-            return Ok(models);
+        let mut models = Models {
+            names: RwLock::new(Names::default()),
+            broken: Mutex::new(BTreeMap::new()),
+            dir: dir.clone(),
         };
+        let Ok(rd) = std::fs::read_dir(&dir) else {
+            return models;
+        };
+        let mut names = Names::default();
+        let mut broken = BTreeMap::new();
         for ent in rd.flatten() {
             let d = ent.path();
-            let info_path = d.join("model.json");
-            let Ok(bytes) = std::fs::read(&info_path) else {
+            let name = ent.file_name().to_string_lossy().into_owned();
+            if name.starts_with('.') || !d.is_dir() {
                 continue;
-            };
-            let info: ModelInfo = serde_json::from_slice(&bytes)
-                .map_err(|e| ApiError::Internal(format!("{}: {e}", info_path.display())))?;
-            let model = RewardModel::load(&d)?;
-            let mut entry = Entry {
-                info,
-                model,
-                dir: d,
-                logged: 0,
-            };
-            replay(&mut entry)?;
-            tracing::info!(model = %entry.info.name, observed = entry.logged, "loaded reward model");
-            models.insert(entry)?;
+            }
+            match load_one(&d, &name) {
+                Ok(entry) => {
+                    tracing::info!(model = %name, observed = entry.logged, "loaded reward model");
+                    names.models.insert(name, Arc::new(Model::new(entry)));
+                }
+                Err(why) => {
+                    // Paths below the data dir only: this list is public (readiness).
+                    let why = why.replace(&format!("{}/", d.display()), "");
+                    let why = why.replace(&d.display().to_string(), &format!("models/{name}"));
+                    tracing::error!(model = %name, error = %why, "model directory failed to load; not served");
+                    broken.insert(name, why);
+                }
+            }
         }
-        Ok(models)
+        models.names = RwLock::new(names);
+        models.broken = Mutex::new(broken);
+        models
+    }
+
+    fn names(&self) -> Result<std::sync::RwLockReadGuard<'_, Names>, ApiError> {
+        self.names.read().map_err(|_| poisoned())
+    }
+
+    fn names_mut(&self) -> Result<std::sync::RwLockWriteGuard<'_, Names>, ApiError> {
+        self.names.write().map_err(|_| poisoned())
     }
 
     /// The model named `name`, or a 404.
-    pub(super) fn get(&self, name: &str) -> Result<Arc<ModelSlot>, ApiError> {
-        self.map
-            .read()
-            .map_err(|_| poisoned())?
+    pub(super) fn get(&self, name: &str) -> Result<Arc<Model>, ApiError> {
+        self.names()?
+            .models
             .get(name)
             .cloned()
             .ok_or_else(|| ApiError::NotFound(format!("no model named `{name}`")))
     }
 
-    /// Whether a model named `name` exists.
-    pub(super) fn contains(&self, name: &str) -> Result<bool, ApiError> {
-        Ok(self.map.read().map_err(|_| poisoned())?.contains_key(name))
+    /// The model named `name`, if one is loaded.
+    pub(super) fn find(&self, name: &str) -> Result<Option<Arc<Model>>, ApiError> {
+        Ok(self.names()?.models.get(name).cloned())
     }
 
-    /// Add a model under its name.
-    pub(super) fn insert(&self, entry: Entry) -> Result<(), ApiError> {
-        self.map
-            .write()
-            .map_err(|_| poisoned())?
-            .insert(entry.info.name.clone(), Arc::new(Slot::new(entry)));
-        Ok(())
+    /// Reserve `name` for a create: a 409 if a model has it, a create or delete is at work on
+    /// it, or a directory of that name is left (a model that failed to load, an unfinished
+    /// create): such a directory is never reused; DELETE removes it.
+    pub(super) fn reserve(&self, name: &str) -> Result<Reservation<'_>, ApiError> {
+        let mut n = self.names_mut()?;
+        if n.models.contains_key(name) {
+            return Err(ApiError::Conflict(format!(
+                "a model named `{name}` exists; DELETE it first"
+            )));
+        }
+        if n.reserved.contains(name) {
+            return Err(ApiError::Conflict(format!(
+                "a model named `{name}` is being created or deleted"
+            )));
+        }
+        if self.dir.join(name).exists() {
+            return Err(ApiError::Conflict(format!(
+                "a directory for `{name}` is left in the data directory (a model that failed to \
+load, see GET /v2/health/ready, or an unfinished create); DELETE /v1/models/{name} removes it"
+            )));
+        }
+        n.reserved.insert(name.to_string());
+        Ok(Reservation {
+            models: self,
+            name: name.to_string(),
+        })
     }
 
-    /// Take the model named `name` out of the store.
-    pub(super) fn remove(&self, name: &str) -> Result<Option<Arc<ModelSlot>>, ApiError> {
-        Ok(self.map.write().map_err(|_| poisoned())?.remove(name))
+    /// Take `m`, named `name`, out of the store, keeping the name reserved until the returned
+    /// reservation drops (after its directory is removed).
+    pub(super) fn take(&self, name: &str, m: &Arc<Model>) -> Result<Reservation<'_>, ApiError> {
+        let mut n = self.names_mut()?;
+        if n.models.get(name).is_some_and(|x| Arc::ptr_eq(x, m)) {
+            n.models.remove(name);
+        }
+        n.reserved.insert(name.to_string());
+        Ok(Reservation {
+            models: self,
+            name: name.to_string(),
+        })
     }
 
-    /// Every model's description, by name.
+    /// Remove the directory a model of `name` left without loading (see [`Models::reserve`]);
+    /// `false` when there is none.
+    pub(super) fn remove_leftover(&self, name: &str) -> Result<bool, ApiError> {
+        let d = self.dir.join(name);
+        let r = {
+            let mut n = self.names_mut()?;
+            if n.models.contains_key(name) || !d.exists() {
+                return Ok(false);
+            }
+            if !n.reserved.insert(name.to_string()) {
+                return Err(ApiError::Conflict(format!(
+                    "a model named `{name}` is being created or deleted"
+                )));
+            }
+            Reservation {
+                models: self,
+                name: name.to_string(),
+            }
+        };
+        std::fs::remove_dir_all(&d).map_err(io_error(&d))?;
+        if let Ok(mut b) = self.broken.lock() {
+            b.remove(name);
+        }
+        drop(r);
+        tracing::info!(model = %name, "removed a model directory that had not loaded");
+        Ok(true)
+    }
+
+    /// Model directories that failed to load: name and why.
+    pub(crate) fn broken(&self) -> Vec<(String, String)> {
+        self.broken
+            .lock()
+            .map(|b| b.iter().map(|(k, v)| (k.clone(), v.clone())).collect())
+            .unwrap_or_default()
+    }
+
+    /// Every model's description, by name (as of each one's last finished change).
     pub(super) fn describe_all(&self) -> Result<Vec<ModelDescription>, ApiError> {
-        let map = self.map.read().map_err(|_| poisoned())?;
+        let all: Vec<Arc<Model>> = self.names()?.models.values().cloned().collect();
         let mut models = Vec::new();
-        for e in map.values() {
-            models.push(describe(&*e.read().map_err(|_| poisoned())?));
+        for m in all {
+            models.push(m.describe()?);
         }
         models.sort_by(|a, b| a.name.cmp(&b.name));
         Ok(models)
@@ -223,14 +339,45 @@ impl Models {
 
     /// How many models there are.
     pub(crate) fn len(&self) -> usize {
-        self.map.read().map(|m| m.len()).unwrap_or(0)
+        self.names.read().map(|m| m.models.len()).unwrap_or(0)
+    }
+}
+
+/// A name held for a create or a delete; released when dropped, or turned into a model by
+/// [`Reservation::commit`].
+pub(super) struct Reservation<'a> {
+    models: &'a Models,
+    name: String,
+}
+
+impl Reservation<'_> {
+    /// The model directory this name owns.
+    pub(super) fn dir(&self) -> PathBuf {
+        self.models.dir.join(&self.name)
+    }
+
+    /// Store `entry` under the reserved name.
+    pub(super) fn commit(self, entry: Entry) -> Result<Arc<Model>, ApiError> {
+        let m = Arc::new(Model::new(entry));
+        let mut n = self.models.names_mut()?;
+        n.models.insert(self.name.clone(), m.clone());
+        n.reserved.remove(&self.name);
+        Ok(m)
+    }
+}
+
+impl Drop for Reservation<'_> {
+    fn drop(&mut self) {
+        if let Ok(mut n) = self.models.names.write() {
+            n.reserved.remove(&self.name);
+        }
     }
 }
 
 /// A reward model: how it was made and what it has seen.
-#[derive(Serialize, ToSchema)]
+#[derive(Clone, Serialize, ToSchema)]
 pub(crate) struct ModelDescription {
-    name: String,
+    pub(super) name: String,
     env_id: String,
     method: String,
     seed: u64,
