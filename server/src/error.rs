@@ -35,6 +35,18 @@ pub enum ApiError {
     /// The feature is not built yet.
     #[error("{0}")]
     NotImplemented(String),
+    /// The request took longer than the limit.
+    #[error("{0}")]
+    Timeout(String),
+    /// The URI is longer than the limit.
+    #[error("{0}")]
+    UriTooLong(String),
+    /// The headers are larger than the limit.
+    #[error("{0}")]
+    HeadersTooLarge(String),
+    /// Every in-flight permit stayed taken for longer than the wait allowed.
+    #[error("{0}")]
+    Unavailable(String),
     /// A fault of the server itself.
     #[error("internal error: {0}")]
     Internal(String),
@@ -51,6 +63,10 @@ impl ApiError {
             ApiError::PayloadTooLarge(_) => StatusCode::PAYLOAD_TOO_LARGE,
             ApiError::TooMany(_) => StatusCode::TOO_MANY_REQUESTS,
             ApiError::NotImplemented(_) => StatusCode::NOT_IMPLEMENTED,
+            ApiError::Timeout(_) => StatusCode::REQUEST_TIMEOUT,
+            ApiError::UriTooLong(_) => StatusCode::URI_TOO_LONG,
+            ApiError::HeadersTooLarge(_) => StatusCode::REQUEST_HEADER_FIELDS_TOO_LARGE,
+            ApiError::Unavailable(_) => StatusCode::SERVICE_UNAVAILABLE,
             ApiError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }
@@ -65,6 +81,10 @@ impl ApiError {
             ApiError::PayloadTooLarge(_) => "payload_too_large",
             ApiError::TooMany(_) => "too_many",
             ApiError::NotImplemented(_) => "not_implemented",
+            ApiError::Timeout(_) => "timeout",
+            ApiError::UriTooLong(_) => "uri_too_long",
+            ApiError::HeadersTooLarge(_) => "headers_too_large",
+            ApiError::Unavailable(_) => "unavailable",
             ApiError::Internal(_) => "internal",
         }
     }
@@ -143,17 +163,31 @@ impl IntoResponse for ApiError {
         if matches!(self, ApiError::Internal(_)) {
             tracing::error!(error = %self, "request failed");
         }
+        let message = self.public_message();
         let body = ErrorBody {
             error: ErrorDetail {
                 code: self.code().to_string(),
-                message: self.public_message(),
+                message: message.clone(),
             },
         };
-        (self.status(), Json(body)).into_response()
+        let mut resp = (self.status(), Json(body)).into_response();
+        // Lets the error-shaping layer answer the protocol's form on /v2 without reparsing.
+        resp.extensions_mut().insert(ErrorMessage {
+            code: self.code(),
+            message,
+        });
+        resp
     }
 }
 
-/// The body of every error response.
+/// An error response's code and message, kept as a response extension.
+#[derive(Debug, Clone)]
+pub(crate) struct ErrorMessage {
+    pub(crate) code: &'static str,
+    pub(crate) message: String,
+}
+
+/// The body of every error response on `/v1` (on `/v2` it is `{"error": "<message>"}`).
 #[derive(Debug, Serialize, ToSchema)]
 pub(crate) struct ErrorBody {
     pub(crate) error: ErrorDetail,
@@ -162,8 +196,10 @@ pub(crate) struct ErrorBody {
 /// What went wrong.
 #[derive(Debug, Serialize, ToSchema)]
 pub(crate) struct ErrorDetail {
-    /// Stable code: `bad_request`, `unauthorized`, `not_found`, `conflict`,
-    /// `payload_too_large`, `too_many`, `not_implemented` or `internal`.
+    /// Stable code: `bad_request`, `unauthorized`, `not_found`, `method_not_allowed`,
+    /// `conflict`, `payload_too_large`, `too_many`, `timeout`, `uri_too_long`,
+    /// `headers_too_large`, `unsupported_media_type`, `not_implemented`, `unavailable` or
+    /// `internal`.
     #[schema(example = "bad_request")]
     pub(crate) code: String,
     /// A message for a person.

@@ -22,6 +22,7 @@
 
 mod datasets;
 mod error;
+mod layers;
 mod metrics;
 mod models;
 mod openapi;
@@ -33,7 +34,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use axum::extract::{Request, State};
-use axum::http::{StatusCode, header};
+use axum::http::header;
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::{Json, Router};
@@ -64,8 +65,12 @@ pub struct ServerConfig {
     pub session_ttl: Duration,
     /// Longest a request may take.
     pub request_timeout: Duration,
-    /// Most requests served at once; more wait in line.
+    /// Most requests served at once; more wait in line (health probes never do).
     pub max_concurrency: usize,
+    /// Longest a request waits in that line before a 503.
+    pub permit_wait: Duration,
+    /// Longest a client may take to send a request's headers before its connection is closed.
+    pub header_read_timeout: Duration,
 }
 
 impl Default for ServerConfig {
@@ -78,6 +83,8 @@ impl Default for ServerConfig {
             session_ttl: Duration::from_secs(600),
             request_timeout: Duration::from_secs(60),
             max_concurrency: 256,
+            permit_wait: Duration::from_secs(5),
+            header_read_timeout: Duration::from_secs(10),
         }
     }
 }
@@ -89,6 +96,7 @@ pub struct AppState {
     models: models::Models,
     datasets: datasets::Datasets,
     metrics: Metrics,
+    permits: Arc<tokio::sync::Semaphore>,
 }
 
 impl AppState {
@@ -103,6 +111,7 @@ impl AppState {
             models,
             datasets: datasets::Datasets::open(&config.data_dir),
             metrics,
+            permits: Arc::new(tokio::sync::Semaphore::new(config.max_concurrency)),
             config,
         }))
     }
@@ -170,13 +179,8 @@ pub fn app(state: Arc<AppState>) -> Router {
         .layer(axum::extract::DefaultBodyLimit::max(
             state.config.max_body_bytes,
         ))
-        .layer(tower_http::timeout::TimeoutLayer::with_status_code(
-            StatusCode::REQUEST_TIMEOUT,
-            state.config.request_timeout,
-        ))
-        .layer(tower::limit::GlobalConcurrencyLimitLayer::new(
-            state.config.max_concurrency,
-        ))
+        .layer(middleware::from_fn_with_state(state.clone(), layers::admit))
+        .layer(middleware::from_fn(layers::shape_errors))
         .with_state(state)
 }
 
@@ -363,11 +367,63 @@ pub async fn serve(addr: SocketAddr, config: ServerConfig) -> Result<(), ApiErro
     tracing::info!(%local, "mpg server listening");
     // A line on stdout that scripts (and tests) can wait for.
     println!("listening on http://{local}");
-    axum::serve(listener, app(state))
-        .with_graceful_shutdown(shutdown_signal())
-        .await
-        .map_err(|e| ApiError::Internal(format!("server error: {e}")))?;
+    serve_listener(listener, state, shutdown_signal()).await?;
     tracing::info!("mpg server stopped");
+    Ok(())
+}
+
+/// Serve `state` on `listener` until `shutdown` resolves, then stop accepting and let every
+/// open connection finish its request in flight.
+///
+/// Each connection is HTTP/1.1 with a header-read timeout
+/// ([`ServerConfig::header_read_timeout`]): a client that trickles its headers is cut off, not
+/// left holding a connection.
+pub async fn serve_listener(
+    listener: tokio::net::TcpListener,
+    state: Arc<AppState>,
+    shutdown: impl std::future::Future<Output = ()> + Send,
+) -> Result<(), ApiError> {
+    use hyper_util::rt::{TokioIo, TokioTimer};
+    let header_timeout = state.config.header_read_timeout;
+    let service = hyper_util::service::TowerToHyperService::new(app(state));
+    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    let mut conns = tokio::task::JoinSet::new();
+    let mut shutdown = std::pin::pin!(shutdown);
+    loop {
+        let (stream, _) = tokio::select! {
+            () = &mut shutdown => break,
+            acc = listener.accept() => match acc {
+                Ok(c) => c,
+                Err(e) => {
+                    // Out of file descriptors, say: back off instead of spinning.
+                    tracing::warn!(error = %e, "accept failed");
+                    tokio::time::sleep(Duration::from_millis(50)).await;
+                    continue;
+                }
+            },
+        };
+        while conns.try_join_next().is_some() {}
+        let service = service.clone();
+        let mut stop = stop_rx.clone();
+        conns.spawn(async move {
+            let mut builder = hyper::server::conn::http1::Builder::new();
+            builder
+                .timer(TokioTimer::new())
+                .header_read_timeout(header_timeout);
+            let conn = builder.serve_connection(TokioIo::new(stream), service);
+            let mut conn = std::pin::pin!(conn);
+            tokio::select! {
+                _ = conn.as_mut() => {}
+                _ = async { let _ = stop.wait_for(|s| *s).await; } => {
+                    conn.as_mut().graceful_shutdown();
+                    let _ = conn.await;
+                }
+            }
+        });
+    }
+    drop(listener);
+    let _ = stop_tx.send(true);
+    while conns.join_next().await.is_some() {}
     Ok(())
 }
 

@@ -312,10 +312,14 @@ async fn bad_model_requests_are_4xx() {
     for (method, uri, body) in &cases {
         let (s, v) = call(&r, method, uri, Some(body.clone())).await;
         assert!(s.is_client_error(), "{method} {uri} {body}: {s} {v}");
+        // The Open Inference Protocol's error is a string; ours on /v1 an object.
+        let message = if uri.starts_with("/v2") {
+            &v["error"]
+        } else {
+            &v["error"]["message"]
+        };
         assert!(
-            v["error"]["message"]
-                .as_str()
-                .is_some_and(|m| !m.is_empty()),
+            message.as_str().is_some_and(|m| !m.is_empty()),
             "{uri}: {v}"
         );
     }
