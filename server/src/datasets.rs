@@ -145,18 +145,99 @@ impl<'de> Deserialize<'de> for Finite {
     }
 }
 
+/// Rows of numbers of one width, read flat: one allocation for all of them rather than one per
+/// row (a `Vec` per row of three `f32`s costs several times the row), so an upload costs about
+/// its values' size in memory.
+#[derive(Default)]
+pub(crate) struct Rows {
+    data: Vec<f32>,
+    width: usize,
+    len: usize,
+}
+
+impl Rows {
+    fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Values per row (0 when there are no rows).
+    fn width(&self) -> usize {
+        self.width
+    }
+
+    /// Rows `a..b`, flat.
+    fn slice(&self, a: usize, b: usize) -> &[f32] {
+        &self.data[a * self.width..b * self.width]
+    }
+}
+
+impl<'de> Deserialize<'de> for Rows {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::{self, DeserializeSeed, SeqAccess, Visitor};
+        struct Row<'a>(&'a mut Vec<f32>);
+        impl<'de> DeserializeSeed<'de> for Row<'_> {
+            type Value = ();
+            fn deserialize<D: serde::Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
+                d.deserialize_seq(self)
+            }
+        }
+        impl<'de> Visitor<'de> for Row<'_> {
+            type Value = ();
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a row: a list of numbers")
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<(), A::Error> {
+                while let Some(Finite(v)) = seq.next_element::<Finite>()? {
+                    self.0.push(v);
+                }
+                Ok(())
+            }
+        }
+        struct All;
+        impl<'de> Visitor<'de> for All {
+            type Value = Rows;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a list of rows of numbers")
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Rows, A::Error> {
+                let mut r = Rows::default();
+                loop {
+                    let before = r.data.len();
+                    if seq.next_element_seed(Row(&mut r.data))?.is_none() {
+                        break;
+                    }
+                    let n = r.data.len() - before;
+                    if r.len == 0 {
+                        r.width = n;
+                    } else if n != r.width {
+                        return Err(de::Error::custom(format!(
+                            "row {} has {n} values, expected {}",
+                            r.len, r.width
+                        )));
+                    }
+                    r.len += 1;
+                }
+                r.data.shrink_to_fit();
+                Ok(r)
+            }
+        }
+        d.deserialize_seq(All)
+    }
+}
+
 /// A dataset to store: task labels and episodes.
 #[derive(Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub(crate) struct UploadBody {
     /// 1 to 64 characters of `[A-Za-z0-9_-]`.
-    #[schema(example = "my-demos")]
+    #[schema(example = "my-demos", pattern = "^[A-Za-z0-9_-]{1,64}$")]
     name: String,
     /// Task labels (env ids for data from MPG's envs); each episode's `task` indexes this list.
     /// A pool dataset must not share a label with the target task.
     #[schema(example = json!(["MPG-GridCorners-BottomLeft-v0"]))]
     tasks: Vec<String>,
-    /// The episodes, in order.
+    /// The episodes, in order (at least one, each of at least one step).
+    #[schema(min_items = 1)]
     episodes: Vec<EpisodeBody>,
 }
 
@@ -173,14 +254,14 @@ pub(crate) struct EpisodeBody {
     /// `T + 1` rows (every observation, the final one included, as Minari stores them), or
     /// `T` rows when `next_observations` is given.
     #[schema(value_type = Vec<Vec<f32>>)]
-    observations: Vec<Vec<Finite>>,
+    observations: Rows,
     /// `T` rows.
     #[schema(value_type = Vec<Vec<f32>>)]
-    actions: Vec<Vec<Finite>>,
+    actions: Rows,
     /// `T` rows: the observation after each action.
     #[serde(default)]
     #[schema(value_type = Option<Vec<Vec<f32>>>)]
-    next_observations: Option<Vec<Vec<Finite>>>,
+    next_observations: Option<Rows>,
     /// `T` env rewards (default 0).
     #[serde(default)]
     #[schema(value_type = Option<Vec<f32>>)]
@@ -235,23 +316,22 @@ fn bad(msg: String) -> ApiError {
     ApiError::BadRequest(msg)
 }
 
-/// Rows of one width, flattened; `what` names them in errors.
+/// Rows `a..b` of `x`, which must be `width` wide; `what` names them in errors.
 fn rows(
-    x: &[Vec<Finite>],
+    x: &Rows,
+    (a, b): (usize, usize),
     width: usize,
     what: &str,
     ep: usize,
     out: &mut Vec<f32>,
 ) -> Result<(), ApiError> {
-    for (i, r) in x.iter().enumerate() {
-        if r.len() != width {
-            return Err(bad(format!(
-                "episode {ep}: {what} row {i} has {} values, expected {width}",
-                r.len()
-            )));
-        }
-        out.extend(r.iter().map(|v| v.0));
+    if x.width() != width {
+        return Err(bad(format!(
+            "episode {ep}: {what} rows have {} values, expected {width}",
+            x.width()
+        )));
     }
+    out.extend_from_slice(x.slice(a, b));
     Ok(())
 }
 
@@ -274,8 +354,8 @@ fn build(b: UploadBody) -> Result<Dataset, ApiError> {
         .episodes
         .first()
         .ok_or_else(|| bad("`episodes` is empty".into()))?;
-    let od = first.observations.first().map_or(0, Vec::len);
-    let ad = first.actions.first().map_or(0, Vec::len);
+    let od = first.observations.width();
+    let ad = first.actions.width();
     if od == 0 || ad == 0 {
         return Err(bad(
             "episode 0: observations and actions need at least one value per row".into(),
@@ -303,14 +383,16 @@ fn build(b: UploadBody) -> Result<Dataset, ApiError> {
         match &e.next_observations {
             None if e.observations.len() == t + 1 => {
                 rows(
-                    &e.observations[..t],
+                    &e.observations,
+                    (0, t),
                     od,
                     "observations",
                     k,
                     &mut d.observations,
                 )?;
                 rows(
-                    &e.observations[1..],
+                    &e.observations,
+                    (1, t + 1),
                     od,
                     "observations",
                     k,
@@ -318,8 +400,22 @@ fn build(b: UploadBody) -> Result<Dataset, ApiError> {
                 )?;
             }
             Some(next) if e.observations.len() == t && next.len() == t => {
-                rows(&e.observations, od, "observations", k, &mut d.observations)?;
-                rows(next, od, "next_observations", k, &mut d.next_observations)?;
+                rows(
+                    &e.observations,
+                    (0, t),
+                    od,
+                    "observations",
+                    k,
+                    &mut d.observations,
+                )?;
+                rows(
+                    next,
+                    (0, t),
+                    od,
+                    "next_observations",
+                    k,
+                    &mut d.next_observations,
+                )?;
             }
             None => {
                 return Err(bad(format!(
@@ -337,7 +433,7 @@ fn build(b: UploadBody) -> Result<Dataset, ApiError> {
                 )));
             }
         }
-        rows(&e.actions, ad, "actions", k, &mut d.actions)?;
+        rows(&e.actions, (0, t), ad, "actions", k, &mut d.actions)?;
         let flags = |v: Option<Vec<bool>>, what: &str, default: &dyn Fn(usize) -> bool| match v {
             None => Ok((0..t).map(default).collect::<Vec<bool>>()),
             Some(v) if v.len() == t => Ok(v),
@@ -393,6 +489,7 @@ pub(crate) async fn list(
 #[utoipa::path(post, operation_id = "upload_dataset", path = "/v1/datasets", tag = "datasets", request_body = UploadBody,
     responses(
         (status = 201, description = "Stored", body = DatasetInfo),
+        (status = 400, description = "Malformed episodes: ragged rows, counts that disagree, non-finite values, no episodes or steps", body = ErrorBody),
         (status = 409, description = "A dataset of that name exists", body = ErrorBody),
         (status = 429, description = "Too many datasets", body = ErrorBody),
     ))]

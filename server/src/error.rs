@@ -193,6 +193,13 @@ pub(crate) struct ErrorBody {
     pub(crate) error: ErrorDetail,
 }
 
+/// The body of every error response on `/v2` routes (the Open Inference Protocol's).
+#[derive(Debug, Serialize, ToSchema)]
+pub(crate) struct OipErrorBody {
+    /// A message for a person.
+    pub(crate) error: String,
+}
+
 /// What went wrong.
 #[derive(Debug, Serialize, ToSchema)]
 pub(crate) struct ErrorDetail {

@@ -45,9 +45,9 @@ use utoipa_axum::routes;
 
 pub use error::ApiError;
 pub use metrics::Metrics;
-pub use models::MAX_BATCH;
 /// The observe log's format (`observed.f32`), for tools and fuzzing that read one.
 pub use models::log as observe_log;
+pub use models::{MAX_BATCH, decode_infer_request};
 pub use openapi::openapi_json;
 
 /// Server settings; every limit has a default a single user never hits.
@@ -295,6 +295,16 @@ pub(crate) fn valid_name(kind: &str, name: &str) -> Result<(), ApiError> {
             "{kind} name `{name}` must be 1 to 64 characters of [A-Za-z0-9_-]"
         )))
     }
+}
+
+/// Parse JSON bytes into `T` (an empty body reads as `{}`), every failure a 400.
+pub(crate) fn parse_slice<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
+    if bytes.is_empty() {
+        return serde_json::from_slice(b"{}")
+            .map_err(|e| ApiError::BadRequest(format!("empty body: {e}")));
+    }
+    serde_json::from_slice(bytes)
+        .map_err(|e| ApiError::BadRequest(format!("invalid JSON body: {e}")))
 }
 
 /// Parse a JSON body into `T`, turning every failure into a 4xx with a message.

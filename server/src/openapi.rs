@@ -11,7 +11,7 @@ use utoipa::openapi::security::{Http, HttpAuthScheme, SecurityScheme};
 use utoipa::openapi::{RefOr, Response, ResponseBuilder, SecurityRequirement};
 use utoipa::{Modify, OpenApi};
 
-use crate::error::ErrorBody;
+use crate::error::{ErrorBody, OipErrorBody};
 
 /// Routes anyone may call, token or not (probes, scrapers, and this document).
 pub(crate) const PUBLIC: [&str; 4] = [
@@ -27,7 +27,8 @@ pub(crate) const PUBLIC: [&str; 4] = [
         title = "MPG HTTP API",
         description = "Reward scoring through the Open Inference Protocol (KServe v2), reward \
 model lifecycle, uploaded demonstration datasets and environment sessions. Every error is \
-`{\"error\": {\"code\", \"message\"}}`: 4xx for anything the client sent wrong, 5xx only for a \
+JSON, `{\"error\": {\"code\", \"message\"}}` on /v1 and the protocol's \
+`{\"error\": \"<message>\"}` on /v2: 4xx for anything the client sent wrong, 5xx only for a \
 fault of the server. See docs/HTTP.md.",
         license(name = "MIT OR Apache-2.0", identifier = "MIT OR Apache-2.0"),
     ),
@@ -39,7 +40,7 @@ fault of the server. See docs/HTTP.md.",
         (name = "envs", description = "Environment sessions"),
         (name = "operations", description = "Metrics and this document"),
     ),
-    components(schemas(ErrorBody)),
+    components(schemas(ErrorBody, OipErrorBody)),
 )]
 pub(crate) struct ApiDoc;
 
@@ -101,8 +102,38 @@ impl Modify for CommonResponses {
                         Vec::<String>::new(),
                     )]);
                 }
+                if path.contains('{') {
+                    add(
+                        "400",
+                        "A path parameter that does not decode or is not valid",
+                    );
+                }
+                if !matches!(path.as_str(), "/v2/health/live" | "/v2/health/ready") {
+                    add(
+                        "503",
+                        "Every in-flight slot stayed taken past the wait allowed; retry",
+                    );
+                }
                 add("408", "The request took longer than the limit");
-                add("500", "A fault of the server");
+                add("414", "The URI is longer than the limit (8 KiB)");
+                add("431", "The headers are larger than the limit (32 KiB)");
+                add("500", "A fault of the server (the body names no file)");
+                if path.starts_with("/v2") {
+                    // The protocol's error body: a string.
+                    for resp in r.values_mut() {
+                        if let RefOr::T(resp) = resp {
+                            for c in resp.content.values_mut() {
+                                if let RefOr::T(c) = c
+                                    && matches!(&c.schema, Some(RefOr::Ref(x)) if x.ref_location.ends_with("/ErrorBody"))
+                                {
+                                    c.schema = Some(RefOr::Ref(
+                                        utoipa::openapi::Ref::from_schema_name("OipErrorBody"),
+                                    ));
+                                }
+                            }
+                        }
+                    }
+                }
             }
         }
     }

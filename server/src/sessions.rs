@@ -436,6 +436,7 @@ pub(crate) struct RenderQuery {
         (status = 200, description = "An RGB PNG", content_type = "image/png", body = Vec<u8>),
         (status = 400, description = "Bad size or unknown query field", body = ErrorBody),
         (status = 404, description = "No such session", body = ErrorBody),
+        (status = 409, description = "Render before the first reset", body = ErrorBody),
         (status = 501, description = "This env does not render", body = ErrorBody),
     ))]
 pub(crate) async fn render(

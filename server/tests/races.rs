@@ -295,3 +295,28 @@ async fn training_is_a_job_and_the_model_answers_while_it_runs() {
         assert_eq!(s, StatusCode::NOT_FOUND, "{uri}");
     }
 }
+
+#[tokio::test]
+async fn a_model_past_the_size_budget_is_a_400_and_the_default_fits() {
+    let dir = tempfile::tempdir().unwrap();
+    let r = app(state(dir.path()));
+    for config in [
+        json!({"hidden": 16384}),
+        json!({"lstm_hidden": 8192, "lstm_layers": 8}),
+        json!({"buffer_capacity": 100_000_000}),
+    ] {
+        let mut b = create_body("big");
+        b["config"] = config.clone();
+        let (s, v) = call(&r, "POST", "/v1/models", Some(b)).await;
+        assert_eq!(s, StatusCode::BAD_REQUEST, "{config}: {v}");
+        assert!(
+            v["error"]["message"].as_str().unwrap().contains("MiB"),
+            "{v}"
+        );
+    }
+    assert!(!model_dir(dir.path(), "big").exists());
+    let mut b = create_body("default");
+    b["config"] = json!({});
+    let (s, v) = call(&r, "POST", "/v1/models", Some(b)).await;
+    assert_eq!(s, StatusCode::CREATED, "{v}");
+}

@@ -83,20 +83,22 @@ pub(super) struct Batch {
 pub(crate) struct Tensor {
     /// `obs`, `action`, `next_obs` or `done` (optional, zeros when left out).
     #[schema(example = "obs")]
-    name: String,
+    pub(super) name: String,
     /// `[B, D]` (or `[B]`, for `done` and one-column inputs).
     #[schema(example = json!([1, 12]))]
     shape: Vec<i64>,
     /// A numeric type: `FP32` (any of `FP64`, `FP16`, `INT32`, `INT64`, `BOOL` reads the same).
     #[schema(example = "FP32")]
-    datatype: String,
-    /// Row-major values, flat or nested.
-    #[schema(value_type = Vec<f32>)]
-    data: TensorData,
+    pub(super) datatype: String,
+    /// Row-major values, flat or nested; left out when `parameters.binary_data_size` says the
+    /// values follow the JSON as raw bytes (the binary tensor data extension).
+    #[serde(default)]
+    #[schema(value_type = Option<Vec<f32>>)]
+    pub(super) data: Option<TensorData>,
+    /// `binary_data_size`: bytes of this tensor in the binary part of the body.
     #[serde(default)]
     #[schema(value_type = Option<Object>)]
-    #[allow(dead_code)]
-    parameters: Option<Value>,
+    pub(super) parameters: Option<Value>,
 }
 
 /// Check named input tensors against a model's dims (`od`, `ad`) and gather them into a batch.
@@ -156,7 +158,10 @@ pub(super) fn batch_from_tensors(
                 "inputs disagree on the batch size".into(),
             ));
         }
-        let data = t.data.0;
+        let data = t
+            .data
+            .ok_or_else(|| ApiError::BadRequest(format!("input `{}` has no `data`", t.name)))?
+            .0;
         if Some(data.len()) != b.checked_mul(cols) {
             return Err(ApiError::BadRequest(format!(
                 "input `{}`: {} values for shape {:?}",
@@ -192,10 +197,11 @@ pub(crate) struct RequestedOutput {
     /// `reward`, `discriminator`, `proximity` or `proximity_next`.
     #[schema(example = "reward")]
     pub(super) name: String,
+    /// `binary_data`: return this output as raw bytes after the JSON (the binary tensor data
+    /// extension), overriding the request's `binary_data_output`.
     #[serde(default)]
     #[schema(value_type = Option<Object>)]
-    #[allow(dead_code)]
-    parameters: Option<Value>,
+    pub(super) parameters: Option<Value>,
 }
 
 /// Score transitions (Open Inference Protocol inference request).
@@ -210,10 +216,10 @@ pub(crate) struct InferRequest {
     /// The outputs to return; all four when left out.
     #[serde(default)]
     pub(super) outputs: Option<Vec<RequestedOutput>>,
+    /// `binary_data_output`: return every output as raw bytes after the JSON.
     #[serde(default)]
     #[schema(value_type = Option<Object>)]
-    #[allow(dead_code)]
-    parameters: Option<Value>,
+    pub(super) parameters: Option<Value>,
 }
 
 /// An output tensor: one value per transition.
@@ -225,7 +231,13 @@ pub(crate) struct OutputTensor {
     pub(super) shape: [usize; 1],
     #[schema(example = "FP32")]
     pub(super) datatype: &'static str,
-    pub(super) data: Vec<f32>,
+    /// The values; left out when they follow the JSON as raw bytes.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub(super) data: Option<Vec<f32>>,
+    /// `binary_data_size`, for an output returned as raw bytes.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub(super) parameters: Option<Value>,
 }
 
 /// Scores (Open Inference Protocol inference response).

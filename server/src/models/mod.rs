@@ -16,11 +16,13 @@
 //! - [`jobs`]: a model's handle, what is answered while it trains, and its training jobs.
 //! - [`routes`]: the handlers, MPG's lifecycle routes and the protocol's inference routes.
 //! - [`kserve`]: the protocol's wire types (tensors, requests, responses, metadata).
+//! - [`binary`]: the protocol's binary tensor data extension (raw tensors after the JSON).
 //! - [`batcher`]: the queue that scores small concurrent infer requests together.
 //!
 //! Imports point one way: `routes` → `jobs` ⇄ `store` → `log`, `batcher` → `kserve`.
 
 mod batcher;
+pub mod binary;
 mod jobs;
 mod kserve;
 pub mod log;
@@ -34,6 +36,26 @@ pub(crate) use store::Models;
 
 /// Most rows in one infer or observe request.
 pub const MAX_BATCH: usize = 65_536;
+
+/// Decode an infer request's body as `POST /v2/models/{name}/infer` does, for a model with
+/// `obs_dim` observation and `act_dim` action values: JSON, or, with `header_length` (the
+/// `Inference-Header-Content-Length` header's value), a JSON header and raw tensors. Returns
+/// the batch's row count, or the 4xx the route would answer. For fuzzing and tools.
+pub fn decode_infer_request(
+    header_length: Option<&str>,
+    body: &[u8],
+    obs_dim: usize,
+    act_dim: usize,
+) -> Result<usize, ApiError> {
+    let mut headers = axum::http::HeaderMap::new();
+    if let Some(h) = header_length {
+        let v = axum::http::HeaderValue::from_str(h)
+            .map_err(|_| ApiError::BadRequest("header value is not visible ASCII".into()))?;
+        headers.insert(binary::HEADER, v);
+    }
+    let (_, b) = routes::decode_infer(&headers, body, obs_dim, act_dim)?;
+    Ok(b.done.len())
+}
 
 /// A model's lock, poisoned by a panic in an earlier request on that model.
 fn poisoned() -> ApiError {

@@ -8,7 +8,7 @@ use axum::Json;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
 use axum::extract::{Path as UrlPath, State};
-use axum::http::StatusCode;
+use axum::http::{HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use mpg_envs::dataset::{self, Dataset, GenerateConfig};
 use mpg_reward::{Method, RewardConfig, RewardModel};
@@ -16,7 +16,6 @@ use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 use utoipa::ToSchema;
 
-use super::batcher;
 use super::jobs::{Job, JobKind, Model};
 use super::kserve::{
     Batch, InferRequest, InferResponse, ModelMetadata, ModelReady, OUTPUTS, OutputTensor, Tensor,
@@ -24,6 +23,7 @@ use super::kserve::{
 };
 use super::store::{DemoSource, Entry, ModelDescription, ModelInfo};
 use super::{MAX_BATCH, poisoned};
+use super::{batcher, binary};
 use crate::error::{ErrorBody, io_error, task_failed};
 use crate::{ApiError, AppState, parse_body};
 
@@ -32,7 +32,7 @@ use crate::{ApiError, AppState, parse_body};
 #[serde(deny_unknown_fields)]
 pub(crate) struct CreateModel {
     /// 1 to 64 characters of `[A-Za-z0-9_-]`.
-    #[schema(example = "maze")]
+    #[schema(example = "maze", pattern = "^[A-Za-z0-9_-]{1,64}$")]
     name: String,
     /// The target env.
     #[schema(example = "MPG-Maze2D-v0")]
@@ -98,6 +98,41 @@ fn check_demos(d: &DemoSource) -> Result<(), ApiError> {
     Ok(())
 }
 
+/// Most `f32`s a model may need, all told (weights with their gradients and Adam moments,
+/// replay buffers, one step's activations): 256 MiB. Every config field has its own range;
+/// this bounds their product, which the ranges alone do not.
+const MAX_MODEL_FLOATS: u128 = 64 << 20;
+
+/// An upper estimate of the floats a model of `c` for an env of `od`/`ad` values needs.
+fn model_floats(c: &RewardConfig, od: usize, ad: usize) -> u128 {
+    let w = |x: usize| x as u128;
+    let (h, lh, layers) = (w(c.hidden), w(c.lstm_hidden), w(c.lstm_layers.max(1)));
+    let sa = w(od) + w(ad);
+    // Two MLPs (discriminator, proximity) of two hidden layers, per ensemble member.
+    let mlp = 2 * (sa * h + h * h + 2 * h + 1) * w(c.goalpro_ensemble.max(1));
+    let lstm = 4 * lh * (sa + lh + 1) + (layers - 1) * 4 * lh * (2 * lh + 1);
+    // Weights, gradients and two Adam moments.
+    let params = 4 * (mlp + lstm);
+    let buffers = w(c.buffer_capacity) * (2 * sa + 3 * w(od));
+    let demos = w(c.demos_per_step.max(c.score_demos)) * w(c.demo_len) * lh * 8;
+    let batch = w(c.batch_size) * (8 * h + sa) + demos;
+    params + buffers + batch
+}
+
+/// Refuse a config whose model would need more than [`MAX_MODEL_FLOATS`].
+fn check_budget(c: &RewardConfig, od: usize, ad: usize) -> Result<(), ApiError> {
+    let need = model_floats(c, od, ad);
+    if need > MAX_MODEL_FLOATS {
+        return Err(ApiError::BadRequest(format!(
+            "this config needs about {} MiB (weights, optimiser, buffers, a batch); the limit is {} MiB: \
+lower hidden, lstm_hidden, lstm_layers, batch_size or buffer_capacity",
+            need * 4 >> 20,
+            MAX_MODEL_FLOATS * 4 >> 20
+        )));
+    }
+    Ok(())
+}
+
 /// Make a reward model from an env and demos, and checkpoint it.
 #[utoipa::path(post, operation_id = "create_model", path = "/v1/models", tag = "models", request_body = CreateModel,
     responses(
@@ -121,6 +156,11 @@ pub(crate) async fn create(
         config.method = m.parse()?;
     }
     let spec = mpg_envs::registry::spec(&b.env_id, &Default::default())?;
+    let ad = match &spec.action_space {
+        mpg_envs::Space::Discrete { n } => *n as usize,
+        _ => spec.act_dim(),
+    };
+    check_budget(&config, spec.obs_dim(), ad)?;
     // The name is ours from here until the model is stored or the create fails.
     let reservation = state.models.reserve(&b.name)?;
     let dir = reservation.dir();
@@ -278,7 +318,7 @@ pub(crate) async fn methods() -> Json<MethodList> {
 #[serde(deny_unknown_fields)]
 pub(crate) struct StepsBody {
     /// 1 to 100000.
-    #[schema(example = 10)]
+    #[schema(example = 10, minimum = 1, maximum = 100000)]
     steps: usize,
 }
 
@@ -461,14 +501,19 @@ pub(crate) async fn checkpoint(
 pub(crate) async fn infer(
     State(state): State<Arc<AppState>>,
     UrlPath(name): UrlPath<String>,
+    headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
-) -> Result<Json<InferResponse>, ApiError> {
-    let req: InferRequest = parse_body(body)?;
+) -> Result<Response, ApiError> {
+    let body = body?;
     let m = state.models.get(&name)?;
     m.check_idle()?;
-    let mut wanted: Vec<usize> = Vec::with_capacity(4);
+    let (od, ad) = m.dims()?;
+    let (req, b) = decode_infer(&headers, &body, od, ad)?;
+    drop(body);
+    let all_binary = binary::flag(req.parameters.as_ref(), "binary_data_output")?.unwrap_or(false);
+    let mut wanted: Vec<(usize, bool)> = Vec::with_capacity(4);
     match &req.outputs {
-        None => wanted.extend(0..OUTPUTS.len()),
+        None => wanted.extend((0..OUTPUTS.len()).map(|k| (k, all_binary))),
         Some(list) => {
             for o in list {
                 let k = OUTPUTS.iter().position(|n| *n == o.name).ok_or_else(|| {
@@ -478,36 +523,64 @@ pub(crate) async fn infer(
                         OUTPUTS.join(", ")
                     ))
                 })?;
-                if wanted.contains(&k) {
+                if wanted.iter().any(|w| w.0 == k) {
                     return Err(ApiError::BadRequest(format!(
                         "output `{}` asked for twice",
                         o.name
                     )));
                 }
-                wanted.push(k);
+                let bin = binary::flag(o.parameters.as_ref(), "binary_data")?.unwrap_or(all_binary);
+                wanted.push((k, bin));
             }
         }
     }
-    let (od, ad) = m.dims()?;
-    let b = batch_from_tensors(req.inputs, od, ad)?;
     let mut cols = batcher::score(m.slot.clone(), b).await?;
     let n = cols[0].len();
     state.metrics.scored.inc_by(n as u64);
+    let mut raw = Vec::new();
     let outputs = wanted
         .into_iter()
-        .map(|k| OutputTensor {
-            name: OUTPUTS[k],
-            shape: [n],
-            datatype: "FP32",
-            data: std::mem::take(&mut cols[k]),
+        .map(|(k, bin)| {
+            let data = std::mem::take(&mut cols[k]);
+            let (data, parameters) = if bin {
+                raw.extend(data.iter().flat_map(|v| v.to_le_bytes()));
+                (None, Some(json!({"binary_data_size": 4 * data.len()})))
+            } else {
+                (Some(data), None)
+            };
+            OutputTensor {
+                name: OUTPUTS[k],
+                shape: [n],
+                datatype: "FP32",
+                data,
+                parameters,
+            }
         })
         .collect();
-    Ok(Json(InferResponse {
+    let resp = InferResponse {
         model_name: name,
         model_version: "1",
         id: req.id,
         outputs,
-    }))
+    };
+    binary::respond(resp, raw)
+}
+
+/// Decode an infer request's body (JSON, or JSON and raw tensors framed by
+/// `Inference-Header-Content-Length`) into the request and its batch, checked against a model
+/// with `od` observation and `ad` action values.
+pub(super) fn decode_infer(
+    headers: &HeaderMap,
+    body: &[u8],
+    od: usize,
+    ad: usize,
+) -> Result<(InferRequest, Batch), ApiError> {
+    let (json_part, raw) = binary::split_body(headers, body)?;
+    let mut req: InferRequest = crate::parse_slice(json_part)?;
+    binary::attach(&mut req.inputs, raw)?;
+    let inputs = std::mem::take(&mut req.inputs);
+    let b = batch_from_tensors(inputs, od, ad)?;
+    Ok((req, b))
 }
 
 /// Feed policy transitions, as the infer request's `inputs` or as plain fields.
