@@ -220,7 +220,8 @@ async fn start_with(damage: impl Fn(&Path)) -> (StatusCode, Value, axum::Router)
 
 #[tokio::test]
 async fn a_bad_model_directory_does_not_block_the_others() {
-    let cases: Vec<(&str, Box<dyn Fn(&Path)>)> = vec![
+    type Damage = Box<dyn Fn(&Path)>;
+    let cases: Vec<(&str, Damage)> = vec![
         (
             "checkpoint.json",
             Box::new(|d: &Path| std::fs::write(d.join("checkpoint.json"), b"{\"trunc").unwrap()),
@@ -319,4 +320,34 @@ async fn a_model_past_the_size_budget_is_a_400_and_the_default_fits() {
     b["config"] = json!({});
     let (s, v) = call(&r, "POST", "/v1/models", Some(b)).await;
     assert_eq!(s, StatusCode::CREATED, "{v}");
+}
+
+/// A create whose request timed out still ends as one thing: the model is served exactly when
+/// its files are there, before and after a restart.
+#[tokio::test]
+async fn a_create_that_times_out_is_served_iff_it_is_stored() {
+    let dir = tempfile::tempdir().unwrap();
+    let st = mpg_server::AppState::new(mpg_server::ServerConfig {
+        data_dir: dir.path().to_path_buf(),
+        request_timeout: std::time::Duration::from_millis(1),
+        ..Default::default()
+    })
+    .unwrap();
+    let r = app(st);
+    let (s, v) = call(&r, "POST", "/v1/models", Some(create_body("slow"))).await;
+    assert_eq!(s, StatusCode::REQUEST_TIMEOUT, "{v}");
+    let t0 = std::time::Instant::now();
+    loop {
+        let (s, _) = call(&r, "GET", "/v1/models/slow", None).await;
+        let on_disk = model_dir(dir.path(), "slow").join("model.json").exists();
+        if s == StatusCode::OK {
+            assert!(on_disk);
+            break;
+        }
+        assert!(t0.elapsed().as_secs() < 60, "the create never finished");
+        tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+    }
+    let r = app(state(dir.path()));
+    let (s, _) = call(&r, "GET", "/v1/models/slow", None).await;
+    assert_eq!(s, StatusCode::OK);
 }

@@ -71,7 +71,7 @@ fn decode(raw: &[u8], datatype: &str, what: &str) -> Result<Vec<f32>, ApiError> 
             "input `{what}`: datatype {datatype} is not numeric"
         ))
     })?;
-    if raw.len() % w != 0 {
+    if !raw.len().is_multiple_of(w) {
         return Err(ApiError::BadRequest(format!(
             "input `{what}`: {} bytes are not whole {datatype} values",
             raw.len()

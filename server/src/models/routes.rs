@@ -126,8 +126,8 @@ fn check_budget(c: &RewardConfig, od: usize, ad: usize) -> Result<(), ApiError> 
         return Err(ApiError::BadRequest(format!(
             "this config needs about {} MiB (weights, optimiser, buffers, a batch); the limit is {} MiB: \
 lower hidden, lstm_hidden, lstm_layers, batch_size or buffer_capacity",
-            need * 4 >> 20,
-            MAX_MODEL_FLOATS * 4 >> 20
+            (need * 4) >> 20,
+            (MAX_MODEL_FLOATS * 4) >> 20
         )));
     }
     Ok(())
@@ -165,7 +165,7 @@ pub(crate) async fn create(
     let reservation = state.models.reserve(&b.name)?;
     let dir = reservation.dir();
     let st = state.clone();
-    let made = tokio::task::spawn_blocking(move || -> Result<Entry, ApiError> {
+    let made = tokio::task::spawn_blocking(move || -> Result<Arc<Model>, ApiError> {
         let demos = &b.demos;
         let target = match (&demos.target_dataset, demos.target_episodes) {
             (Some(name), _) => st.datasets.load(name)?,
@@ -203,18 +203,19 @@ pub(crate) async fn create(
             let _ = std::fs::remove_dir_all(&dir);
             return Err(e);
         }
-        Ok(Entry {
+        let m = reservation.commit(Entry {
             info,
             model,
             dir,
             logged: 0,
             deleted: false,
-        })
+        })?;
+        st.metrics.models.set(st.models.len() as i64);
+        Ok(m)
     })
     .await
     .map_err(task_failed("create"))??;
-    let m = reservation.commit(made)?;
-    state.metrics.models.set(state.models.len() as i64);
+    let m = made;
     Ok((StatusCode::CREATED, Json(m.describe()?)).into_response())
 }
 
@@ -792,4 +793,42 @@ pub(crate) async fn model_ready(
 ) -> Result<Json<ModelReady>, ApiError> {
     state.models.get(&name)?;
     Ok(Json(ModelReady { name, ready: true }))
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    fn batch(act: Vec<f32>, done: Vec<f32>) -> Batch {
+        let n = done.len();
+        Batch {
+            obs: vec![0.0; n],
+            act,
+            next: vec![0.0; n],
+            done,
+        }
+    }
+
+    #[test]
+    fn observe_checks_done_flags_and_box_bounds() {
+        let space = mpg_envs::Space::Box {
+            low: vec![-1.0, 0.0],
+            high: vec![1.0, 2.0],
+        };
+        assert!(
+            check_transitions(&batch(vec![1.0, 2.0, -1.0, 0.0], vec![0.0, 1.0]), &space).is_ok()
+        );
+        for (act, done) in [
+            (vec![1.5, 0.0, 0.0, 0.0], vec![0.0, 0.0]),
+            (vec![0.0, 0.0, 0.0, -0.1], vec![0.0, 0.0]),
+            (vec![0.0; 4], vec![0.0, 2.0]),
+        ] {
+            let e = check_transitions(&batch(act, done), &space).unwrap_err();
+            assert!(matches!(e, ApiError::BadRequest(_)), "{e}");
+        }
+        // A discrete space is checked by the model (integers in range), not here.
+        let d = mpg_envs::Space::Discrete { n: 4 };
+        assert!(check_transitions(&batch(vec![3.0], vec![1.0]), &d).is_ok());
+    }
 }

@@ -82,7 +82,8 @@ struct Names {
 
 /// Every model, by name, and the directories that failed to load.
 pub(crate) struct Models {
-    names: RwLock<Names>,
+    /// Shared with reservations, which outlive the request that took them.
+    names: Arc<RwLock<Names>>,
     /// Model directories that failed to load, by name, with why (relative paths only).
     broken: Mutex<BTreeMap<String, String>>,
     dir: PathBuf,
@@ -192,7 +193,7 @@ impl Models {
     pub(crate) fn load_all(data_dir: &Path) -> Models {
         let dir = models_dir(data_dir);
         let mut models = Models {
-            names: RwLock::new(Names::default()),
+            names: Arc::new(RwLock::new(Names::default())),
             broken: Mutex::new(BTreeMap::new()),
             dir: dir.clone(),
         };
@@ -221,7 +222,7 @@ impl Models {
                 }
             }
         }
-        models.names = RwLock::new(names);
+        models.names = Arc::new(RwLock::new(names));
         models.broken = Mutex::new(broken);
         models
     }
@@ -251,7 +252,7 @@ impl Models {
     /// Reserve `name` for a create: a 409 if a model has it, a create or delete is at work on
     /// it, or a directory of that name is left (a model that failed to load, an unfinished
     /// create): such a directory is never reused; DELETE removes it.
-    pub(super) fn reserve(&self, name: &str) -> Result<Reservation<'_>, ApiError> {
+    pub(super) fn reserve(&self, name: &str) -> Result<Reservation, ApiError> {
         let mut n = self.names_mut()?;
         if n.models.contains_key(name) {
             return Err(ApiError::Conflict(format!(
@@ -270,24 +271,18 @@ load, see GET /v2/health/ready, or an unfinished create); DELETE /v1/models/{nam
             )));
         }
         n.reserved.insert(name.to_string());
-        Ok(Reservation {
-            models: self,
-            name: name.to_string(),
-        })
+        Ok(self.reservation(name))
     }
 
     /// Take `m`, named `name`, out of the store, keeping the name reserved until the returned
     /// reservation drops (after its directory is removed).
-    pub(super) fn take(&self, name: &str, m: &Arc<Model>) -> Result<Reservation<'_>, ApiError> {
+    pub(super) fn take(&self, name: &str, m: &Arc<Model>) -> Result<Reservation, ApiError> {
         let mut n = self.names_mut()?;
         if n.models.get(name).is_some_and(|x| Arc::ptr_eq(x, m)) {
             n.models.remove(name);
         }
         n.reserved.insert(name.to_string());
-        Ok(Reservation {
-            models: self,
-            name: name.to_string(),
-        })
+        Ok(self.reservation(name))
     }
 
     /// Remove the directory a model of `name` left without loading (see [`Models::reserve`]);
@@ -304,10 +299,7 @@ load, see GET /v2/health/ready, or an unfinished create); DELETE /v1/models/{nam
                     "a model named `{name}` is being created or deleted"
                 )));
             }
-            Reservation {
-                models: self,
-                name: name.to_string(),
-            }
+            self.reservation(name)
         };
         std::fs::remove_dir_all(&d).map_err(io_error(&d))?;
         if let Ok(mut b) = self.broken.lock() {
@@ -316,6 +308,15 @@ load, see GET /v2/health/ready, or an unfinished create); DELETE /v1/models/{nam
         drop(r);
         tracing::info!(model = %name, "removed a model directory that had not loaded");
         Ok(true)
+    }
+
+    /// A reservation of `name` (already entered in `reserved`).
+    fn reservation(&self, name: &str) -> Reservation {
+        Reservation {
+            names: self.names.clone(),
+            dir: self.dir.join(name),
+            name: name.to_string(),
+        }
     }
 
     /// Model directories that failed to load: name and why.
@@ -344,31 +345,34 @@ load, see GET /v2/health/ready, or an unfinished create); DELETE /v1/models/{nam
 }
 
 /// A name held for a create or a delete; released when dropped, or turned into a model by
-/// [`Reservation::commit`].
-pub(super) struct Reservation<'a> {
-    models: &'a Models,
+/// [`Reservation::commit`]. It owns what it needs, so the blocking task of a create holds it
+/// to the end even when the request that started it has timed out: a model is stored exactly
+/// when its files are.
+pub(super) struct Reservation {
+    names: Arc<RwLock<Names>>,
+    dir: PathBuf,
     name: String,
 }
 
-impl Reservation<'_> {
+impl Reservation {
     /// The model directory this name owns.
     pub(super) fn dir(&self) -> PathBuf {
-        self.models.dir.join(&self.name)
+        self.dir.clone()
     }
 
     /// Store `entry` under the reserved name.
     pub(super) fn commit(self, entry: Entry) -> Result<Arc<Model>, ApiError> {
         let m = Arc::new(Model::new(entry));
-        let mut n = self.models.names_mut()?;
+        let mut n = self.names.write().map_err(|_| poisoned())?;
         n.models.insert(self.name.clone(), m.clone());
         n.reserved.remove(&self.name);
         Ok(m)
     }
 }
 
-impl Drop for Reservation<'_> {
+impl Drop for Reservation {
     fn drop(&mut self) {
-        if let Ok(mut n) = self.models.names.write() {
+        if let Ok(mut n) = self.names.write() {
             n.reserved.remove(&self.name);
         }
     }
