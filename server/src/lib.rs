@@ -297,6 +297,17 @@ pub(crate) fn valid_name(kind: &str, name: &str) -> Result<(), ApiError> {
     }
 }
 
+/// Seeds are JSON integers of the document's `int64` range: 0 to 2^63−1.
+pub(crate) fn check_seed(what: &str, seed: u64) -> Result<(), ApiError> {
+    if seed > i64::MAX as u64 {
+        return Err(ApiError::BadRequest(format!(
+            "{what} {seed} is past 2^63-1 ({})",
+            i64::MAX
+        )));
+    }
+    Ok(())
+}
+
 /// Parse JSON bytes into `T` (an empty body reads as `{}`), every failure a 400.
 pub(crate) fn parse_slice<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
     if bytes.is_empty() {

@@ -285,8 +285,8 @@ pub(crate) async fn close(
 #[derive(Deserialize, Default, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub(crate) struct ResetBody {
-    /// Seed of the episode; none continues the env's own stream.
-    #[schema(example = 7)]
+    /// Seed of the episode, 0 to 2^63−1; none continues the env's own stream.
+    #[schema(example = 7, minimum = 0, maximum = 9223372036854775807_u64)]
     seed: Option<u64>,
 }
 
@@ -313,6 +313,9 @@ pub(crate) async fn reset(
     body: Result<Bytes, BytesRejection>,
 ) -> Result<Json<ResetResponse>, ApiError> {
     let b: ResetBody = parse_body(body)?;
+    if let Some(seed) = b.seed {
+        crate::check_seed("seed", seed)?;
+    }
     let s = state.sessions.get(&id)?;
     let mut guard = lock(&s)?;
     let s = &mut *guard;

@@ -351,3 +351,27 @@ async fn a_create_that_times_out_is_served_iff_it_is_stored() {
     let (s, _) = call(&r, "GET", "/v1/models/slow", None).await;
     assert_eq!(s, StatusCode::OK);
 }
+
+#[tokio::test]
+async fn seeds_past_2_pow_63_minus_1_are_a_400() {
+    let dir = tempfile::tempdir().unwrap();
+    let r = app(state(dir.path()));
+    let big = json!(9_223_372_036_854_775_808u64);
+    let mut b = create_body("s");
+    b["seed"] = big.clone();
+    let (s, v) = call(&r, "POST", "/v1/models", Some(b)).await;
+    assert_eq!(s, StatusCode::BAD_REQUEST, "{v}");
+    let (s, v) = call(
+        &r,
+        "POST",
+        "/v1/envs",
+        Some(json!({"id": "MPG-GridCorners-BottomLeft-v0"})),
+    )
+    .await;
+    assert_eq!(s, StatusCode::CREATED, "{v}");
+    let uri = format!("/v1/envs/{}/reset", v["session"].as_str().unwrap());
+    let (s, v) = call(&r, "POST", &uri, Some(json!({"seed": big}))).await;
+    assert_eq!(s, StatusCode::BAD_REQUEST, "{v}");
+    let (s, v) = call(&r, "POST", &uri, Some(json!({"seed": i64::MAX}))).await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+}

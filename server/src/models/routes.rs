@@ -46,8 +46,9 @@ pub(crate) struct CreateModel {
     #[serde(default)]
     #[schema(value_type = Option<Object>, example = json!({"hidden": 64}))]
     config: Option<Value>,
-    /// Seed of the weights and the training.
+    /// Seed of the weights and the training, 0 to 2^63−1.
     #[serde(default)]
+    #[schema(minimum = 0, maximum = 9223372036854775807_u64)]
     seed: u64,
     demos: DemoSource,
 }
@@ -146,6 +147,8 @@ pub(crate) async fn create(
 ) -> Result<Response, ApiError> {
     let b: CreateModel = parse_body(body)?;
     crate::valid_name("model", &b.name)?;
+    crate::check_seed("seed", b.seed)?;
+    crate::check_seed("demos.seed", b.demos.seed)?;
     check_demos(&b.demos)?;
     let mut config: RewardConfig = match b.config {
         None | Some(Value::Null) => RewardConfig::default(),

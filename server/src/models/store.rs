@@ -47,8 +47,9 @@ pub(crate) struct DemoSource {
     /// An uploaded dataset added to the pool.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub(super) pool_dataset: Option<String>,
-    /// Base seed of the generation.
+    /// Base seed of the generation, 0 to 2^63−1.
     #[serde(default)]
+    #[schema(minimum = 0, maximum = 9223372036854775807_u64)]
     pub(super) seed: u64,
 }
 
