@@ -149,7 +149,7 @@ fn routes() -> (OpenApiRouter<Arc<AppState>>, OpenApiRouter<Arc<AppState>>) {
         .routes(routes!(models::routes::update))
         .routes(routes!(models::routes::checkpoint))
         .routes(routes!(models::routes::jobs))
-        .routes(routes!(models::routes::job))
+        .routes(routes!(models::routes::job, models::routes::cancel_job))
         .routes(routes!(models::routes::metadata))
         .routes(routes!(models::routes::model_ready))
         .routes(routes!(models::routes::infer));
@@ -406,6 +406,7 @@ pub async fn serve_listener(
 ) -> Result<(), ApiError> {
     use hyper_util::rt::{TokioIo, TokioTimer};
     let header_timeout = state.config.header_read_timeout;
+    let jobs = state.clone();
     let service = hyper_util::service::TowerToHyperService::new(app(state));
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
     let mut conns = tokio::task::JoinSet::new();
@@ -443,6 +444,9 @@ pub async fn serve_listener(
         });
     }
     drop(listener);
+    // Training jobs stop at their next step and checkpoint what they ran; the runtime waits
+    // for them as it shuts down.
+    jobs.models.cancel_jobs();
     let _ = stop_tx.send(true);
     while conns.join_next().await.is_some() {}
     Ok(())

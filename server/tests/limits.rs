@@ -242,3 +242,44 @@ async fn every_error_is_json_and_v2_errors_are_the_protocols() {
     assert!(text.contains("method=\"other\""), "{text}");
     assert!(!text.contains("FOOA"), "{text}");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_cancelled_job_stops_between_steps_and_keeps_them() {
+    let (addr, dir) = start(ServerConfig::default()).await;
+    let (s, v) = http(addr, "POST", "/v1/models", Some(common::create_body("c"))).await;
+    assert_eq!(s, 201, "{v}");
+    let (s, job) = http(
+        addr,
+        "POST",
+        "/v1/models/c/pretrain",
+        Some(json!({"steps": 100_000})),
+    )
+    .await;
+    assert_eq!(s, 202, "{job}");
+    let url = format!("/v1/models/c/jobs/{}", job["id"]);
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let t = Instant::now();
+    let (s, v) = http(addr, "DELETE", &url, None).await;
+    assert_eq!(s, 202, "{v}");
+    let done = wait_job(addr, &url).await;
+    assert!(t.elapsed() < Duration::from_secs(10), "{:?}", t.elapsed());
+    assert_eq!(done["status"], "cancelled", "{done}");
+    let ran = done["stats"]["disc_steps"].as_u64().unwrap();
+    assert!(ran > 0 && ran < 100_000, "{done}");
+    let (s, v) = http(addr, "DELETE", &url, None).await;
+    assert_eq!(s, 409, "{v}");
+    // The steps it ran are checkpointed: the model's updates counter is in the manifest.
+    let manifest: Value = serde_json::from_slice(
+        &std::fs::read(dir.path().join("models/c/checkpoint.json")).unwrap(),
+    )
+    .unwrap();
+    assert!(manifest["generation"].as_u64().unwrap() >= 1, "{manifest}");
+    let (s, _) = http(
+        addr,
+        "POST",
+        "/v1/models/c/observe",
+        Some(common::rows(2, 0)),
+    )
+    .await;
+    assert_eq!(s, 200);
+}

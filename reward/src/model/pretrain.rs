@@ -18,6 +18,18 @@ impl RewardModel {
         steps: usize,
         progress: &mut dyn FnMut(usize, usize),
     ) -> Result<Stats> {
+        self.pretrain_until(steps, progress, &|| false)
+    }
+
+    /// [`RewardModel::pretrain`], stopping early once `stop()` returns true (it is asked
+    /// before every step): the steps run so far are kept, and the stats count them. With a
+    /// `stop` that never fires this is `pretrain`, bit for bit.
+    pub fn pretrain_until(
+        &mut self,
+        steps: usize,
+        progress: &mut dyn FnMut(usize, usize),
+        stop: &dyn Fn() -> bool,
+    ) -> Result<Stats> {
         let t0 = Instant::now();
         let mut acc = StepAcc::default();
         let mut st = Stats {
@@ -32,6 +44,9 @@ impl RewardModel {
         let (mut disc_s, mut prox_s) = (0.0, 0.0);
         self.with_training(|me, tr| {
             for i in 0..steps {
+                if stop() {
+                    break;
+                }
                 let t = Instant::now();
                 if me.disc_step(tr.disc.as_mut(), &mut acc)? {
                     disc_steps += 1;

@@ -50,6 +50,13 @@ impl RewardModel {
     /// states (`d(s,a) > c_thresh` → expert), then `steps` proximity steps (Eq. 3). DVD and
     /// SQIL do not train online; their stats say so with zero steps.
     pub fn update(&mut self, steps: usize) -> Result<UpdateStats> {
+        self.update_until(steps, &|| false)
+    }
+
+    /// [`RewardModel::update`], stopping early once `stop()` returns true (it is asked before
+    /// every step): the steps run so far are kept, and the stats count them. With a `stop`
+    /// that never fires this is `update`, bit for bit.
+    pub fn update_until(&mut self, steps: usize, stop: &dyn Fn() -> bool) -> Result<UpdateStats> {
         let t0 = Instant::now();
         let mut acc = StepAcc::default();
         let mut st = Stats {
@@ -62,6 +69,9 @@ impl RewardModel {
             let mut n = 0;
             self.with_training(|me, tr| {
                 for _ in 0..steps {
+                    if stop() {
+                        break;
+                    }
                     if me.disc_step(tr.disc.as_mut(), &mut acc)? {
                         n += 1;
                     }
@@ -78,6 +88,9 @@ impl RewardModel {
             let mut n = 0;
             self.with_training(|me, tr| {
                 for _ in 0..steps {
+                    if stop() {
+                        break;
+                    }
                     if me.prox_step(tr, &mut acc, false)? {
                         n += 1;
                     }

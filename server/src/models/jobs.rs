@@ -8,6 +8,7 @@
 //! observe, checkpoint, another job, delete) is a `409` naming the job.
 
 use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
 use mpg_envs::Space;
@@ -42,6 +43,9 @@ pub(crate) enum JobStatus {
     /// Stopped by an error (`error` says which); the model keeps its last checkpointed state
     /// in its files, and its in-memory state is what the steps before the error made.
     Failed,
+    /// Stopped early by `DELETE` of the job (or the server's shutdown): the steps run until
+    /// then are kept and checkpointed, and `stats` counts them.
+    Cancelled,
 }
 
 /// A training job.
@@ -53,7 +57,7 @@ pub(crate) struct Job {
     kind: JobKind,
     steps: usize,
     status: JobStatus,
-    /// Present once it succeeded: `steps`, `disc_steps`, `prox_steps`, losses and accuracies,
+    /// Present once it succeeded or was cancelled: `steps`, `disc_steps`, `prox_steps`, losses and accuracies,
     /// `relabelled`, `expert_states`, `policy_transitions`, `seconds`.
     #[serde(skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<Object>)]
@@ -76,7 +80,7 @@ struct View {
     od: usize,
     ad: usize,
     action_space: Space,
-    running: Option<u64>,
+    running: Option<(u64, Arc<AtomicBool>)>,
     jobs: VecDeque<Job>,
     next_job: u64,
     deleted: bool,
@@ -150,8 +154,13 @@ impl Model {
         Ok(())
     }
 
-    /// Register a running job, or the 404/409 that forbids it.
-    pub(super) fn start_job(&self, kind: JobKind, steps: usize) -> Result<Job, ApiError> {
+    /// Register a running job, or the 404/409 that forbids it; the job, and the flag that
+    /// asks it to stop.
+    pub(super) fn start_job(
+        &self,
+        kind: JobKind,
+        steps: usize,
+    ) -> Result<(Job, Arc<AtomicBool>), ApiError> {
         let mut v = self.view()?;
         idle(&v)?;
         let id = v.next_job;
@@ -165,12 +174,40 @@ impl Model {
             stats: None,
             error: None,
         };
-        v.running = Some(id);
+        let stop = Arc::new(AtomicBool::new(false));
+        v.running = Some((id, stop.clone()));
         if v.jobs.len() >= KEPT_JOBS {
             v.jobs.pop_front();
         }
         v.jobs.push_back(job.clone());
-        Ok(job)
+        Ok((job, stop))
+    }
+
+    /// Ask job `id` to stop: the job, still running, or a 409 if it has ended (404: unknown).
+    pub(super) fn cancel_job(&self, id: u64) -> Result<Job, ApiError> {
+        let v = self.view()?;
+        let job = v.jobs.iter().find(|j| j.id == id).cloned().ok_or_else(|| {
+            ApiError::NotFound(format!("model `{}` has no job {id}", v.desc.name))
+        })?;
+        match &v.running {
+            Some((r, stop)) if *r == id => {
+                stop.store(true, Ordering::Relaxed);
+                Ok(job)
+            }
+            _ => Err(ApiError::Conflict(format!(
+                "job {id} has ended ({:?})",
+                job.status
+            ))),
+        }
+    }
+
+    /// Ask the running job, if any, to stop (the server is shutting down).
+    pub(super) fn cancel_running(&self) {
+        if let Ok(v) = self.view.lock()
+            && let Some((_, stop)) = &v.running
+        {
+            stop.store(true, Ordering::Relaxed);
+        }
     }
 
     /// Record how job `id` ended.
@@ -181,13 +218,21 @@ impl Model {
             tracing::error!(job = id, "model view poisoned; job outcome lost");
             return;
         };
-        if v.running == Some(id) {
+        let mut cancelled = false;
+        if let Some((r, stop)) = &v.running
+            && *r == id
+        {
+            cancelled = stop.load(Ordering::Relaxed);
             v.running = None;
         }
         if let Some(j) = v.jobs.iter_mut().find(|j| j.id == id) {
             match r {
                 Ok(st) => {
-                    j.status = JobStatus::Succeeded;
+                    j.status = if cancelled {
+                        JobStatus::Cancelled
+                    } else {
+                        JobStatus::Succeeded
+                    };
                     j.stats = Some(st);
                 }
                 Err(e) => {
@@ -217,7 +262,7 @@ fn idle(v: &View) -> Result<(), ApiError> {
             v.desc.name
         )));
     }
-    if let Some(id) = v.running {
+    if let Some((id, _)) = &v.running {
         return Err(ApiError::Conflict(format!(
             "model `{}` is training (job {id}); poll GET /v1/models/{}/jobs/{id} and retry when it ends",
             v.desc.name, v.desc.name

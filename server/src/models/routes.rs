@@ -339,13 +339,14 @@ async fn train(
         )));
     }
     let m = state.models.get(&name)?;
-    let job = m.start_job(kind, b.steps)?;
+    let (job, stop) = m.start_job(kind, b.steps)?;
     let id = job.id();
     let runner = m.clone();
     // The job outlives the request: it runs on the blocking pool, never on the async workers,
     // and its outcome is polled at the job's URL.
     tokio::task::spawn_blocking(move || {
-        let r = run_job(&runner, kind, b.steps);
+        let stop = || stop.load(std::sync::atomic::Ordering::Relaxed);
+        let r = run_job(&runner, kind, b.steps, &stop);
         runner.finish_job(id, r);
     });
     let location = format!("/v1/models/{name}/jobs/{id}");
@@ -357,14 +358,19 @@ async fn train(
         .into_response())
 }
 
-fn run_job(m: &Model, kind: JobKind, steps: usize) -> Result<mpg_reward::Stats, ApiError> {
+fn run_job(
+    m: &Model,
+    kind: JobKind,
+    steps: usize,
+    stop: &dyn Fn() -> bool,
+) -> Result<mpg_reward::Stats, ApiError> {
     let mut g = m.slot.write().map_err(|_| poisoned())?;
     if g.deleted {
         return Err(ApiError::NotFound("the model was deleted".into()));
     }
     let st = match kind {
-        JobKind::Pretrain => g.model.pretrain(steps, &mut |_, _| {})?,
-        JobKind::Update => g.model.update(steps)?,
+        JobKind::Pretrain => g.model.pretrain_until(steps, &mut |_, _| {}, stop)?,
+        JobKind::Update => g.model.update_until(steps, stop)?,
     };
     // Checkpoint before the job reads as succeeded: a succeeded job survives a crash.
     let _save = m.save.lock().map_err(|_| poisoned())?;
@@ -426,6 +432,25 @@ pub(crate) async fn job(
     let none = || ApiError::NotFound(format!("model `{name}` has no job {id}"));
     let id: u64 = id.parse().map_err(|_| none())?;
     m.job(id)?.map(Json).ok_or_else(none)
+}
+
+/// Stop a running job between two steps; what it trained until then is kept and checkpointed.
+#[utoipa::path(delete, operation_id = "cancel_job", path = "/v1/models/{name}/jobs/{id}", tag = "models",
+    params(("name" = String, Path, description = "Model name"), ("id" = u64, Path, description = "Job id")),
+    responses(
+        (status = 202, description = "Asked to stop; poll the job until it reads `cancelled`", body = Job),
+        (status = 404, description = "No such model or job", body = ErrorBody),
+        (status = 409, description = "The job has ended", body = ErrorBody),
+    ))]
+pub(crate) async fn cancel_job(
+    State(state): State<Arc<AppState>>,
+    UrlPath((name, id)): UrlPath<(String, String)>,
+) -> Result<(StatusCode, Json<Job>), ApiError> {
+    let m = state.models.get(&name)?;
+    let id: u64 = id
+        .parse()
+        .map_err(|_| ApiError::NotFound(format!("model `{name}` has no job {id}")))?;
+    Ok((StatusCode::ACCEPTED, Json(m.cancel_job(id)?)))
 }
 
 /// A model's jobs.

@@ -339,6 +339,16 @@ load, see GET /v2/health/ready, or an unfinished create); DELETE /v1/models/{nam
         Ok(models)
     }
 
+    /// Ask every running training job to stop (at shutdown: each keeps and checkpoints the
+    /// steps it ran).
+    pub(crate) fn cancel_jobs(&self) {
+        if let Ok(n) = self.names.read() {
+            for m in n.models.values() {
+                m.cancel_running();
+            }
+        }
+    }
+
     /// How many models there are.
     pub(crate) fn len(&self) -> usize {
         self.names.read().map(|m| m.models.len()).unwrap_or(0)
