@@ -346,7 +346,11 @@ async fn train(
     // and its outcome is polled at the job's URL.
     tokio::task::spawn_blocking(move || {
         let stop = || stop.load(std::sync::atomic::Ordering::Relaxed);
-        let r = run_job(&runner, kind, b.steps, &stop);
+        // A panic must still end the job, or the model would read as training forever.
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            run_job(&runner, kind, b.steps, &stop)
+        }))
+        .unwrap_or_else(|_| Err(ApiError::Internal("the training job panicked".into())));
         runner.finish_job(id, r);
     });
     let location = format!("/v1/models/{name}/jobs/{id}");
