@@ -22,6 +22,7 @@
 
 mod datasets;
 mod error;
+mod layers;
 mod metrics;
 mod models;
 mod openapi;
@@ -33,7 +34,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use axum::extract::{Request, State};
-use axum::http::{StatusCode, header};
+use axum::http::header;
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::{Json, Router};
@@ -44,7 +45,9 @@ use utoipa_axum::routes;
 
 pub use error::ApiError;
 pub use metrics::Metrics;
-pub use models::MAX_BATCH;
+/// The observe log's format (`observed.f32`), for tools and fuzzing that read one.
+pub use models::log as observe_log;
+pub use models::{MAX_BATCH, decode_infer_request};
 pub use openapi::openapi_json;
 
 /// Server settings; every limit has a default a single user never hits.
@@ -62,8 +65,12 @@ pub struct ServerConfig {
     pub session_ttl: Duration,
     /// Longest a request may take.
     pub request_timeout: Duration,
-    /// Most requests served at once; more wait in line.
+    /// Most requests served at once; more wait in line (health probes never do).
     pub max_concurrency: usize,
+    /// Longest a request waits in that line before a 503.
+    pub permit_wait: Duration,
+    /// Longest a client may take to send a request's headers before its connection is closed.
+    pub header_read_timeout: Duration,
 }
 
 impl Default for ServerConfig {
@@ -76,6 +83,8 @@ impl Default for ServerConfig {
             session_ttl: Duration::from_secs(600),
             request_timeout: Duration::from_secs(60),
             max_concurrency: 256,
+            permit_wait: Duration::from_secs(5),
+            header_read_timeout: Duration::from_secs(10),
         }
     }
 }
@@ -87,13 +96,14 @@ pub struct AppState {
     models: models::Models,
     datasets: datasets::Datasets,
     metrics: Metrics,
+    permits: Arc<tokio::sync::Semaphore>,
 }
 
 impl AppState {
     /// State for `config`, with every model found in its data directory loaded (and its
     /// observed transitions replayed).
     pub fn new(config: ServerConfig) -> Result<Arc<Self>, ApiError> {
-        let models = models::Models::load_all(&config.data_dir)?;
+        let models = models::Models::load_all(&config.data_dir);
         let metrics = Metrics::new();
         metrics.models.set(models.len() as i64);
         Ok(Arc::new(AppState {
@@ -101,6 +111,7 @@ impl AppState {
             models,
             datasets: datasets::Datasets::open(&config.data_dir),
             metrics,
+            permits: Arc::new(tokio::sync::Semaphore::new(config.max_concurrency)),
             config,
         }))
     }
@@ -137,6 +148,8 @@ fn routes() -> (OpenApiRouter<Arc<AppState>>, OpenApiRouter<Arc<AppState>>) {
         .routes(routes!(models::routes::observe))
         .routes(routes!(models::routes::update))
         .routes(routes!(models::routes::checkpoint))
+        .routes(routes!(models::routes::jobs))
+        .routes(routes!(models::routes::job, models::routes::cancel_job))
         .routes(routes!(models::routes::metadata))
         .routes(routes!(models::routes::model_ready))
         .routes(routes!(models::routes::infer));
@@ -166,13 +179,8 @@ pub fn app(state: Arc<AppState>) -> Router {
         .layer(axum::extract::DefaultBodyLimit::max(
             state.config.max_body_bytes,
         ))
-        .layer(tower_http::timeout::TimeoutLayer::with_status_code(
-            StatusCode::REQUEST_TIMEOUT,
-            state.config.request_timeout,
-        ))
-        .layer(tower::limit::GlobalConcurrencyLimitLayer::new(
-            state.config.max_concurrency,
-        ))
+        .layer(middleware::from_fn_with_state(state.clone(), layers::admit))
+        .layer(middleware::from_fn(layers::shape_errors))
         .with_state(state)
 }
 
@@ -205,10 +213,20 @@ struct Live {
     live: bool,
 }
 
-/// `{"ready": true}` once models are loaded (they are before the socket opens).
+/// `{"ready": true}` once models are loaded (they are before the socket opens), with the model
+/// directories that failed to load and are not served.
 #[derive(Serialize, ToSchema)]
 struct Ready {
     ready: bool,
+    /// Model directories that failed to load, by name, with why; empty when all loaded.
+    broken_models: Vec<BrokenModel>,
+}
+
+/// A model directory that failed to load.
+#[derive(Serialize, ToSchema)]
+struct BrokenModel {
+    name: String,
+    error: String,
 }
 
 /// Open Inference Protocol server metadata.
@@ -231,8 +249,17 @@ async fn live() -> Json<Live> {
 /// Readiness (Open Inference Protocol).
 #[utoipa::path(get, path = "/v2/health/ready", tag = "health",
     responses((status = 200, description = "The server takes requests", body = Ready)))]
-async fn ready() -> Json<Ready> {
-    Json(Ready { ready: true })
+async fn ready(State(state): State<Arc<AppState>>) -> Json<Ready> {
+    let broken_models = state
+        .models
+        .broken()
+        .into_iter()
+        .map(|(name, error)| BrokenModel { name, error })
+        .collect();
+    Json(Ready {
+        ready: true,
+        broken_models,
+    })
 }
 
 /// Server metadata (Open Inference Protocol).
@@ -268,6 +295,27 @@ pub(crate) fn valid_name(kind: &str, name: &str) -> Result<(), ApiError> {
             "{kind} name `{name}` must be 1 to 64 characters of [A-Za-z0-9_-]"
         )))
     }
+}
+
+/// Seeds are JSON integers of the document's `int64` range: 0 to 2^63−1.
+pub(crate) fn check_seed(what: &str, seed: u64) -> Result<(), ApiError> {
+    if seed > i64::MAX as u64 {
+        return Err(ApiError::BadRequest(format!(
+            "{what} {seed} is past 2^63-1 ({})",
+            i64::MAX
+        )));
+    }
+    Ok(())
+}
+
+/// Parse JSON bytes into `T` (an empty body reads as `{}`), every failure a 400.
+pub(crate) fn parse_slice<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
+    if bytes.is_empty() {
+        return serde_json::from_slice(b"{}")
+            .map_err(|e| ApiError::BadRequest(format!("empty body: {e}")));
+    }
+    serde_json::from_slice(bytes)
+        .map_err(|e| ApiError::BadRequest(format!("invalid JSON body: {e}")))
 }
 
 /// Parse a JSON body into `T`, turning every failure into a 4xx with a message.
@@ -340,11 +388,67 @@ pub async fn serve(addr: SocketAddr, config: ServerConfig) -> Result<(), ApiErro
     tracing::info!(%local, "mpg server listening");
     // A line on stdout that scripts (and tests) can wait for.
     println!("listening on http://{local}");
-    axum::serve(listener, app(state))
-        .with_graceful_shutdown(shutdown_signal())
-        .await
-        .map_err(|e| ApiError::Internal(format!("server error: {e}")))?;
+    serve_listener(listener, state, shutdown_signal()).await?;
     tracing::info!("mpg server stopped");
+    Ok(())
+}
+
+/// Serve `state` on `listener` until `shutdown` resolves, then stop accepting and let every
+/// open connection finish its request in flight.
+///
+/// Each connection is HTTP/1.1 with a header-read timeout
+/// ([`ServerConfig::header_read_timeout`]): a client that trickles its headers is cut off, not
+/// left holding a connection.
+pub async fn serve_listener(
+    listener: tokio::net::TcpListener,
+    state: Arc<AppState>,
+    shutdown: impl std::future::Future<Output = ()> + Send,
+) -> Result<(), ApiError> {
+    use hyper_util::rt::{TokioIo, TokioTimer};
+    let header_timeout = state.config.header_read_timeout;
+    let jobs = state.clone();
+    let service = hyper_util::service::TowerToHyperService::new(app(state));
+    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    let mut conns = tokio::task::JoinSet::new();
+    let mut shutdown = std::pin::pin!(shutdown);
+    loop {
+        let (stream, _) = tokio::select! {
+            () = &mut shutdown => break,
+            acc = listener.accept() => match acc {
+                Ok(c) => c,
+                Err(e) => {
+                    // Out of file descriptors, say: back off instead of spinning.
+                    tracing::warn!(error = %e, "accept failed");
+                    tokio::time::sleep(Duration::from_millis(50)).await;
+                    continue;
+                }
+            },
+        };
+        while conns.try_join_next().is_some() {}
+        let service = service.clone();
+        let mut stop = stop_rx.clone();
+        conns.spawn(async move {
+            let mut builder = hyper::server::conn::http1::Builder::new();
+            builder
+                .timer(TokioTimer::new())
+                .header_read_timeout(header_timeout);
+            let conn = builder.serve_connection(TokioIo::new(stream), service);
+            let mut conn = std::pin::pin!(conn);
+            tokio::select! {
+                _ = conn.as_mut() => {}
+                _ = async { let _ = stop.wait_for(|s| *s).await; } => {
+                    conn.as_mut().graceful_shutdown();
+                    let _ = conn.await;
+                }
+            }
+        });
+    }
+    drop(listener);
+    // Training jobs stop at their next step and checkpoint what they ran; the runtime waits
+    // for them as it shuts down.
+    jobs.models.cancel_jobs();
+    let _ = stop_tx.send(true);
+    while conns.join_next().await.is_some() {}
     Ok(())
 }
 

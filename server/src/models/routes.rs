@@ -8,7 +8,7 @@ use axum::Json;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
 use axum::extract::{Path as UrlPath, State};
-use axum::http::StatusCode;
+use axum::http::{HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use mpg_envs::dataset::{self, Dataset, GenerateConfig};
 use mpg_reward::{Method, RewardConfig, RewardModel};
@@ -16,15 +16,14 @@ use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 use utoipa::ToSchema;
 
-use super::batcher;
+use super::jobs::{Job, JobKind, Model};
 use super::kserve::{
     Batch, InferRequest, InferResponse, ModelMetadata, ModelReady, OUTPUTS, OutputTensor, Tensor,
     TensorData, TensorMetadata, batch_from_tensors,
 };
-use super::store::{
-    DemoSource, Entry, ModelDescription, ModelInfo, describe, log_observed, models_dir,
-};
+use super::store::{DemoSource, Entry, ModelDescription, ModelInfo};
 use super::{MAX_BATCH, poisoned};
+use super::{batcher, binary};
 use crate::error::{ErrorBody, io_error, task_failed};
 use crate::{ApiError, AppState, parse_body};
 
@@ -33,7 +32,7 @@ use crate::{ApiError, AppState, parse_body};
 #[serde(deny_unknown_fields)]
 pub(crate) struct CreateModel {
     /// 1 to 64 characters of `[A-Za-z0-9_-]`.
-    #[schema(example = "maze")]
+    #[schema(example = "maze", pattern = "^[A-Za-z0-9_-]{1,64}$")]
     name: String,
     /// The target env.
     #[schema(example = "MPG-Maze2D-v0")]
@@ -47,8 +46,9 @@ pub(crate) struct CreateModel {
     #[serde(default)]
     #[schema(value_type = Option<Object>, example = json!({"hidden": 64}))]
     config: Option<Value>,
-    /// Seed of the weights and the training.
+    /// Seed of the weights and the training, 0 to 2^63−1.
     #[serde(default)]
+    #[schema(minimum = 0, maximum = 9223372036854775807_u64)]
     seed: u64,
     demos: DemoSource,
 }
@@ -99,6 +99,41 @@ fn check_demos(d: &DemoSource) -> Result<(), ApiError> {
     Ok(())
 }
 
+/// Most `f32`s a model may need, all told (weights with their gradients and Adam moments,
+/// replay buffers, one step's activations): 256 MiB. Every config field has its own range;
+/// this bounds their product, which the ranges alone do not.
+const MAX_MODEL_FLOATS: u128 = 64 << 20;
+
+/// An upper estimate of the floats a model of `c` for an env of `od`/`ad` values needs.
+fn model_floats(c: &RewardConfig, od: usize, ad: usize) -> u128 {
+    let w = |x: usize| x as u128;
+    let (h, lh, layers) = (w(c.hidden), w(c.lstm_hidden), w(c.lstm_layers.max(1)));
+    let sa = w(od) + w(ad);
+    // Two MLPs (discriminator, proximity) of two hidden layers, per ensemble member.
+    let mlp = 2 * (sa * h + h * h + 2 * h + 1) * w(c.goalpro_ensemble.max(1));
+    let lstm = 4 * lh * (sa + lh + 1) + (layers - 1) * 4 * lh * (2 * lh + 1);
+    // Weights, gradients and two Adam moments.
+    let params = 4 * (mlp + lstm);
+    let buffers = w(c.buffer_capacity) * (2 * sa + 3 * w(od));
+    let demos = w(c.demos_per_step.max(c.score_demos)) * w(c.demo_len) * lh * 8;
+    let batch = w(c.batch_size) * (8 * h + sa) + demos;
+    params + buffers + batch
+}
+
+/// Refuse a config whose model would need more than [`MAX_MODEL_FLOATS`].
+fn check_budget(c: &RewardConfig, od: usize, ad: usize) -> Result<(), ApiError> {
+    let need = model_floats(c, od, ad);
+    if need > MAX_MODEL_FLOATS {
+        return Err(ApiError::BadRequest(format!(
+            "this config needs about {} MiB (weights, optimiser, buffers, a batch); the limit is {} MiB: \
+lower hidden, lstm_hidden, lstm_layers, batch_size or buffer_capacity",
+            (need * 4) >> 20,
+            (MAX_MODEL_FLOATS * 4) >> 20
+        )));
+    }
+    Ok(())
+}
+
 /// Make a reward model from an env and demos, and checkpoint it.
 #[utoipa::path(post, operation_id = "create_model", path = "/v1/models", tag = "models", request_body = CreateModel,
     responses(
@@ -112,12 +147,8 @@ pub(crate) async fn create(
 ) -> Result<Response, ApiError> {
     let b: CreateModel = parse_body(body)?;
     crate::valid_name("model", &b.name)?;
-    if state.models.contains(&b.name)? {
-        return Err(ApiError::Conflict(format!(
-            "a model named `{}` exists; DELETE it first",
-            b.name
-        )));
-    }
+    crate::check_seed("seed", b.seed)?;
+    crate::check_seed("demos.seed", b.demos.seed)?;
     check_demos(&b.demos)?;
     let mut config: RewardConfig = match b.config {
         None | Some(Value::Null) => RewardConfig::default(),
@@ -128,9 +159,16 @@ pub(crate) async fn create(
         config.method = m.parse()?;
     }
     let spec = mpg_envs::registry::spec(&b.env_id, &Default::default())?;
-    let dir = models_dir(&state.config.data_dir).join(&b.name);
+    let ad = match &spec.action_space {
+        mpg_envs::Space::Discrete { n } => *n as usize,
+        _ => spec.act_dim(),
+    };
+    check_budget(&config, spec.obs_dim(), ad)?;
+    // The name is ours from here until the model is stored or the create fails.
+    let reservation = state.models.reserve(&b.name)?;
+    let dir = reservation.dir();
     let st = state.clone();
-    let entry = tokio::task::spawn_blocking(move || -> Result<Entry, ApiError> {
+    let made = tokio::task::spawn_blocking(move || -> Result<Arc<Model>, ApiError> {
         let demos = &b.demos;
         let target = match (&demos.target_dataset, demos.target_episodes) {
             (Some(name), _) => st.datasets.load(name)?,
@@ -154,25 +192,34 @@ pub(crate) async fn create(
             seed: b.seed,
             demos: b.demos,
         };
-        std::fs::create_dir_all(&dir).map_err(io_error(&dir))?;
-        model.save(&dir)?;
-        let bytes =
-            serde_json::to_vec_pretty(&info).map_err(|e| ApiError::Internal(e.to_string()))?;
-        // model.json last: a model directory without it is an unfinished create, ignored on load.
-        dataset::write_atomic(&dir.join("model.json"), &bytes)?;
-        Ok(Entry {
+        let written = (|| -> Result<(), ApiError> {
+            std::fs::create_dir_all(&dir).map_err(io_error(&dir))?;
+            model.save(&dir)?;
+            let bytes =
+                serde_json::to_vec_pretty(&info).map_err(|e| ApiError::Internal(e.to_string()))?;
+            // model.json last: a directory without it is an unfinished create.
+            dataset::write_atomic(&dir.join("model.json"), &bytes)?;
+            Ok(())
+        })();
+        if let Err(e) = written {
+            // Leave no directory behind that would block the name.
+            let _ = std::fs::remove_dir_all(&dir);
+            return Err(e);
+        }
+        let m = reservation.commit(Entry {
             info,
             model,
             dir,
             logged: 0,
-        })
+            deleted: false,
+        })?;
+        st.metrics.models.set(st.models.len() as i64);
+        Ok(m)
     })
     .await
     .map_err(task_failed("create"))??;
-    let body = describe(&entry);
-    state.models.insert(entry)?;
-    state.metrics.models.set(state.models.len() as i64);
-    Ok((StatusCode::CREATED, Json(body)).into_response())
+    let m = made;
+    Ok((StatusCode::CREATED, Json(m.describe()?)).into_response())
 }
 
 /// `check_demos` admits no source without a target; this keeps that an error, not a panic.
@@ -205,9 +252,8 @@ pub(crate) async fn get(
     State(state): State<Arc<AppState>>,
     UrlPath(name): UrlPath<String>,
 ) -> Result<Json<ModelDescription>, ApiError> {
-    let e = state.models.get(&name)?;
-    let e = e.read().map_err(|_| poisoned())?;
-    Ok(Json(describe(&e)))
+    // From the view, not the entry: answered even while a job trains the model.
+    Ok(Json(state.models.get(&name)?.describe()?))
 }
 
 /// Delete a reward model and its directory.
@@ -221,13 +267,32 @@ pub(crate) async fn delete(
     State(state): State<Arc<AppState>>,
     UrlPath(name): UrlPath<String>,
 ) -> Result<StatusCode, ApiError> {
-    let removed = state.models.remove(&name)?;
-    let Some(e) = removed else {
-        return Err(ApiError::NotFound(format!("no model named `{name}`")));
+    let Some(m) = state.models.find(&name)? else {
+        crate::valid_name("model", &name)?;
+        return if state.models.remove_leftover(&name)? {
+            Ok(StatusCode::NO_CONTENT)
+        } else {
+            Err(ApiError::NotFound(format!("no model named `{name}`")))
+        };
     };
-    state.metrics.models.set(state.models.len() as i64);
-    let dir = e.read().map_err(|_| poisoned())?.dir.clone();
-    std::fs::remove_dir_all(&dir).map_err(io_error(&dir))?;
+    m.check_idle()?;
+    let st = state.clone();
+    tokio::task::spawn_blocking(move || -> Result<(), ApiError> {
+        // The write lock waits out every request that took the model before; those after
+        // find it deleted.
+        let mut g = m.slot.write().map_err(|_| poisoned())?;
+        if g.deleted {
+            return Err(ApiError::NotFound(format!("no model named `{name}`")));
+        }
+        g.deleted = true;
+        m.mark_deleted()?;
+        // The name stays reserved until the directory is gone, so a create cannot reuse it.
+        let _held = st.models.take(&name, &m)?;
+        st.metrics.models.set(st.models.len() as i64);
+        std::fs::remove_dir_all(&g.dir).map_err(io_error(&g.dir))
+    })
+    .await
+    .map_err(task_failed("delete"))??;
     Ok(StatusCode::NO_CONTENT)
 }
 
@@ -257,79 +322,161 @@ pub(crate) async fn methods() -> Json<MethodList> {
 #[serde(deny_unknown_fields)]
 pub(crate) struct StepsBody {
     /// 1 to 100000.
-    #[schema(example = 10)]
+    #[schema(example = 10, minimum = 1, maximum = 100000)]
     steps: usize,
-}
-
-/// The stats of a pretraining or update call.
-#[derive(Serialize, ToSchema)]
-pub(crate) struct TrainResponse {
-    model: String,
-    /// `steps`, `disc_steps`, `prox_steps`, losses and accuracies, `relabelled`,
-    /// `expert_states`, `policy_transitions`, `seconds`.
-    #[schema(value_type = Object)]
-    stats: mpg_reward::Stats,
 }
 
 async fn train(
     state: Arc<AppState>,
     name: String,
     body: Result<Bytes, BytesRejection>,
-    pretrain: bool,
-) -> Result<Json<TrainResponse>, ApiError> {
+    kind: JobKind,
+) -> Result<Response, ApiError> {
     let b: StepsBody = parse_body(body)?;
-    if b.steps == 0 || b.steps > 100_000 {
-        return Err(ApiError::BadRequest(
-            "steps must be within 1..=100000".into(),
-        ));
+    if b.steps == 0 || b.steps > MAX_STEPS {
+        return Err(ApiError::BadRequest(format!(
+            "steps must be within 1..={MAX_STEPS}"
+        )));
     }
-    let e = state.models.get(&name)?;
-    let stats = tokio::task::spawn_blocking(move || -> Result<mpg_reward::Stats, ApiError> {
-        let mut g = e.write().map_err(|_| poisoned())?;
-        let st = if pretrain {
-            g.model.pretrain(b.steps, &mut |_, _| {})?
-        } else {
-            g.model.update(b.steps)?
-        };
-        // Checkpoint before acknowledging: an acknowledged update survives a crash.
-        g.model.save(&g.dir)?;
-        Ok(st)
-    })
-    .await
-    .map_err(task_failed("training"))??;
-    Ok(Json(TrainResponse { model: name, stats }))
+    let m = state.models.get(&name)?;
+    let (job, stop) = m.start_job(kind, b.steps)?;
+    let id = job.id();
+    let runner = m.clone();
+    // The job outlives the request: it runs on the blocking pool, never on the async workers,
+    // and its outcome is polled at the job's URL.
+    tokio::task::spawn_blocking(move || {
+        let stop = || stop.load(std::sync::atomic::Ordering::Relaxed);
+        // A panic must still end the job, or the model would read as training forever.
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            run_job(&runner, kind, b.steps, &stop)
+        }))
+        .unwrap_or_else(|_| Err(ApiError::Internal("the training job panicked".into())));
+        runner.finish_job(id, r);
+    });
+    let location = format!("/v1/models/{name}/jobs/{id}");
+    Ok((
+        StatusCode::ACCEPTED,
+        [(axum::http::header::LOCATION, location)],
+        Json(job),
+    )
+        .into_response())
 }
 
-/// Pretrain on the demos; checkpointed before the reply.
+fn run_job(
+    m: &Model,
+    kind: JobKind,
+    steps: usize,
+    stop: &dyn Fn() -> bool,
+) -> Result<mpg_reward::Stats, ApiError> {
+    let mut g = m.slot.write().map_err(|_| poisoned())?;
+    if g.deleted {
+        return Err(ApiError::NotFound("the model was deleted".into()));
+    }
+    let st = match kind {
+        JobKind::Pretrain => g.model.pretrain_until(steps, &mut |_, _| {}, stop)?,
+        JobKind::Update => g.model.update_until(steps, stop)?,
+    };
+    // Checkpoint before the job reads as succeeded: a succeeded job survives a crash.
+    let _save = m.save.lock().map_err(|_| poisoned())?;
+    g.model.save(&g.dir)?;
+    m.refresh(&g)?;
+    Ok(st)
+}
+
+/// Most steps of one pretrain or update job.
+const MAX_STEPS: usize = 100_000;
+
+/// Pretrain on the demos, as a job; checkpointed before the job succeeds.
 #[utoipa::path(post, operation_id = "pretrain_model", path = "/v1/models/{name}/pretrain", tag = "models",
     params(("name" = String, Path, description = "Model name")),
     request_body = StepsBody,
     responses(
-        (status = 200, description = "Training stats", body = TrainResponse),
+        (status = 202, description = "The job, training; poll its `Location`", body = Job),
         (status = 404, description = "No such model", body = ErrorBody),
+        (status = 409, description = "A job trains the model already", body = ErrorBody),
     ))]
 pub(crate) async fn pretrain(
     State(state): State<Arc<AppState>>,
     UrlPath(name): UrlPath<String>,
     body: Result<Bytes, BytesRejection>,
-) -> Result<Json<TrainResponse>, ApiError> {
-    train(state, name, body, true).await
+) -> Result<Response, ApiError> {
+    train(state, name, body, JobKind::Pretrain).await
 }
 
-/// Run online update steps on the observed transitions; checkpointed before the reply.
+/// Run online update steps on the observed transitions, as a job; checkpointed before the job
+/// succeeds.
 #[utoipa::path(post, operation_id = "update_model", path = "/v1/models/{name}/update", tag = "models",
     params(("name" = String, Path, description = "Model name")),
     request_body = StepsBody,
     responses(
-        (status = 200, description = "Training stats", body = TrainResponse),
+        (status = 202, description = "The job, training; poll its `Location`", body = Job),
         (status = 404, description = "No such model", body = ErrorBody),
+        (status = 409, description = "A job trains the model already", body = ErrorBody),
     ))]
 pub(crate) async fn update(
     State(state): State<Arc<AppState>>,
     UrlPath(name): UrlPath<String>,
     body: Result<Bytes, BytesRejection>,
-) -> Result<Json<TrainResponse>, ApiError> {
-    train(state, name, body, false).await
+) -> Result<Response, ApiError> {
+    train(state, name, body, JobKind::Update).await
+}
+
+/// A model's training job.
+#[utoipa::path(get, operation_id = "get_job", path = "/v1/models/{name}/jobs/{id}", tag = "models",
+    params(("name" = String, Path, description = "Model name"), ("id" = u64, Path, description = "Job id")),
+    responses(
+        (status = 200, description = "The job: running, succeeded (with its stats) or failed (with its error)", body = Job),
+        (status = 404, description = "No such model or job", body = ErrorBody),
+    ))]
+pub(crate) async fn job(
+    State(state): State<Arc<AppState>>,
+    UrlPath((name, id)): UrlPath<(String, String)>,
+) -> Result<Json<Job>, ApiError> {
+    let m = state.models.get(&name)?;
+    let none = || ApiError::NotFound(format!("model `{name}` has no job {id}"));
+    let id: u64 = id.parse().map_err(|_| none())?;
+    m.job(id)?.map(Json).ok_or_else(none)
+}
+
+/// Stop a running job between two steps; what it trained until then is kept and checkpointed.
+#[utoipa::path(delete, operation_id = "cancel_job", path = "/v1/models/{name}/jobs/{id}", tag = "models",
+    params(("name" = String, Path, description = "Model name"), ("id" = u64, Path, description = "Job id")),
+    responses(
+        (status = 202, description = "Asked to stop; poll the job until it reads `cancelled`", body = Job),
+        (status = 404, description = "No such model or job", body = ErrorBody),
+        (status = 409, description = "The job has ended", body = ErrorBody),
+    ))]
+pub(crate) async fn cancel_job(
+    State(state): State<Arc<AppState>>,
+    UrlPath((name, id)): UrlPath<(String, String)>,
+) -> Result<(StatusCode, Json<Job>), ApiError> {
+    let m = state.models.get(&name)?;
+    let id: u64 = id
+        .parse()
+        .map_err(|_| ApiError::NotFound(format!("model `{name}` has no job {id}")))?;
+    Ok((StatusCode::ACCEPTED, Json(m.cancel_job(id)?)))
+}
+
+/// A model's jobs.
+#[derive(Serialize, ToSchema)]
+pub(crate) struct JobList {
+    /// The running job and the last finished ones, oldest first.
+    jobs: Vec<Job>,
+}
+
+/// List a model's training jobs.
+#[utoipa::path(get, operation_id = "list_jobs", path = "/v1/models/{name}/jobs", tag = "models",
+    params(("name" = String, Path, description = "Model name")),
+    responses(
+        (status = 200, description = "The running job and the last finished ones", body = JobList),
+        (status = 404, description = "No such model", body = ErrorBody),
+    ))]
+pub(crate) async fn jobs(
+    State(state): State<Arc<AppState>>,
+    UrlPath(name): UrlPath<String>,
+) -> Result<Json<JobList>, ApiError> {
+    let jobs = state.models.get(&name)?.jobs()?;
+    Ok(Json(JobList { jobs }))
 }
 
 /// A checkpoint was written.
@@ -345,14 +492,24 @@ pub(crate) struct CheckpointResponse {
     responses(
         (status = 200, description = "Written", body = CheckpointResponse),
         (status = 404, description = "No such model", body = ErrorBody),
+        (status = 409, description = "A job trains the model", body = ErrorBody),
     ))]
 pub(crate) async fn checkpoint(
     State(state): State<Arc<AppState>>,
     UrlPath(name): UrlPath<String>,
 ) -> Result<Json<CheckpointResponse>, ApiError> {
-    let e = state.models.get(&name)?;
+    let m = state.models.get(&name)?;
+    m.check_idle()?;
     tokio::task::spawn_blocking(move || -> Result<(), ApiError> {
-        let g = e.read().map_err(|_| poisoned())?;
+        let g = m.slot.read().map_err(|_| poisoned())?;
+        if g.deleted {
+            return Err(ApiError::NotFound(format!(
+                "no model named `{}` (deleted)",
+                g.info.name
+            )));
+        }
+        // Saves one at a time: each reads the last generation and deletes older ones.
+        let _save = m.save.lock().map_err(|_| poisoned())?;
         g.model.save(&g.dir)?;
         Ok(())
     })
@@ -371,18 +528,25 @@ pub(crate) async fn checkpoint(
     responses(
         (status = 200, description = "One value per transition and output", body = InferResponse),
         (status = 404, description = "No such model", body = ErrorBody),
+        (status = 409, description = "A job trains the model", body = ErrorBody),
         (status = 429, description = "Batch over the limit", body = ErrorBody),
     ))]
 pub(crate) async fn infer(
     State(state): State<Arc<AppState>>,
     UrlPath(name): UrlPath<String>,
+    headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
-) -> Result<Json<InferResponse>, ApiError> {
-    let req: InferRequest = parse_body(body)?;
-    let e = state.models.get(&name)?;
-    let mut wanted: Vec<usize> = Vec::with_capacity(4);
+) -> Result<Response, ApiError> {
+    let body = body?;
+    let m = state.models.get(&name)?;
+    m.check_idle()?;
+    let (od, ad) = m.dims()?;
+    let (req, b) = decode_infer(&headers, &body, od, ad)?;
+    drop(body);
+    let all_binary = binary::flag(req.parameters.as_ref(), "binary_data_output")?.unwrap_or(false);
+    let mut wanted: Vec<(usize, bool)> = Vec::with_capacity(4);
     match &req.outputs {
-        None => wanted.extend(0..OUTPUTS.len()),
+        None => wanted.extend((0..OUTPUTS.len()).map(|k| (k, all_binary))),
         Some(list) => {
             for o in list {
                 let k = OUTPUTS.iter().position(|n| *n == o.name).ok_or_else(|| {
@@ -392,39 +556,64 @@ pub(crate) async fn infer(
                         OUTPUTS.join(", ")
                     ))
                 })?;
-                if wanted.contains(&k) {
+                if wanted.iter().any(|w| w.0 == k) {
                     return Err(ApiError::BadRequest(format!(
                         "output `{}` asked for twice",
                         o.name
                     )));
                 }
-                wanted.push(k);
+                let bin = binary::flag(o.parameters.as_ref(), "binary_data")?.unwrap_or(all_binary);
+                wanted.push((k, bin));
             }
         }
     }
-    let (od, ad) = {
-        let g = e.read().map_err(|_| poisoned())?;
-        (g.model.spec().obs_dim(), g.model.spec().act_dim())
-    };
-    let b = batch_from_tensors(req.inputs, od, ad)?;
-    let mut cols = batcher::score(e, b).await?;
+    let mut cols = batcher::score(m.slot.clone(), b).await?;
     let n = cols[0].len();
     state.metrics.scored.inc_by(n as u64);
+    let mut raw = Vec::new();
     let outputs = wanted
         .into_iter()
-        .map(|k| OutputTensor {
-            name: OUTPUTS[k],
-            shape: [n],
-            datatype: "FP32",
-            data: std::mem::take(&mut cols[k]),
+        .map(|(k, bin)| {
+            let data = std::mem::take(&mut cols[k]);
+            let (data, parameters) = if bin {
+                raw.extend(data.iter().flat_map(|v| v.to_le_bytes()));
+                (None, Some(json!({"binary_data_size": 4 * data.len()})))
+            } else {
+                (Some(data), None)
+            };
+            OutputTensor {
+                name: OUTPUTS[k],
+                shape: [n],
+                datatype: "FP32",
+                data,
+                parameters,
+            }
         })
         .collect();
-    Ok(Json(InferResponse {
+    let resp = InferResponse {
         model_name: name,
         model_version: "1",
         id: req.id,
         outputs,
-    }))
+    };
+    binary::respond(resp, raw)
+}
+
+/// Decode an infer request's body (JSON, or JSON and raw tensors framed by
+/// `Inference-Header-Content-Length`) into the request and its batch, checked against a model
+/// with `od` observation and `ad` action values.
+pub(super) fn decode_infer(
+    headers: &HeaderMap,
+    body: &[u8],
+    od: usize,
+    ad: usize,
+) -> Result<(InferRequest, Batch), ApiError> {
+    let (json_part, raw) = binary::split_body(headers, body)?;
+    let mut req: InferRequest = crate::parse_slice(json_part)?;
+    binary::attach(&mut req.inputs, raw)?;
+    let inputs = std::mem::take(&mut req.inputs);
+    let b = batch_from_tensors(inputs, od, ad)?;
+    Ok((req, b))
 }
 
 /// Feed policy transitions, as the infer request's `inputs` or as plain fields.
@@ -508,6 +697,33 @@ fn batch_from_fields(b: ObserveBody, od: usize, ad: usize) -> Result<Batch, ApiE
     })
 }
 
+/// What `observe` refuses beyond shapes and finiteness: a `done` other than 0 or 1, and a box
+/// action outside the env's bounds (the env would have clipped it, so it was never taken).
+fn check_transitions(b: &Batch, space: &mpg_envs::Space) -> Result<(), ApiError> {
+    if let Some(i) = b.done.iter().position(|&d| d != 0.0 && d != 1.0) {
+        return Err(ApiError::BadRequest(format!(
+            "done[{i}] is {}, not 0 or 1",
+            b.done[i]
+        )));
+    }
+    if let mpg_envs::Space::Box { low, high } = space {
+        let ad = low.len().max(1);
+        for (r, a) in b.act.chunks(ad).enumerate() {
+            if let Some(j) = a
+                .iter()
+                .zip(low.iter().zip(high))
+                .position(|(v, (l, h))| v < l || v > h)
+            {
+                return Err(ApiError::BadRequest(format!(
+                    "action[{r}][{j}] = {} is outside the action bounds [{}, {}]",
+                    a[j], low[j], high[j]
+                )));
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Feed policy transitions; logged and fsynced before the reply.
 #[utoipa::path(post, operation_id = "observe_transitions", path = "/v1/models/{name}/observe", tag = "models",
     params(("name" = String, Path, description = "Model name")),
@@ -515,6 +731,7 @@ fn batch_from_fields(b: ObserveBody, od: usize, ad: usize) -> Result<Batch, ApiE
     responses(
         (status = 200, description = "Logged", body = ObserveResponse),
         (status = 404, description = "No such model", body = ErrorBody),
+        (status = 409, description = "A job trains the model", body = ErrorBody),
         (status = 429, description = "Batch over the limit", body = ErrorBody),
     ))]
 pub(crate) async fn observe(
@@ -523,11 +740,9 @@ pub(crate) async fn observe(
     body: Result<Bytes, BytesRejection>,
 ) -> Result<Json<ObserveResponse>, ApiError> {
     let mut b: ObserveBody = parse_body(body)?;
-    let e = state.models.get(&name)?;
-    let (od, ad) = {
-        let g = e.read().map_err(|_| poisoned())?;
-        (g.model.spec().obs_dim(), g.model.spec().act_dim())
-    };
+    let m = state.models.get(&name)?;
+    m.check_idle()?;
+    let (od, ad) = m.dims()?;
     let fields = [&b.obs, &b.action, &b.next_obs, &b.done];
     let batch = match b.inputs.take() {
         Some(_) if fields.iter().any(|f| f.is_some()) => {
@@ -538,13 +753,18 @@ pub(crate) async fn observe(
         Some(inputs) => batch_from_tensors(inputs, od, ad)?,
         None => batch_from_fields(b, od, ad)?,
     };
+    check_transitions(&batch, &m.action_space()?)?;
     let n = batch.done.len();
     let total = tokio::task::spawn_blocking(move || -> Result<usize, ApiError> {
-        let mut g = e.write().map_err(|_| poisoned())?;
-        // Validate through the model first, so a rejected batch is never logged.
-        g.model
-            .observe(&batch.obs, &batch.act, &batch.next, &batch.done)?;
-        log_observed(&mut g, &batch.obs, &batch.act, &batch.next, &batch.done)?;
+        let mut g = m.slot.write().map_err(|_| poisoned())?;
+        if g.deleted {
+            return Err(ApiError::NotFound(format!(
+                "no model named `{}` (deleted)",
+                g.info.name
+            )));
+        }
+        g.observe(&batch.obs, &batch.act, &batch.next, &batch.done)?;
+        m.refresh(&g)?;
         Ok(g.logged)
     })
     .await
@@ -567,10 +787,8 @@ pub(crate) async fn metadata(
     State(state): State<Arc<AppState>>,
     UrlPath(name): UrlPath<String>,
 ) -> Result<Json<ModelMetadata>, ApiError> {
-    let e = state.models.get(&name)?;
-    let g = e.read().map_err(|_| poisoned())?;
-    let s = g.model.spec();
-    let (od, ad) = (s.obs_dim() as i64, s.act_dim() as i64);
+    let (od, ad) = state.models.get(&name)?.dims()?;
+    let (od, ad) = (od as i64, ad as i64);
     let t = |name, shape: Vec<i64>| TensorMetadata {
         name,
         datatype: "FP32",
@@ -607,4 +825,42 @@ pub(crate) async fn model_ready(
 ) -> Result<Json<ModelReady>, ApiError> {
     state.models.get(&name)?;
     Ok(Json(ModelReady { name, ready: true }))
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    fn batch(act: Vec<f32>, done: Vec<f32>) -> Batch {
+        let n = done.len();
+        Batch {
+            obs: vec![0.0; n],
+            act,
+            next: vec![0.0; n],
+            done,
+        }
+    }
+
+    #[test]
+    fn observe_checks_done_flags_and_box_bounds() {
+        let space = mpg_envs::Space::Box {
+            low: vec![-1.0, 0.0],
+            high: vec![1.0, 2.0],
+        };
+        assert!(
+            check_transitions(&batch(vec![1.0, 2.0, -1.0, 0.0], vec![0.0, 1.0]), &space).is_ok()
+        );
+        for (act, done) in [
+            (vec![1.5, 0.0, 0.0, 0.0], vec![0.0, 0.0]),
+            (vec![0.0, 0.0, 0.0, -0.1], vec![0.0, 0.0]),
+            (vec![0.0; 4], vec![0.0, 2.0]),
+        ] {
+            let e = check_transitions(&batch(act, done), &space).unwrap_err();
+            assert!(matches!(e, ApiError::BadRequest(_)), "{e}");
+        }
+        // A discrete space is checked by the model (integers in range), not here.
+        let d = mpg_envs::Space::Discrete { n: 4 };
+        assert!(check_transitions(&batch(vec![3.0], vec![1.0]), &d).is_ok());
+    }
 }
