@@ -121,7 +121,7 @@ fn drive(
 
 /// Grasp the purple block from above and lift it to hand height `lift`; return the env
 /// and its last observation.
-fn grasp_purple(seed: u64, lift: f32) -> (TaskEnv<BlockStacking>, Vec<f32>) {
+fn grasp_purple(seed: u64, lift: f32, grip: f32) -> (TaskEnv<BlockStacking>, Vec<f32>) {
     let mut env = target_env();
     let mut obs = vec![0.0; OBS_DIM];
     env.reset(Some(seed), &mut obs).unwrap();
@@ -133,8 +133,8 @@ fn grasp_purple(seed: u64, lift: f32) -> (TaskEnv<BlockStacking>, Vec<f32>) {
         let z = (0.2 - 0.004 * k as f32).max(hold_z);
         drive(&mut env, &mut obs, (bx, z), -1.0, 1);
     }
-    drive(&mut env, &mut obs, (bx, hold_z), 1.0, 15);
-    drive(&mut env, &mut obs, (bx, lift), 1.0, 40);
+    drive(&mut env, &mut obs, (bx, hold_z), grip, 15);
+    drive(&mut env, &mut obs, (bx, lift), grip, 40);
     (env, obs)
 }
 
@@ -145,7 +145,7 @@ fn grasp_purple(seed: u64, lift: f32) -> (TaskEnv<BlockStacking>, Vec<f32>) {
 )]
 fn a_grasped_block_is_carried_and_held_without_slipping() {
     for seed in 0..5 {
-        let (mut env, mut obs) = grasp_purple(seed, 0.25);
+        let (mut env, mut obs) = grasp_purple(seed, 0.25, 1.0);
         let [bx, _, bz] = block(&obs, Colour::Purple);
         assert!(bz > 0.15, "seed {seed}: the block was not lifted ({bz})");
         let dir = if bx > 0.0 { -1.0 } else { 1.0 };
@@ -195,7 +195,7 @@ fn a_grasped_block_is_carried_and_held_without_slipping() {
 )]
 fn a_block_opened_in_mid_air_falls_to_the_table() {
     for seed in 0..5 {
-        let (mut env, mut obs) = grasp_purple(seed, 0.3);
+        let (mut env, mut obs) = grasp_purple(seed, 0.3, 1.0);
         let lifted = block(&obs, Colour::Purple)[2];
         assert!(lifted > 0.2, "seed {seed}: not lifted ({lifted})");
         let x = obs[0];
@@ -217,29 +217,30 @@ fn a_block_opened_in_mid_air_falls_to_the_table() {
 }
 
 #[test]
-#[ignore = "fails today: letting go of a 20 N grip pushes the block 1-15 mm sideways on \
-            some seeds (the two finger servos are independent); see issue 28's report"]
+#[ignore = "fails today on some seeds: the block lands up to 15 mm off centre with the full \
+            grip, 1-2.5 mm in the plane but up to 12 mm across it with a gentle one; see \
+            docs/BENCHMARKS.md (Block Stacking)"]
 fn a_block_released_onto_another_rests_centred() {
+    // A gentle grip (servo target 6 mm inside the faces): with both servos saturated at
+    // full grip the block and fingers drift together, and the block leaves with one finger.
+    const GRIP: f32 = -0.28;
     for seed in 0..5 {
-        let (mut env, mut obs) = grasp_purple(seed, 0.25);
+        let (mut env, mut obs) = grasp_purple(seed, 0.25, GRIP);
         let bottom = block(&obs, Colour::Blue);
         // Over the blue block, let the sway die out, then lower until the purple one is
-        // 3 mm above its stacked height, let go and back off upwards.
+        // 0.5 mm above its stacked height, let go and back off upwards.
         let over = |o: &[f32]| o[0] + bottom[0] - block(o, Colour::Purple)[0];
         for _ in 0..120 {
             let to = (over(&obs), 0.25);
-            drive(&mut env, &mut obs, to, 1.0, 1);
+            drive(&mut env, &mut obs, to, GRIP, 1);
         }
         for _ in 0..60 {
             let gap = block(&obs, Colour::Purple)[2] - (bottom[2] + 0.0805);
             let to = (over(&obs), obs[2] - gap.min(0.004));
-            drive(&mut env, &mut obs, to, 1.0, 1);
+            drive(&mut env, &mut obs, to, GRIP, 1);
         }
         let at = hand(&obs);
-        // Open gradually: a grip of 20 N let go at once kicks the block sideways.
-        for k in 1..=20 {
-            drive(&mut env, &mut obs, at, 1.0 - 0.1 * k as f32, 1);
-        }
+        drive(&mut env, &mut obs, at, -1.0, 15);
         drive(&mut env, &mut obs, (at.0, 0.45), -1.0, 60);
         let top = block(&obs, Colour::Purple);
         let bottom = block(&obs, Colour::Blue);

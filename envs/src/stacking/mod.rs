@@ -84,7 +84,7 @@ pub use env::{
     make, make_task_env, obs_bounds,
 };
 pub use expert::StackingExpert;
-pub use preset::with_pool_tasks;
+pub use preset::{pool_order, with_pool_tasks};
 
 use crate::Env;
 use crate::error::Result;

@@ -32,7 +32,7 @@ const PAPER_POOL: [Pair; 3] = [
 const POOL_DRAW_SEED: u64 = 2023;
 
 /// Every pair but the target, in the order pools take them: the paper's three first, then
-/// the other 16 shuffled once (Fisher-Yates on ChaCha8 seeded with [`POOL_DRAW_SEED`]). A
+/// the other 16 shuffled once (Fisher-Yates on ChaCha8 seeded with 2023). A
 /// pool of T tasks is the first T, so pools are nested: each larger one adds tasks to the
 /// smaller ones, and T = 3 is the paper's.
 pub fn pool_order() -> Vec<Pair> {
