@@ -19,7 +19,8 @@ fn actions(id: &str, rows: usize) -> Vec<f32> {
 
 fn single(c: &mut Criterion) {
     let mut g = c.benchmark_group("single_env_step");
-    // The cheap families and every FactorWorld target task (rapier3d physics).
+    // The cheap families, every FactorWorld target task and Block Stacking's target
+    // (rapier3d physics).
     for id in [
         "MPG-Maze2D-v0",
         "MPG-GridCorners-BottomLeft-v0",
@@ -30,6 +31,7 @@ fn single(c: &mut Criterion) {
         "MPG-DoorOpen-v0",
         "MPG-LeverPull-v0",
         "MPG-ButtonPressWall-v0",
+        "MPG-BlockStacking-v0",
     ] {
         let bank = actions(id, 65_536);
         let mut env = make(id, &EnvOptions::default()).unwrap_or_else(|e| panic!("{e}"));
