@@ -1,5 +1,6 @@
 //! The paper's dataset presets. Each family defines its own (`maze::preset`,
-//! `grid::preset`, `factorworld::preset`); [`preset`] finds one by name in [`PRESETS`].
+//! `grid::preset`, `factorworld::preset`, `stacking::preset`); [`preset`] finds one by name
+//! in [`PRESETS`].
 
 use std::path::{Path, PathBuf};
 
