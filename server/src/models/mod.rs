@@ -15,6 +15,7 @@
 //! - [`log`]: the observe log's format, appends and parsing.
 //! - [`jobs`]: a model's handle, what is answered while it trains, and its training jobs.
 //! - [`routes`]: the handlers, MPG's lifecycle routes and the protocol's inference routes.
+//! - [`train`]: the handlers of training jobs (start, poll, list, cancel).
 //! - [`kserve`]: the protocol's wire types (tensors, requests, responses, metadata).
 //! - [`binary`]: the protocol's binary tensor data extension (raw tensors after the JSON).
 //! - [`batcher`]: the queue that scores small concurrent infer requests together.
@@ -28,6 +29,7 @@ mod kserve;
 pub mod log;
 pub(crate) mod routes;
 mod store;
+pub(crate) mod train;
 
 use crate::ApiError;
 
