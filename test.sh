@@ -36,6 +36,12 @@ if [ "${MPG_TEST_TORCH:-}" = 1 ]; then
     CARGO_TARGET_DIR="$PWD/target" bindings/python/run_tests.sh --torch
 fi
 
+# Opt-in (nightly Rust, cargo-fuzz): every fuzz target for MPG_FUZZ_SECONDS (default 60) each.
+if [ "${MPG_FUZZ:-}" = 1 ]; then
+    step "fuzz: cargo +nightly fuzz run, each target for ${MPG_FUZZ_SECONDS:-60} s"
+    fuzz/run.sh
+fi
+
 step "docs build without warnings"
 RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --locked --quiet
 

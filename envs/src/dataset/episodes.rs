@@ -169,14 +169,16 @@ impl Dataset {
     pub fn check_layout(&self) -> std::result::Result<(), String> {
         let t = self.num_steps();
         let e = self.num_episodes();
+        // Saturating: the sizes may come from a file, and no Vec is usize::MAX long, so an
+        // overflowing product is a mismatch rather than a panic or a false match.
+        let (tod, tad) = (
+            t.saturating_mul(self.obs_dim),
+            t.saturating_mul(self.act_dim),
+        );
         let checks: [(&str, usize, usize); 10] = [
-            ("observations", self.observations.len(), t * self.obs_dim),
-            (
-                "next_observations",
-                self.next_observations.len(),
-                t * self.obs_dim,
-            ),
-            ("actions", self.actions.len(), t * self.act_dim),
+            ("observations", self.observations.len(), tod),
+            ("next_observations", self.next_observations.len(), tod),
+            ("actions", self.actions.len(), tad),
             ("terminals", self.terminals.len(), t),
             ("timeouts", self.timeouts.len(), t),
             ("successes", self.successes.len(), t),
@@ -197,12 +199,13 @@ impl Dataset {
             .zip(&self.episode_lengths)
             .enumerate()
         {
-            if s != next || l <= 0 {
+            let end = s.checked_add(l);
+            if s != next || l <= 0 || end.is_none() {
                 return Err(format!(
                     "episode {i} starts at {s} with length {l}; expected start {next} and a positive length"
                 ));
             }
-            next = s + l;
+            next = end.unwrap_or(next);
         }
         if next as usize != t {
             return Err(format!(

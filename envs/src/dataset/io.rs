@@ -179,14 +179,28 @@ fn read_npy<T: npyz::Deserialize>(
     shape: &[u64],
     path: &Path,
 ) -> Result<Vec<T>> {
-    let mut f = zip
+    let bad = |msg: String| EnvError::format(path, format!("array `{name}`: {msg}"));
+    let f = zip
         .by_name(&format!("{name}.npy"))
-        .map_err(|e| EnvError::format(path, format!("array `{name}`: {e}")))?;
-    let mut bytes = Vec::with_capacity(f.size() as usize);
-    f.read_to_end(&mut bytes)
-        .map_err(|e| EnvError::format(path, format!("array `{name}`: {e}")))?;
-    let npy = npyz::NpyFile::new(&bytes[..])
-        .map_err(|e| EnvError::format(path, format!("array `{name}`: {e}")))?;
+        .map_err(|e| bad(e.to_string()))?;
+    // The shape (from the metadata) fixes the array's size: read no more than that plus an
+    // npy header, and reserve no more than what the entry says, so neither the zip header's
+    // declared size nor a deflate stream that inflates without end can allocate unbounded.
+    let data_bytes = shape
+        .iter()
+        .try_fold(std::mem::size_of::<T>() as u64, |a, &d| a.checked_mul(d))
+        .ok_or_else(|| bad(format!("shape {shape:?} is larger than any file")))?;
+    let limit = data_bytes.saturating_add(NPY_HEADER_MAX);
+    let mut bytes = Vec::with_capacity(f.size().min(limit).min(1 << 26) as usize);
+    f.take(limit + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| bad(e.to_string()))?;
+    if bytes.len() as u64 > limit {
+        return Err(bad(format!(
+            "holds more than the {data_bytes} bytes of shape {shape:?}"
+        )));
+    }
+    let npy = npyz::NpyFile::new(&bytes[..]).map_err(|e| bad(e.to_string()))?;
     if npy.shape() != shape {
         return Err(EnvError::format(
             path,
@@ -197,9 +211,19 @@ fn read_npy<T: npyz::Deserialize>(
             ),
         ));
     }
-    npy.into_vec()
-        .map_err(|e| EnvError::format(path, format!("array `{name}`: {e}")))
+    // The data must be there before it is read: the reader sizes its vector from the shape.
+    if (bytes.len() as u64) < data_bytes {
+        return Err(bad(format!(
+            "holds {} bytes, fewer than the {data_bytes} of shape {shape:?}",
+            bytes.len()
+        )));
+    }
+    npy.into_vec().map_err(|e| bad(e.to_string()))
 }
+
+/// The largest npy header [`read_npy`] accepts (the format pads headers to 64 bytes; version
+/// 2 allows 4 GiB, which no file of ours needs).
+const NPY_HEADER_MAX: u64 = 1 << 16;
 
 /// Load `STEM.npz` with its `STEM.json`, checking sizes, checksum and every array.
 pub fn load(stem: &Path) -> Result<(Dataset, DatasetMeta)> {

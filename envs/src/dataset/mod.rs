@@ -116,4 +116,39 @@ mod tests {
         assert!(e.to_string().contains("no/such"), "{e}");
         assert!(!dir.path().join("no").exists());
     }
+
+    /// Found by the `dataset` fuzz target: sizes from a file's metadata that overflow, or
+    /// that promise more data than the file holds, are format errors, never a panic or an
+    /// allocation of what the metadata claims.
+    #[test]
+    fn sizes_from_a_file_cannot_overflow_or_over_allocate() {
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = GenerateConfig {
+            episodes: 2,
+            ..Default::default()
+        };
+        let o = EnvOptions::default();
+        let d = generate("MPG-GridCorners-TopLeft-v0", &o, &cfg, &|_| {}).unwrap();
+        let stem = dir.path().join("demo");
+        save(&d, &stem, &o, "expert", 0, true).unwrap();
+        let (npz_path, json_path) = paths(&stem);
+        let npz = std::fs::read(npz_path).unwrap();
+        let json: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(json_path).unwrap()).unwrap();
+        for (key, value) in [
+            ("num_steps", serde_json::json!(usize::MAX / 2)),
+            ("num_steps", serde_json::json!(1u64 << 40)),
+            ("obs_dim", serde_json::json!(usize::MAX)),
+            ("num_episodes", serde_json::json!(1u64 << 40)),
+        ] {
+            let mut meta = json.clone();
+            meta[key] = value;
+            let bytes = serde_json::to_vec(&meta).unwrap();
+            let e = load_bytes(&bytes, &npz, &stem).unwrap_err();
+            assert!(matches!(e, crate::EnvError::Format { .. }), "{key}: {e}");
+        }
+        let mut bad = d.clone();
+        bad.episode_lengths[0] = i64::MAX;
+        assert!(bad.check_layout().is_err());
+    }
 }
