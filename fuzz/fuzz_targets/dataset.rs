@@ -38,4 +38,3 @@ fuzz_target!(|data: &[u8]| {
         assert_eq!(steps, d.num_steps());
     }
 });
-
