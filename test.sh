@@ -30,6 +30,12 @@ tests/c/doc_commands.sh
 step "Python package: maturin wheel in .venv, pytest (check_env on every id, parity, errors)"
 CARGO_TARGET_DIR="$PWD/target" bindings/python/run_tests.sh
 
+# A client the project did not write, with its defaults (binary tensors included).
+step "Open Inference Protocol: NVIDIA tritonclient (JSON and binary tensors) against mpg serve"
+.venv/bin/python -m pip install -q --disable-pip-version-check "tritonclient[http]==2.75.0"
+MPG_BIN="$PWD/target/release/mpg" .venv/bin/python -m pytest -q -p no:cacheprovider \
+    server/tests/python/test_tritonclient.py
+
 # Opt-in (PyTorch is ~2.8 GB from PyPI): SB3 check_env, torchrl, examples, Minari, imitation.
 if [ "${MPG_TEST_TORCH:-}" = 1 ]; then
     step "Python torch stage: .venv-torch with torch, SB3, torchrl, minari, imitation"

@@ -186,7 +186,7 @@ pub(crate) async fn create(
     let b: OpenSession = parse_body(body)?;
     let options: mpg_envs::EnvOptions = match b.options {
         None | Some(Value::Null) => Default::default(),
-        Some(v) => serde_json::from_value(v)
+        Some(v) => mpg_envs::EnvOptions::from_value(v)
             .map_err(|e| ApiError::BadRequest(format!("invalid options: {e}")))?,
     };
     let env = mpg_envs::make(&b.id, &options)?;

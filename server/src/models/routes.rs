@@ -152,7 +152,7 @@ pub(crate) async fn create(
     check_demos(&b.demos)?;
     let mut config: RewardConfig = match b.config {
         None | Some(Value::Null) => RewardConfig::default(),
-        Some(v) => serde_json::from_value(v)
+        Some(v) => RewardConfig::from_value(v)
             .map_err(|e| ApiError::BadRequest(format!("invalid reward config: {e}")))?,
     };
     if let Some(m) = &b.method {

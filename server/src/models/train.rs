@@ -33,11 +33,8 @@ async fn train(
     kind: JobKind,
 ) -> Result<Response, ApiError> {
     let b: StepsBody = parse_body(body)?;
-    if b.steps == 0 || b.steps > MAX_STEPS {
-        return Err(ApiError::BadRequest(format!(
-            "steps must be within 1..={MAX_STEPS}"
-        )));
-    }
+    // The one rule of every door (C, Python, HTTP).
+    mpg_reward::check_train_steps(b.steps).map_err(|e| ApiError::BadRequest(e.to_string()))?;
     let m = state.models.get(&name)?;
     let (job, stop) = m.start_job(kind, b.steps)?;
     let id = job.id();
@@ -82,9 +79,6 @@ fn run_job(
     m.refresh(&g)?;
     Ok(st)
 }
-
-/// Most steps of one pretrain or update job.
-const MAX_STEPS: usize = 100_000;
 
 /// Pretrain on the demos, as a job; checkpointed before the job succeeds.
 #[utoipa::path(post, operation_id = "pretrain_model", path = "/v1/models/{name}/pretrain", tag = "models",
