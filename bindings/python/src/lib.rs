@@ -3,7 +3,7 @@
 //! The native half of the `mpg` Python package: the extension module `mpg._mpg`, built by
 //! maturin as one abi3 wheel. It is deliberately thin: it converts numpy arrays and JSON
 //! options, calls `mpg-envs` and `mpg-reward`, and maps every error to the exception tree of `mpg.errors` in
-//! one place ([`error`]). No panic reaches the interpreter.
+//! one place (`src/error.rs`). No panic reaches the interpreter.
 //!
 //! The gymnasium layer (spaces, seeding through `np_random`, info dicts, registration,
 //! autoreset infos) is Python, in `python/mpg/`.
