@@ -113,6 +113,29 @@ fn scores(s: &Server) -> Vec<Vec<f32>> {
         .collect()
 }
 
+/// Run a training job (`pretrain` or `update`) to its end: the 202 and its job, polled until
+/// it is no longer running; the finished job (checkpointed when it succeeded).
+fn train(s: &Server, kind: &str, steps: usize) -> Value {
+    let (st, v) = s.call(
+        "POST",
+        &format!("/v1/models/grid/{kind}"),
+        Some(&json!({ "steps": steps })),
+    );
+    assert_eq!(st, 202, "{v}");
+    let id = v["id"].as_u64().unwrap();
+    let t0 = std::time::Instant::now();
+    loop {
+        let (st, v) = s.call("GET", &format!("/v1/models/grid/jobs/{id}"), None);
+        assert_eq!(st, 200, "{v}");
+        if v["status"] != "running" {
+            assert_eq!(v["status"], "succeeded", "{v}");
+            return v;
+        }
+        assert!(t0.elapsed().as_secs() < 120, "the job did not finish: {v}");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
 #[test]
 fn sigkill_after_an_acknowledged_update_loses_nothing() {
     let data = tempfile::tempdir().unwrap();
@@ -130,12 +153,7 @@ fn sigkill_after_an_acknowledged_update_loses_nothing() {
         })),
     );
     assert_eq!(st, 201, "{v}");
-    let (st, v) = s.call(
-        "POST",
-        "/v1/models/grid/pretrain",
-        Some(&json!({"steps": 3})),
-    );
-    assert_eq!(st, 200, "{v}");
+    train(&s, "pretrain", 3);
     let (st, v) = s.call(
         "POST",
         "/v1/models/grid/observe",
@@ -144,11 +162,10 @@ fn sigkill_after_an_acknowledged_update_loses_nothing() {
     assert_eq!(st, 200, "{v}");
     assert_eq!(v["total_observed"], 3);
     let before = scores(&s);
-    let (st, v) = s.call("POST", "/v1/models/grid/update", Some(&json!({"steps": 4})));
-    assert_eq!(st, 200, "{v}");
+    let v = train(&s, "update", 4);
     assert_eq!(v["stats"]["disc_steps"], 4, "{v}");
     // Scoring reads and writes nothing: the kill below still lands with no flush after the
-    // update's reply.
+    // job's success was read.
     let acked = scores(&s);
     assert_ne!(
         acked, before,
@@ -167,7 +184,6 @@ fn sigkill_after_an_acknowledged_update_loses_nothing() {
     let s = Server::start(data.path());
     assert_eq!(scores(&s), acked);
     // And training goes on from there, with the replayed transitions in the buffer.
-    let (st, v) = s.call("POST", "/v1/models/grid/update", Some(&json!({"steps": 1})));
-    assert_eq!(st, 200, "{v}");
+    let v = train(&s, "update", 1);
     assert_eq!(v["stats"]["policy_transitions"], 3, "{v}");
 }
