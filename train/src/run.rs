@@ -306,7 +306,9 @@ fn probe_for(id: &str, config: &RunConfig, data: &RunData) -> Result<Probe> {
         seed,
         ..Default::default()
     };
-    let expert = dataset::generate(id, &config.options, &cfg, &|_| {})?;
+    // Whatever succeeds under the run's options: a probe short of episodes reports fewer
+    // figures (none without successes) rather than failing a run that trains fine.
+    let expert = dataset::generate_with(id, &config.options, &cfg, &|env| env.expert(), &|_| {})?;
     let probe = Probe::new(&expert, &data.pool, config.loop_.probe_pool_rows);
     Ok(match family {
         Family::Maze2D => {
