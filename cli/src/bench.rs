@@ -105,7 +105,7 @@ fn reward(a: RewardArgs) -> CliResult {
     let method: Method = a.method.parse().map_err(reward_err)?;
     // Generating a preset (the FactorWorld pool is 2 000 demos) takes minutes: the bar
     // shows it on stderr, so `--json` output stays clean.
-    let data = crate::train::prepare_data_with_bar(&a.data, entry.id, false)?;
+    let data = crate::train::prepare_data_with_bar(&a.data, entry.id, &Default::default(), false)?;
     let mut config = RunConfig::defaults_for(entry.family).reward;
     config.method = method;
     let spec = mpg_envs::registry::spec(entry.id, &mpg_envs::EnvOptions::default())?;

@@ -61,45 +61,104 @@ pub fn run(a: Args) -> CliResult {
     }
     let id = mpg_envs::registry::lookup(&a.env)?.id;
     let data = a.data.clone().unwrap_or_else(|| a.out.join("data"));
-    // Generate the demos once, before the runs start, so parallel runs never race on them.
-    mpg_train::run::prepare_data(&data, id, &|_, _, _| {}).map_err(train_err)?;
-    let exe = std::env::current_exe()?;
-    let mut jobs: Vec<(TrainMethod, u64, PathBuf)> = Vec::new();
+    // Generate the demos once, before the runs start, so parallel runs never race on them
+    // (the selection the runs' config makes; the config is checked here once, too).
+    let config = crate::train::resolve_config(id, a.config.as_deref(), 0, a.steps)?;
+    mpg_train::run::prepare_data_with(&data, id, &config.data, &|_, _, _| {}).map_err(train_err)?;
+    let mut jobs: Vec<GridJob> = Vec::new();
     for &m in &methods {
         for s in 0..a.seeds {
-            jobs.push((m, s, a.out.join(m.name()).join(format!("seed{s}"))));
+            jobs.push(GridJob {
+                id: id.to_string(),
+                method: m,
+                seed: s,
+                dir: a.out.join(m.name()).join(format!("seed{s}")),
+                data: data.clone(),
+                steps: a.steps,
+                config: a.config.clone(),
+            });
         }
     }
+    let runs = run_grid(&jobs, a.jobs, a.resume, a.json)?;
+    let failed = runs.iter().filter(|r| r["status"] == "failed").count();
+    let report = crate::report::build(&a.out)?;
+    if a.json {
+        crate::print_json(&json!({"env": id, "runs": runs, "failed": failed, "report": report}));
+    } else {
+        println!("{}", crate::report::markdown(&report));
+        println!("report: {}", a.out.join("report.md").display());
+    }
+    if failed > 0 {
+        return Err(CliError::Usage(format!(
+            "{failed} of {} runs failed",
+            runs.len()
+        )));
+    }
+    Ok(())
+}
+
+/// One `mpg train` run of a grid.
+#[derive(Debug, Clone)]
+pub struct GridJob {
+    /// Target env id.
+    pub id: String,
+    /// Method.
+    pub method: TrainMethod,
+    /// Seed.
+    pub seed: u64,
+    /// Run directory.
+    pub dir: PathBuf,
+    /// Demo directory (prepared before the grid starts).
+    pub data: PathBuf,
+    /// Env-step budget (the family's when `None`).
+    pub steps: Option<u64>,
+    /// Config overlay (`mpg train --config`).
+    pub config: Option<String>,
+}
+
+/// Run `jobs`, each as its own `mpg train` process (a crashed run does not take the grid
+/// down), `parallel` at once (one per 2 cores by default: each run's envs use every core).
+/// With `resume`, finished runs are kept and unfinished ones continue from their
+/// checkpoints; without it a finished run is run again. Returns one entry per job, in the
+/// order they finished: `status` `ok`, `kept` or `failed` (with the run's stderr).
+pub fn run_grid(
+    jobs: &[GridJob],
+    parallel: Option<usize>,
+    resume: bool,
+    quiet: bool,
+) -> CliResult<Vec<serde_json::Value>> {
+    let exe = std::env::current_exe()?;
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let parallel = a.jobs.unwrap_or((cores / 2).max(1)).max(1);
-    let queue = Mutex::new(jobs.clone().into_iter());
+    let parallel = parallel.unwrap_or((cores / 2).max(1)).max(1);
+    let queue = Mutex::new(jobs.iter());
     let results = Mutex::new(Vec::new());
-    let pb = crate::progress::bar(jobs.len() as u64, "runs", a.json);
+    let pb = crate::progress::bar(jobs.len() as u64, "runs", quiet);
     std::thread::scope(|scope| {
         for _ in 0..parallel.min(jobs.len()) {
             scope.spawn(|| {
                 loop {
                     let next = queue.lock().ok().and_then(|mut q| q.next());
-                    let Some((m, s, dir)) = next else { break };
-                    if !a.resume && dir.join("result.json").exists() {
-                        let _ = std::fs::remove_dir_all(&dir);
+                    let Some(job) = next else { break };
+                    let (m, s, dir) = (job.method, job.seed, &job.dir);
+                    if !resume && dir.join("result.json").exists() {
+                        let _ = std::fs::remove_dir_all(dir);
                     }
-                    let done = a.resume && dir.join("result.json").exists();
+                    let done = resume && dir.join("result.json").exists();
                     let mut cmd = Command::new(&exe);
                     cmd.arg("train")
-                        .arg(id)
+                        .arg(&job.id)
                         .args(["--method", m.name(), "--seed", &s.to_string(), "--json"])
                         .arg("--out")
-                        .arg(&dir)
+                        .arg(dir)
                         .arg("--data")
-                        .arg(&data);
-                    if let Some(st) = a.steps {
+                        .arg(&job.data);
+                    if let Some(st) = job.steps {
                         cmd.args(["--steps", &st.to_string()]);
                     }
-                    if let Some(c) = &a.config {
+                    if let Some(c) = &job.config {
                         cmd.args(["--config", c]);
                     }
-                    if a.resume {
+                    if resume {
                         cmd.arg("--resume");
                     }
                     let entry = if done {
@@ -117,7 +176,7 @@ pub fn run(a: Args) -> CliResult {
                                              "status": "failed", "error": e.to_string()}),
                         }
                     };
-                    if !a.json && entry["status"] == "failed" {
+                    if !quiet && entry["status"] == "failed" {
                         pb.println(format!("{} seed {s} failed: {}", m.name(), entry["error"]));
                     }
                     if let Ok(mut r) = results.lock() {
@@ -129,20 +188,5 @@ pub fn run(a: Args) -> CliResult {
         }
     });
     pb.finish_and_clear();
-    let runs = results.into_inner().unwrap_or_default();
-    let failed = runs.iter().filter(|r| r["status"] == "failed").count();
-    let report = crate::report::build(&a.out)?;
-    if a.json {
-        crate::print_json(&json!({"env": id, "runs": runs, "failed": failed, "report": report}));
-    } else {
-        println!("{}", crate::report::markdown(&report));
-        println!("report: {}", a.out.join("report.md").display());
-    }
-    if failed > 0 {
-        return Err(CliError::Usage(format!(
-            "{failed} of {} runs failed",
-            runs.len()
-        )));
-    }
-    Ok(())
+    Ok(results.into_inner().unwrap_or_default())
 }

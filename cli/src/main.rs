@@ -17,6 +17,7 @@ mod render;
 mod report;
 mod rollout;
 mod serve;
+mod study;
 mod train;
 
 use clap::{Parser, Subcommand};
@@ -72,6 +73,8 @@ enum Command {
     Train(train::Args),
     /// Run a grid of training runs (methods × seeds) on one env, then report.
     Experiment(experiment::Args),
+    /// The paper's analyses (demos, pool tasks, λ, ζ, ablations, ample data) as grids of runs.
+    Study(study::Args),
     /// Tabulate runs: mean success ± 95% CI over seeds, curves as PNG.
     Report(report::Args),
     /// Grid-corners reward maps (d and p per cell) as PNG heatmaps and JSON.
@@ -91,6 +94,7 @@ fn main() {
         Command::Bench(c) => bench::run(c),
         Command::Train(a) => train::run(a),
         Command::Experiment(a) => experiment::run(a),
+        Command::Study(a) => study::run(a),
         Command::Report(a) => report::run(a),
         Command::Heatmap(a) => heatmap::run(a),
     };

@@ -50,15 +50,16 @@ pub struct Args {
     pub print_config: bool,
 }
 
-/// The preset's demos for `id` from `dir`, generated there if missing, with a progress bar
-/// on stderr unless `quiet`.
+/// The preset's demos for `id` (the selection `select` of them) from `dir`, generated there
+/// if missing, with a progress bar on stderr unless `quiet`.
 pub fn prepare_data_with_bar(
     dir: &std::path::Path,
     id: &str,
+    select: &run::DataConfig,
     quiet: bool,
 ) -> CliResult<run::RunData> {
     let data_bar = crate::progress::bar(1, "demos", quiet);
-    let data = run::prepare_data(dir, id, &|ds, k, n| {
+    let data = run::prepare_data_with(dir, id, select, &|ds, k, n| {
         data_bar.set_length(n as u64);
         data_bar.set_message(ds.to_string());
         data_bar.set_position(k as u64);
@@ -177,7 +178,7 @@ pub fn train_one(a: &Args) -> CliResult<(RunResult, PathBuf)> {
     });
     let quiet = a.json;
 
-    let data = prepare_data_with_bar(&a.data, id, quiet)?;
+    let data = prepare_data_with_bar(&a.data, id, &config.data, quiet)?;
     if !quiet && !data.generated.is_empty() {
         eprintln!(
             "generated {} dataset(s) into {} in {:.1}s",

@@ -46,11 +46,16 @@ pub enum Method {
     /// Ablation: MPG without the multi-task pool (target demos and policy samples only).
     #[serde(rename = "no-multitask", alias = "no_multitask")]
     NoMultitask,
+    /// The paper's appendix analysis "GAIL + Proximity": GAIL's discriminator (plain, its
+    /// gradient penalty) and reward `−ln(1 − D(s,a))`, trained without the multi-task data,
+    /// plus MPG's proximity term `λ [p(s) − p(s')]` with relabelling by `D`.
+    #[serde(rename = "gail-prox", alias = "gail_prox")]
+    GailProx,
 }
 
 impl Method {
     /// Every method, in the paper's order.
-    pub const ALL: [Method; 9] = [
+    pub const ALL: [Method; 10] = [
         Method::Mpg,
         Method::Gail,
         Method::MtAirl,
@@ -60,6 +65,7 @@ impl Method {
         Method::DiscOnly,
         Method::ProxOnly,
         Method::NoMultitask,
+        Method::GailProx,
     ];
 
     /// The canonical (kebab-case) name.
@@ -74,6 +80,7 @@ impl Method {
             Method::DiscOnly => "disc-only",
             Method::ProxOnly => "prox-only",
             Method::NoMultitask => "no-multitask",
+            Method::GailProx => "gail-prox",
         }
     }
 
@@ -84,17 +91,23 @@ impl Method {
 
     /// Whether the discriminator is conditioned on a demo (all but GAIL's).
     pub fn conditioned(self) -> bool {
-        self.has_discriminator() && self != Method::Gail
+        self.has_discriminator() && !matches!(self, Method::Gail | Method::GailProx)
     }
 
     /// Whether the method has the Lagrangian proximity function `p(s)`.
     pub fn has_proximity(self) -> bool {
-        matches!(self, Method::Mpg | Method::ProxOnly | Method::NoMultitask)
+        matches!(
+            self,
+            Method::Mpg | Method::ProxOnly | Method::NoMultitask | Method::GailProx
+        )
     }
 
     /// Whether the multi-task pool is used at all.
     pub fn uses_pool(self) -> bool {
-        !matches!(self, Method::NoMultitask | Method::GoalPro)
+        !matches!(
+            self,
+            Method::NoMultitask | Method::GoalPro | Method::GailProx
+        )
     }
 
     /// Whether `update` trains anything.
@@ -296,7 +309,7 @@ impl RewardConfig {
     /// discriminators (MPG and its ablations, MT-AIRL, DVD) without one: 0.
     pub fn grad_penalty_weight(&self) -> f32 {
         self.grad_penalty.unwrap_or(match self.method {
-            Method::Gail => 10.0,
+            Method::Gail | Method::GailProx => 10.0,
             _ => 0.0,
         })
     }
@@ -436,7 +449,10 @@ mod tests {
         assert_eq!(w(r#"{"method": "gail"}"#), 10.0);
         assert_eq!(w(r#"{"method": "gail", "grad_penalty": null}"#), 10.0);
         assert_eq!(w(r#"{"method": "gail", "grad_penalty": 0}"#), 0.0);
-        for m in Method::ALL.into_iter().filter(|&m| m != Method::Gail) {
+        for m in Method::ALL
+            .into_iter()
+            .filter(|&m| !matches!(m, Method::Gail | Method::GailProx))
+        {
             let c = RewardConfig {
                 method: m,
                 ..Default::default()

@@ -334,7 +334,7 @@ impl RewardSource for LearnedReward {
                 Some(broken as f64 / sc.len() as f64),
             );
         }
-        if fresh && matches!(method, Method::Mpg | Method::NoMultitask) {
+        if fresh && matches!(method, Method::Mpg | Method::NoMultitask | Method::GailProx) {
             let shaping: Vec<f64> = (sc.proximity.iter().zip(&sc.proximity_next))
                 .map(|(&p, &q)| (c.lambda * (p - q)) as f64)
                 .collect();

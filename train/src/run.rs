@@ -41,6 +41,49 @@ pub struct RunConfig {
     pub democond: DemoCondConfig,
     /// What the RL policy's BC initialisation (and auxiliary BC loss) learns from.
     pub start: PolicyStart,
+    /// Which demos the run learns from: the family preset's unless a study varies them.
+    pub data: DataConfig,
+}
+
+/// The demos a run learns from, as a selection of the family preset's ([`prepare_data_with`]).
+/// The studies of `mpg study` vary them; `None` keeps the preset's.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DataConfig {
+    /// Target demos (the preset's count when `None`). Episodes are seeded one by one, so
+    /// the first N of a larger set are the N-demo set: counts are nested.
+    pub target_demos: Option<usize>,
+    /// Pool tasks, the first T of the family's pool order ([`dataset::pool_order`]): nested
+    /// too, each larger pool adds tasks to the smaller ones (the preset's pool when `None`).
+    pub pool_tasks: Option<usize>,
+}
+
+/// The most target demos a run may ask for: past it the data is no longer few-shot, and the
+/// largest of the paper's studies uses 2000 (BC's oracle).
+pub const MAX_TARGET_DEMOS: usize = 5000;
+
+impl DataConfig {
+    /// Checked against the bounds above and the family's pool.
+    pub fn validate(&self, family: Family) -> Result<()> {
+        if let Some(n) = self.target_demos
+            && !(1..=MAX_TARGET_DEMOS).contains(&n)
+        {
+            return Err(TrainError::Config(format!(
+                "data.target_demos must be 1 to {MAX_TARGET_DEMOS}, not {n}"
+            )));
+        }
+        if let Some(t) = self.pool_tasks {
+            let most = dataset::pool_order(family)?.len();
+            if !(1..=most).contains(&t) {
+                return Err(TrainError::Config(format!(
+                    "data.pool_tasks must be 1 to {most} for {} (`--method no-multitask` \
+                     trains without the pool), not {t}",
+                    family.preset_name()
+                )));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// The data the RL policy is cloned from before RL and held to by the auxiliary BC loss.
@@ -105,6 +148,7 @@ impl RunConfig {
             options: EnvOptions::default(),
             democond: DemoCondConfig::default(),
             start: PolicyStart::default(),
+            data: DataConfig::default(),
         }
     }
 
@@ -124,6 +168,7 @@ impl RunConfig {
         c.reward
             .validate()
             .map_err(|e| TrainError::Config(e.to_string()))?;
+        c.data.validate(family)?;
         Ok(c)
     }
 }
@@ -154,6 +199,7 @@ struct Complete {
     options: EnvOptions,
     democond: DemoCondConfig,
     start: PolicyStart,
+    data: DataConfig,
 }
 
 /// `base` overlaid with the JSON document `json` (unknown fields are an error).
@@ -168,6 +214,7 @@ fn parse_overlay(base: &RunConfig, json: &str) -> serde_json::Result<RunConfig> 
         options: c.options,
         democond: c.democond,
         start: c.start,
+        data: c.data,
     })
 }
 
@@ -210,30 +257,66 @@ pub type DataProgress<'a> = &'a (dyn Fn(&str, usize, usize) + Sync);
 /// with the scripted experts first. Counts and seeds are the family preset's (`suite.md`),
 /// the same files `mpg demos --preset <family> --out DIR` writes.
 pub fn prepare_data(dir: &Path, env_id: &str, progress: DataProgress<'_>) -> Result<RunData> {
+    prepare_data_with(dir, env_id, &DataConfig::default(), progress)
+}
+
+/// [`prepare_data`] with another selection of the preset's demos (a study's): `select`'s
+/// target count (its own file, `<id>.target<N>`, beside the preset's) and its pool of T.
+/// Every file keeps its seed by position in the family's preset, so runs that differ in the
+/// selection share the files they have in common.
+pub fn prepare_data_with(
+    dir: &Path,
+    env_id: &str,
+    select: &DataConfig,
+    progress: DataProgress<'_>,
+) -> Result<RunData> {
     let entry = mpg_envs::registry::lookup(env_id)?;
     let id = entry.id;
+    select.validate(entry.family)?;
     let preset = dataset::preset(entry.family.preset_name())?;
+    let full = dataset::full_preset(entry.family)?;
     std::fs::create_dir_all(dir).map_err(|e| TrainError::io(dir, e))?;
     // Seeds follow the preset's order, so files agree with `mpg demos --preset`.
-    let mut jobs: Vec<(String, usize, u64, &str)> = Vec::new();
+    let mut jobs: Vec<(String, usize, u64, String)> = Vec::new();
     let mut k = 0u64;
     let target_pos = preset.targets.iter().position(|(t, _)| t == id);
+    let target_role = |preset_n: usize| match select.target_demos {
+        Some(n) if n != preset_n => (n, format!("target{n}")),
+        _ => (preset_n, "target".to_string()),
+    };
     for (i, (t, n)) in preset.targets.iter().enumerate() {
         if Some(i) == target_pos {
-            jobs.push((t.clone(), *n, k * PRESET_SEED_STRIDE, "target"));
+            let (n, role) = target_role(*n);
+            jobs.push((t.clone(), n, k * PRESET_SEED_STRIDE, role));
         }
         k += 1;
     }
     if target_pos.is_none() {
         // Not one of the preset's targets (an alias such as MPG-Maze2D-v0, or a pool task
         // used as a target): the family's first target count, seeds after the preset's.
-        let n = preset.targets.first().map(|t| t.1).unwrap_or(10);
+        let (n, role) = target_role(preset.targets.first().map(|t| t.1).unwrap_or(10));
         let seed = (preset.targets.len() + preset.pool.len()) as u64 * PRESET_SEED_STRIDE;
-        jobs.push((id.to_string(), n, seed, "target"));
+        jobs.push((id.to_string(), n, seed, role));
     }
-    for (p, n) in &preset.pool {
-        if p != id {
-            jobs.push((p.clone(), *n, k * PRESET_SEED_STRIDE, "pool"));
+    let chosen: Vec<String> = match select.pool_tasks {
+        None => preset.pool.iter().map(|p| p.0.clone()).collect(),
+        Some(t) => {
+            let order: Vec<String> = dataset::pool_order(entry.family)?
+                .into_iter()
+                .filter(|p| p != id)
+                .collect();
+            if order.len() < t {
+                return Err(TrainError::Config(format!(
+                    "data.pool_tasks: {id}'s family has {} pool tasks besides it, not {t}",
+                    order.len()
+                )));
+            }
+            order[..t].to_vec()
+        }
+    };
+    for (p, n) in &full.pool {
+        if p != id && chosen.contains(p) {
+            jobs.push((p.clone(), *n, k * PRESET_SEED_STRIDE, "pool".to_string()));
         }
         k += 1;
     }
@@ -245,9 +328,18 @@ pub fn prepare_data(dir: &Path, env_id: &str, progress: DataProgress<'_>) -> Res
     let mut pool: Option<Dataset> = None;
     let mut pool_stems = Vec::new();
     for (jid, n, seed, role) in jobs {
-        let stem = dataset::preset_stem(dir, &jid, role);
+        let stem = dataset::preset_stem(dir, &jid, &role);
         let d = if dataset::paths(&stem).1.exists() {
-            dataset::load(&stem)?.0
+            let d = dataset::load(&stem)?.0;
+            if role != "pool" && select.target_demos.is_some() && d.num_episodes() != n {
+                return Err(TrainError::InvalidInput(format!(
+                    "{} holds {} episodes, not the {n} this run takes: another selection \
+                     wrote it; give this run another --data directory",
+                    stem.display(),
+                    d.num_episodes()
+                )));
+            }
+            d
         } else {
             let cfg = GenerateConfig {
                 episodes: n,
@@ -269,7 +361,7 @@ pub fn prepare_data(dir: &Path, env_id: &str, progress: DataProgress<'_>) -> Res
             generated.push(jid.clone());
             d
         };
-        if role == "target" {
+        if role != "pool" {
             target = Some(d);
             target_stem = stem;
         } else {

@@ -115,7 +115,8 @@ def test_methods_come_from_the_core():
 
     assert METHODS == tuple(_mpg.methods())
     assert METHODS == (
-        "mpg", "gail", "mt-airl", "dvd", "goalpro", "sqil", "disc-only", "prox-only", "no-multitask"
+        "mpg", "gail", "mt-airl", "dvd", "goalpro", "sqil", "disc-only", "prox-only", "no-multitask",
+        "gail-prox",
     )
 
 

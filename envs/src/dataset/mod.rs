@@ -46,7 +46,7 @@ use crate::error::{EnvError, Result};
 pub use episodes::{Dataset, Episode};
 pub use generate::{GenerateConfig, PolicyMaker, generate, generate_with};
 pub use io::{DatasetMeta, FORMAT_VERSION, load, load_bytes, paths, require_parent_dir, save};
-pub use preset::{Preset, preset, preset_stem};
+pub use preset::{Preset, full_preset, pool_order, preset, preset_stem};
 
 /// Write `bytes` to `path` atomically: a temporary file in the same directory, fsync, rename
 /// ([`mpg_nn::io::write_atomic`], with its I/O error as this crate's).

@@ -227,6 +227,7 @@ impl RewardModel {
                 Method::DiscOnly | Method::Dvd => d,
                 Method::ProxOnly => c.lambda * dp,
                 Method::Gail => -(1.0 - d.clamp(EPS, 1.0 - EPS)).ln(),
+                Method::GailProx => -(1.0 - d.clamp(EPS, 1.0 - EPS)).ln() + c.lambda * dp,
                 Method::MtAirl => {
                     let d = d.clamp(EPS, 1.0 - EPS);
                     d.ln() - (1.0 - d).ln()

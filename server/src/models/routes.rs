@@ -37,7 +37,7 @@ pub(crate) struct CreateModel {
     /// The target env.
     #[schema(example = "MPG-Maze2D-v0")]
     env_id: String,
-    /// `mpg, gail, mt-airl, dvd, goalpro, sqil, disc-only, prox-only, no-multitask`
+    /// `mpg, gail, mt-airl, dvd, goalpro, sqil, disc-only, prox-only, no-multitask, gail-prox`
     /// (default: the config's).
     #[serde(default)]
     #[schema(example = "mpg")]
