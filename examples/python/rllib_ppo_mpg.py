@@ -135,8 +135,8 @@ def evaluate(algo, episodes, horizon, seed):
     return wins
 
 
-def make_reward(client, quick):
-    target, pool, pretrain = (2, 20, 20) if quick else (4, 200, 500)
+def make_reward(client, quick, pretrain):
+    target, pool = (2, 20) if quick else (4, 200)
     config = {"hidden": 64, "lstm_hidden": 32, "batch_size": 64} if quick else {}
     body = {
         "name": client.model,
@@ -158,6 +158,7 @@ def main():
     ap.add_argument("--num-env-runners", type=int, default=2)
     ap.add_argument("--horizon", type=int, default=500)
     ap.add_argument("--update-steps", type=int, default=20, help="reward update steps per iteration")
+    ap.add_argument("--pretrain", type=int, default=500, help="reward pretraining steps on the demos")
     ap.add_argument("--eval-episodes", type=int, default=8)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--quick", action="store_true", help="3 iterations of 256 steps (smoke test)")
@@ -166,7 +167,7 @@ def main():
     args = ap.parse_args()
     if args.quick:
         args.iterations, args.train_batch, args.horizon = 3, 256, 100
-        args.update_steps, args.eval_episodes = 2, 2
+        args.update_steps, args.eval_episodes, args.pretrain = 2, 2, 20
 
     import ray
     import torch
@@ -182,7 +183,7 @@ def main():
         if args.reward == "mpg":
             server, url = start_server(data_dir / "server")
             client = mpg.rllib.RewardClient(url, "maze")
-            make_reward(client, args.quick)
+            make_reward(client, args.quick, args.pretrain)
             base = mpg.rllib.MPGRewardCallback
             if args.record:
                 os.makedirs(args.record, exist_ok=True)
