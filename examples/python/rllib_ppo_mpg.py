@@ -17,6 +17,11 @@ Needs `pip install "ray[rllib]==2.61.0" torch` beside the `mpg` wheel:
 The run's throughput line (env-steps/s, the share of the iterations spent in reward calls) is
 the figure in docs/BENCHMARKS.md. A failing server fails the run (exit status 1), never
 training on the env's rewards.
+Runtime on this shared 2-core host (load average 10-17): about 35 s with --quick (Ray's start
+is ~15 s of it). The defaults were not timed whole: at the 10-15 s per 2000-step iteration
+measured for BENCHMARKS, about 2.5 minutes plus the reward's 500 pretraining steps. Maze2D needs
+far more steps than these: success was 0/2 after 6 such iterations (`mpg train MPG-Maze2D-v0`
+is the full loop).
 """
 import argparse
 import os

@@ -25,7 +25,17 @@ driver, ``on_train_result`` runs one ``update`` job per training iteration and p
 end, then checks that the server logged exactly the transitions RLlib sampled.
 
 A server that cannot be reached or answers an error raises :class:`RewardServerError` naming
-the URL, in the EnvRunner, so that ``sample()`` fails instead of returning the env's rewards.
+the URL, in the EnvRunner, so that ``sample()`` fails instead of returning the env's rewards
+(RLlib 2.61 then ends that EnvRunner; its error is in the runner's log, which Ray streams to the
+driver, and the driver's ``train()`` raises ``ActorDiedError``). Keep
+``config.fault_tolerance(restart_failed_env_runners=False)``: a restarted runner would go on
+sampling.
+
+Limits: for synchronous algorithms (PPO): an asynchronous one samples while the update job runs,
+and the server answers those batches 409, which this hook raises. The transitions sent are the
+episodes' as RLlib stores them, so an env-to-module connector that rewrites the episodes'
+observations (``MeanStdFilter``) would have the reward score the rewritten ones: leave them out.
+A sample is sent as one request (the server takes at most 65,536 rows and 16 MiB of JSON).
 """
 
 from __future__ import annotations
