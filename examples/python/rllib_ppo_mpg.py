@@ -18,10 +18,9 @@ The run's throughput line (env-steps/s, the share of the iterations spent in rew
 the figure in docs/BENCHMARKS.md. A failing server fails the run (exit status 1), never
 training on the env's rewards.
 Runtime on this shared 2-core host (load average 10-17): about 35 s with --quick (Ray's start
-is ~15 s of it). The defaults were not timed whole: at the 10-15 s per 2000-step iteration
-measured for BENCHMARKS, about 2.5 minutes plus the reward's 500 pretraining steps. Maze2D needs
-far more steps than these: success was 0/2 after 6 such iterations (`mpg train MPG-Maze2D-v0`
-is the full loop).
+is ~15 s of it); the defaults 199 s (the reward made and pretrained in 16.5 s, then 10
+iterations of 10-14 s; 161.6 env-steps/s, 10.1% of it in reward calls). Maze2D needs far more
+steps than 20k: success was 0/8 before and after (`mpg train MPG-Maze2D-v0` is the full loop).
 """
 import argparse
 import os
