@@ -42,6 +42,12 @@ if [ "${MPG_TEST_TORCH:-}" = 1 ]; then
     CARGO_TARGET_DIR="$PWD/target" bindings/python/run_tests.sh --torch
 fi
 
+# Opt-in (ray[rllib] 2.61 + PyTorch, ~3 GB from PyPI): RLlib PPO with 2 EnvRunners on the served MPG reward.
+if [ "${MPG_TEST_RAY:-}" = 1 ]; then
+    step "Python Ray stage: .venv-ray with ray[rllib] and torch; RLlib PPO on mpg serve's reward"
+    CARGO_TARGET_DIR="$PWD/target" bindings/python/run_ray_tests.sh
+fi
+
 # Opt-in (nightly Rust, cargo-fuzz): every fuzz target for MPG_FUZZ_SECONDS (default 60) each.
 if [ "${MPG_FUZZ:-}" = 1 ]; then
     step "fuzz: cargo +nightly fuzz run, each target for ${MPG_FUZZ_SECONDS:-60} s"
