@@ -38,6 +38,12 @@ PY="$VENV/bin/python"
 # Pinned test dependencies; pip is quiet and quick when they are already there.
 "$PY" -m pip install -q --disable-pip-version-check \
     "maturin>=1.16,<1.17" "numpy>=2.4,<2.5" "gymnasium==1.4.0" "pytest>=8,<10"
+# TensorBoard's own event reader for test_tensorboard.py. The reader needs only protobuf and
+# absl-py besides numpy; --no-deps leaves out what TensorBoard's server brings (grpcio,
+# tensorboard-data-server, pillow, werkzeug, markdown: ~65 MB the reader never imports), so
+# this adds ~16 MB (tensorboard 12 MB, protobuf, absl-py).
+"$PY" -m pip install -q --disable-pip-version-check "protobuf==7.37.1" "absl-py==2.5.1"
+"$PY" -m pip install -q --disable-pip-version-check --no-deps "tensorboard==2.21.0"
 if [ $TORCH = 1 ]; then
     echo "== torch stage: installing $HERE/requirements-torch.txt (first time: ~2.8 GB download)"
     "$PY" -m pip install -q --disable-pip-version-check -r "$HERE/requirements-torch.txt"

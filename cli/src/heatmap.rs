@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use serde_json::json;
 
 use mpg_train::mpg_reward::{Method, RewardConfig, RewardModel, Stats, checkpoint, oracle};
-use mpg_train::plot::heatmap;
+use mpg_train::plot::{HeatmapText, heatmap};
 use mpg_train::run::prepare_data;
 
 use crate::train::train_err;
@@ -93,7 +93,18 @@ pub fn run(a: Args) -> CliResult {
     // Grid corners: rows top to bottom are y = 1.., each value a cell's mean over headings
     // (and actions for d). Maze2D: rows are the map's rows; walls are grey.
     let cell = if maps.proximity.len() > 10 { 12 } else { 40 };
-    heatmap(&d_png, &maps.discriminator, 0.0, 1.0, cell).map_err(train_err)?;
+    let (x_label, y_label) = match model.spec().family {
+        mpg_envs::Family::GridCorners => ("x − 1 (cell column)", "y − 1 (cell row, 0 at the top)"),
+        _ => ("map column", "map row (walls grey)"),
+    };
+    let text = |what: &str, scale: &str| HeatmapText {
+        title: format!("{id} — {method}: {what}"),
+        x_label: x_label.into(),
+        y_label: y_label.into(),
+        scale_label: scale.into(),
+    };
+    let d_text = text("discriminator", "d(s, a)");
+    heatmap(&d_png, &maps.discriminator, 0.0, 1.0, cell, &d_text).map_err(train_err)?;
     let finite = || {
         maps.proximity
             .iter()
@@ -102,7 +113,8 @@ pub fn run(a: Args) -> CliResult {
             .filter(|v| v.is_finite())
     };
     let p_hi = finite().fold(0.0f32, f32::max).max(1e-6);
-    heatmap(&p_png, &maps.proximity, 0.0, p_hi, cell).map_err(train_err)?;
+    let p_text = text("proximity (0 at the expert's states)", "p(s)");
+    heatmap(&p_png, &maps.proximity, 0.0, p_hi, cell, &p_text).map_err(train_err)?;
     // Correct proximities near the demos are ζ per step (1e-3 …), so a log scale shows
     // what a linear one flattens; 1e-6 is the floor.
     let log10: Vec<Vec<f32>> = maps
@@ -115,7 +127,8 @@ pub fn run(a: Args) -> CliResult {
                 .collect()
         })
         .collect();
-    heatmap(&p_log_png, &log10, -6.0, 0.0, cell).map_err(train_err)?;
+    let log_text = text("proximity, log scale", "log10 p(s)");
+    heatmap(&p_log_png, &log10, -6.0, 0.0, cell, &log_text).map_err(train_err)?;
     let source = match &a.checkpoint {
         Some(p) => json!({ "checkpoint": p }),
         None => json!({ "pretrain_steps": a.steps, "seed": a.seed }),

@@ -268,7 +268,17 @@ pub fn build_many(dirs: &[PathBuf], out: &Path) -> CliResult<Value> {
     let mut plots = Vec::new();
     for (env, series) in &by_env {
         let p = out.join(format!("curves-{env}.png"));
-        line_chart(&p, series, 0.0, 1.0).map_err(train_err)?;
+        // The title names the methods and the seeds their runs used.
+        let seeds: Vec<u64> = rows
+            .iter()
+            .filter(|r| r["env"] == env.as_str())
+            .flat_map(|r| r["seeds"].as_array().cloned().unwrap_or_default())
+            .filter_map(|s| s.as_u64())
+            .collect();
+        let labels: Vec<&str> = series.iter().map(|s| s.label.as_str()).collect();
+        let title = mpg_train::plot::curve_title(env, &labels, &seeds);
+        let chart = mpg_train::plot::LineChart::success(title);
+        line_chart(&p, &chart, series).map_err(train_err)?;
         plots.push(json!({"env": env, "png": p}));
     }
     let report = json!({"dir": out, "dirs": dirs, "rows": rows, "paired": paired, "plots": plots});

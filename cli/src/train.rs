@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
 use mpg_train::learned::TrainMethod;
-use mpg_train::plot::{Series, line_chart};
+use mpg_train::plot::{LineChart, Series, curve_title, line_chart};
 use mpg_train::run::{self, Event, RunConfig, RunResult};
 use mpg_train::{CurveRow, TrainError};
 use serde_json::json;
@@ -225,7 +225,8 @@ pub fn train_one(a: &Args) -> CliResult<(RunResult, PathBuf)> {
         points: eval_points(&curve),
         band: Vec::new(),
     };
-    line_chart(&out.join("curve.png"), &[series], 0.0, 1.0).map_err(train_err)?;
+    let chart = LineChart::success(curve_title(id, &[method.name()], &[a.seed]));
+    line_chart(&out.join("curve.png"), &chart, &[series]).map_err(train_err)?;
     Ok((result, out))
 }
 

@@ -41,6 +41,7 @@ pub mod policy;
 pub mod reward;
 pub mod run;
 pub mod saved;
+pub mod tensorboard;
 pub mod trainer;
 mod weights;
 

@@ -15,6 +15,7 @@ use crate::error::{Result, TrainError};
 use crate::eval::Evaluator;
 use crate::learned::{LearnedReward, LoopConfig, NoRl, RewardConfig, Stats, TrainMethod};
 use crate::reward::RewardSource;
+use crate::tensorboard;
 use crate::trainer::{CurveRow, TrainResult, Trainer};
 use mpg_envs::dataset::{self, Dataset, GenerateConfig};
 use mpg_envs::{EnvOptions, Family};
@@ -376,8 +377,8 @@ pub struct RunResult {
     pub start_episodes: Option<usize>,
 }
 
-/// Train `method` on `env_id` with `data` into `out` (checkpoints, curve, result.json),
-/// resuming from `out`'s checkpoint when `resume` is set and there is one.
+/// Train `method` on `env_id` with `data` into `out` (checkpoints, curve, result.json, the
+/// TensorBoard events in `tb/`), resuming from `out`'s checkpoint when `resume` is set and there is one.
 pub fn run(
     method: TrainMethod,
     env_id: &str,
@@ -392,6 +393,7 @@ pub fn run(
     let spec = mpg_envs::registry::spec(id, &config.options)?;
     let mut config = config.clone();
     std::fs::create_dir_all(out).map_err(|e| TrainError::io(out, e))?;
+    let mut tb = TbLog::create(out)?;
     let has_checkpoint = out.join("checkpoint").join("state.json").exists();
     let (reward, pretrain, pretrain_s): (Box<dyn RewardSource>, Option<Stats>, f64) = match method {
         TrainMethod::Reward(m) => {
@@ -422,7 +424,10 @@ pub fn run(
             config.train.total_env_steps = 0;
             (Box::new(NoRl), None, 0.0)
         }
-        TrainMethod::DemoCondBc => return run_democond(id, &spec, &config, data, out, t0),
+        TrainMethod::DemoCondBc => {
+            let r = run_democond(id, &spec, &config, data, out, t0, &mut tb)?;
+            return tb.finish().map(|()| r);
+        }
     };
     let start = match config.start.from {
         StartFrom::Demos => None,
@@ -438,7 +443,10 @@ pub fn run(
     )?
     .with_output_dir(out);
     let resumed = resume && trainer.resume()?;
-    let train = trainer.run(&mut |row| on(Event::Iteration(row)))?;
+    let train = trainer.run(&mut |row| {
+        tb.row(row);
+        on(Event::Iteration(row))
+    })?;
     let result = RunResult {
         train,
         run_config: config,
@@ -453,7 +461,38 @@ pub fn run(
     let json =
         serde_json::to_vec_pretty(&result).map_err(|e| TrainError::InvalidInput(e.to_string()))?;
     dataset::write_atomic(&out.join("result.json"), &json)?;
+    tb.finish()?;
     Ok(result)
+}
+
+/// The run's TensorBoard log ([`crate::tensorboard`], in `<out>/tb/`): every curve row as it
+/// comes. The trainer's progress callback cannot fail, so the first write error is kept,
+/// writing stops, and the run reports the error once its own files are written.
+struct TbLog {
+    writer: Option<tensorboard::Writer>,
+    error: Option<TrainError>,
+}
+
+impl TbLog {
+    fn create(out: &Path) -> Result<TbLog> {
+        Ok(TbLog {
+            writer: Some(tensorboard::Writer::create(&out.join(tensorboard::DIR))?),
+            error: None,
+        })
+    }
+
+    fn row(&mut self, row: &CurveRow) {
+        if let Some(w) = &mut self.writer
+            && let Err(e) = w.write_row(row)
+        {
+            self.error = Some(e);
+            self.writer = None;
+        }
+    }
+
+    fn finish(self) -> Result<()> {
+        self.error.map_or(Ok(()), Err)
+    }
 }
 
 /// The policy start `democond`: DemoConditioned-BC trained as `--method democond-bc` trains
@@ -501,6 +540,7 @@ fn run_democond(
     data: &RunData,
     out: &Path,
     t0: Instant,
+    tb: &mut TbLog,
 ) -> Result<RunResult> {
     let (mut policy, stats) = democond::train(
         spec,
@@ -533,6 +573,7 @@ fn run_democond(
     let mut line = serde_json::to_vec(&row).map_err(|e| TrainError::InvalidInput(e.to_string()))?;
     line.push(b'\n');
     dataset::write_atomic(&out.join("curve.jsonl"), &line)?;
+    tb.row(&row);
     let train = TrainResult {
         method: TrainMethod::DemoCondBc.name().into(),
         env: id.into(),
