@@ -97,6 +97,23 @@ fn train_runs_end_to_end_and_writes_a_valid_result() {
             .unwrap()
             .starts_with(b"\x89PNG")
     );
+    // TensorBoard's events: the file version, then a record per curve row.
+    let steps = |f: &Path| -> Vec<i64> {
+        let (ev, torn) = mpg_train::tensorboard::read_events(&std::fs::read(f).unwrap()).unwrap();
+        assert!(!torn);
+        ev.iter().map(|e| e.step).collect()
+    };
+    let tb = out.join("tb");
+    let files = || -> Vec<std::path::PathBuf> {
+        let mut v: Vec<_> = std::fs::read_dir(&tb)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .collect();
+        v.sort();
+        v
+    };
+    assert_eq!(files().len(), 1);
+    assert_eq!(steps(&files()[0]), [0, 0, 256, 512, 768, 1024]);
     // The demos were generated into --data, and a second run loads them.
     assert!(
         data.join("MPG-GridCorners-BottomLeft-v0.target.json")
@@ -123,6 +140,11 @@ fn train_runs_end_to_end_and_writes_a_valid_result() {
     let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
     assert_eq!(v["resumed"], true);
     assert_eq!(v["env_steps"], 1536);
+    // A resumed session writes a file of its own, from the checkpoint on.
+    let f = files();
+    assert_eq!(f.len(), 2, "{f:?}");
+    let resumed = f.iter().map(|p| steps(p)).find(|s| s.len() < 6).unwrap();
+    assert_eq!(resumed, [0, 1280, 1536]);
 }
 
 #[test]

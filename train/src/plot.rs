@@ -431,11 +431,11 @@ pub fn heatmap(
     write_rgb_png(path, w as usize, h as usize, &px)
 }
 
-/// The pixel size of a heatmap of `rows × cols` cells of `cell` pixels (at least 160 pixels
-/// of map each way, so labels fit around a small grid).
+/// The pixel size of a heatmap of `rows × cols` cells of `cell` pixels (at least 340 × 200
+/// pixels of map, so a title of an env id, a method and a map fits over a small grid).
 pub fn heatmap_size(rows: usize, cols: usize, cell: usize) -> (u32, u32) {
-    let mw = (cols * cell).max(160) as u32;
-    let mh = (rows * cell).max(160) as u32;
+    let mw = (cols * cell).max(340) as u32;
+    let mh = (rows * cell).max(200) as u32;
     (HM_LEFT + mw + HM_RIGHT + 16, HM_TOP + mh + HM_BOTTOM + 16)
 }
 
