@@ -525,9 +525,9 @@ mod tests {
         let (w, h, px) = decode(&p);
         assert_eq!((w, h), CHART_SIZE);
         let legend = (60, 40, w / 2, h / 2);
-        for k in 0..2 {
-            let n = count(&px, w, legend, PALETTE[k].1);
-            assert!(n >= 150, "swatch {k}: {n} pixels of {:?}", PALETTE[k].0);
+        for (name, c) in &PALETTE[..2] {
+            let n = count(&px, w, legend, *c);
+            assert!(n >= 150, "the {name} swatch: {n} pixels");
         }
         assert_eq!(count(&px, w, legend, PALETTE[2].1), 0, "only two methods");
         // Text is drawn (dark pixels) under the x axis and left of the y axis.

@@ -403,6 +403,8 @@ mod tests {
     use super::*;
     use crate::eval::EvalStats;
 
+    // The mask written as TensorFlow's crc32c.h writes it, against our `rotate_right`.
+    #[allow(clippy::manual_rotate)]
     #[test]
     fn crc32c_matches_the_check_value_and_the_mask_is_tfrecords() {
         // The CRC-32C check value (RFC 3720, B.4: "123456789").
