@@ -14,7 +14,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use mpg_train::learned::TrainMethod;
-use mpg_train::plot::{Series, line_chart};
+use mpg_train::plot::{LineChart, Series, line_chart};
 use serde_json::{Value, json};
 
 use crate::experiment::{GridJob, run_grid};
@@ -429,7 +429,21 @@ fn tabulate(kind: Kind, id: &str, out: &Path, pts: &[Point]) -> CliResult<Value>
             })
             .collect();
         let p = out.join("study.png");
-        line_chart(&p, &series, 0.0, 1.0).map_err(train_err)?;
+        let seeds: usize = per_method
+            .values()
+            .flat_map(|at| at.iter().map(|(_, _, s)| s.len()))
+            .max()
+            .unwrap_or(0);
+        let chart = LineChart {
+            title: format!(
+                "mpg study {} on {id}: final success, {seeds} seeds",
+                kind.name()
+            ),
+            x_label: axis.to_string(),
+            y_label: "final success rate".into(),
+            y_range: (0.0, 1.0),
+        };
+        line_chart(&p, &chart, &series).map_err(train_err)?;
         plot = Some(json!({"png": p, "x": axis, "y": "final success rate"}));
     } else {
         // No swept value: the figure is the curves of every method at every point, from
