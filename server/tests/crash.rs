@@ -342,3 +342,165 @@ fn a_full_disk_fails_requests_cleanly_and_loses_nothing_acknowledged() {
     want.push(999);
     assert_eq!(logged(data, "m"), want);
 }
+
+/// Scores of a fixed batch (the model's state, as far as a client can see it).
+fn scores(addr: SocketAddr, name: &str) -> Value {
+    let obs: Vec<f32> = (0..8)
+        .flat_map(|i| [(i % 3) as f32, (i % 4) as f32, 0.0])
+        .collect();
+    let act: Vec<f32> = (0..8).map(|i| (i % 4) as f32).collect();
+    let body = json!({"inputs": [
+        {"name": "obs", "shape": [8, 3], "datatype": "FP32", "data": obs},
+        {"name": "action", "shape": [8, 1], "datatype": "FP32", "data": act},
+        {"name": "next_obs", "shape": [8, 3], "datatype": "FP32", "data": obs},
+    ]});
+    let (s, v) = http(
+        addr,
+        "POST",
+        &format!("/v2/models/{name}/infer"),
+        Some(&body),
+    )
+    .unwrap();
+    assert_eq!(s, 200, "{v}");
+    v["outputs"].clone()
+}
+
+/// Poll a job until it has ended.
+fn wait_job(addr: SocketAddr, url: &str) -> Value {
+    let t0 = Instant::now();
+    loop {
+        let (s, v) = http(addr, "GET", url, None).unwrap();
+        assert_eq!(s, 200, "{v}");
+        if v["status"] != "running" {
+            return v;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(120), "{v}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+#[test]
+fn jobs_survive_a_sigkill_and_a_running_one_reads_interrupted() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path();
+    let srv = Server::start(data, None);
+    let (s, v) = http(srv.addr, "POST", "/v1/models", Some(&create_body("m"))).unwrap();
+    assert_eq!(s, 201, "{v}");
+    let (s, v) = http(
+        srv.addr,
+        "POST",
+        "/v1/models/m/pretrain",
+        Some(&json!({"steps": 3})),
+    )
+    .unwrap();
+    assert_eq!(s, 202, "{v}");
+    let first = wait_job(srv.addr, "/v1/models/m/jobs/1");
+    assert_eq!(first["status"], "succeeded", "{first}");
+    let before = scores(srv.addr, "m");
+    let (s, v) = http(
+        srv.addr,
+        "POST",
+        "/v1/models/m/pretrain",
+        Some(&json!({"steps": 100_000})),
+    )
+    .unwrap();
+    assert_eq!(s, 202, "{v}");
+    assert_eq!(v["id"], 2);
+    std::thread::sleep(Duration::from_millis(400));
+    let (_, v) = http(srv.addr, "GET", "/v1/models/m/jobs/2", None).unwrap();
+    assert_eq!(v["status"], "running", "{v}");
+    srv.kill();
+
+    let srv = Server::start(data, None);
+    assert_eq!(ready(srv.addr)["broken_models"], json!([]));
+    // The finished job keeps its result; the one the kill cut off reads interrupted, and the
+    // model is its last checkpoint: the state the first job left.
+    let (s, v) = http(srv.addr, "GET", "/v1/models/m/jobs/1", None).unwrap();
+    assert_eq!(s, 200, "{v}");
+    assert_eq!(v, first);
+    let (s, v) = http(srv.addr, "GET", "/v1/models/m/jobs/2", None).unwrap();
+    assert_eq!(s, 200, "{v}");
+    assert_eq!(v["status"], "interrupted", "{v}");
+    assert_eq!(v["steps"], 100_000);
+    assert!(v.get("stats").is_none(), "{v}");
+    assert_eq!(scores(srv.addr, "m"), before);
+    // Ids are never reused, and the model trains again.
+    let (s, v) = http(
+        srv.addr,
+        "POST",
+        "/v1/models/m/update",
+        Some(&json!({"steps": 1})),
+    )
+    .unwrap();
+    assert_eq!(s, 202, "{v}");
+    assert_eq!(v["id"], 3, "{v}");
+    assert_eq!(
+        wait_job(srv.addr, "/v1/models/m/jobs/3")["status"],
+        "succeeded"
+    );
+    let (_, v) = http(srv.addr, "GET", "/v1/models/m/jobs", None).unwrap();
+    let ids: Vec<u64> = v["jobs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|j| j["id"].as_u64().unwrap())
+        .collect();
+    assert_eq!(ids, [1, 2, 3]);
+    // A second restart changes nothing.
+    srv.kill();
+    let srv = Server::start(data, None);
+    let (_, v2) = http(srv.addr, "GET", "/v1/models/m/jobs", None).unwrap();
+    assert_eq!(v2, v);
+}
+
+#[test]
+fn sigterm_during_a_job_stops_it_in_bound_and_keeps_its_steps() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path();
+    let mut srv = Server::start(data, None);
+    let (s, v) = http(srv.addr, "POST", "/v1/models", Some(&create_body("m"))).unwrap();
+    assert_eq!(s, 201, "{v}");
+    let before = scores(srv.addr, "m");
+    let (s, v) = http(srv.addr, "POST", "/v1/models/m/observe", Some(&rows(1, 5))).unwrap();
+    assert_eq!(s, 200, "{v}");
+    let (s, v) = http(
+        srv.addr,
+        "POST",
+        "/v1/models/m/pretrain",
+        Some(&json!({"steps": 100_000})),
+    )
+    .unwrap();
+    assert_eq!(s, 202, "{v}");
+    std::thread::sleep(Duration::from_millis(400));
+    let t0 = Instant::now();
+    // SAFETY: a plain kill(2) of our own child.
+    assert_eq!(
+        unsafe { libc::kill(srv.child.id() as i32, libc::SIGTERM) },
+        0
+    );
+    let status = loop {
+        if let Some(st) = srv.child.try_wait().unwrap() {
+            break st;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "no exit 30 s after SIGTERM"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let took = t0.elapsed();
+    assert!(status.success(), "{status:?}");
+    drop(srv);
+
+    let srv = Server::start(data, None);
+    assert_eq!(ready(srv.addr)["broken_models"], json!([]));
+    let (s, v) = http(srv.addr, "GET", "/v1/models/m/jobs/1", None).unwrap();
+    assert_eq!(s, 200, "{v}");
+    assert_eq!(v["status"], "cancelled", "{v} ({took:?})");
+    let ran = v["stats"]["disc_steps"].as_u64().unwrap();
+    assert!(ran > 0 && ran < 100_000, "{v}");
+    // The steps it ran were checkpointed (the scores moved), and the observed rows are kept.
+    assert_ne!(scores(srv.addr, "m"), before);
+    assert_eq!(logged(data, "m"), [1; 5]);
+    eprintln!("SIGTERM to exit: {took:?}");
+}

@@ -6,13 +6,18 @@
 //! at `GET /v1/models/{name}/jobs/{id}`. While a job runs, the model's description and metadata
 //! are answered from the state before it, and every call that needs the model itself (infer,
 //! observe, checkpoint, another job, delete) is a `409` naming the job.
+//!
+//! A model's jobs are kept in `jobs.json` in its directory, written atomically when a job is
+//! acknowledged (before the `202`) and when it ends, so a job's fate is known after a restart:
+//! one that was running when the process died reads `interrupted` (see [`load_jobs`]).
 
 use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
 use mpg_envs::Space;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::poisoned;
@@ -22,8 +27,11 @@ use crate::ApiError;
 /// Finished jobs a model remembers (the oldest is forgotten first).
 const KEPT_JOBS: usize = 16;
 
+/// The file of a model's job records, in its directory.
+pub(super) const JOBS_FILE: &str = "jobs.json";
+
 /// What a job does.
-#[derive(Debug, Clone, Copy, Serialize, ToSchema, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, ToSchema, PartialEq, Eq)]
 #[serde(rename_all = "lowercase")]
 pub(crate) enum JobKind {
     /// Pretraining on the demos.
@@ -33,7 +41,7 @@ pub(crate) enum JobKind {
 }
 
 /// Where a job is.
-#[derive(Debug, Clone, Copy, Serialize, ToSchema, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, ToSchema, PartialEq, Eq)]
 #[serde(rename_all = "lowercase")]
 pub(crate) enum JobStatus {
     /// Training.
@@ -46,10 +54,15 @@ pub(crate) enum JobStatus {
     /// Stopped early by `DELETE` of the job (or the server's shutdown): the steps run until
     /// then are kept and checkpointed, and `stats` counts them.
     Cancelled,
+    /// The server stopped (a crash, a kill) while the job ran: it is not resumed, and the
+    /// model is what its last checkpoint holds, which is the state before the job (or, if
+    /// the process died between the job's checkpoint and its record, the job's result).
+    Interrupted,
 }
 
 /// A training job.
-#[derive(Debug, Clone, Serialize, ToSchema)]
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
 pub(crate) struct Job {
     /// Per model, counting from 1.
     id: u64,
@@ -59,12 +72,59 @@ pub(crate) struct Job {
     status: JobStatus,
     /// Present once it succeeded or was cancelled: `steps`, `disc_steps`, `prox_steps`, losses and accuracies,
     /// `relabelled`, `expert_states`, `policy_transitions`, `seconds`.
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<Object>)]
     stats: Option<mpg_reward::Stats>,
     /// Present once it failed.
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     error: Option<String>,
+}
+
+/// `jobs.json`: the jobs a model remembers and the next id, so ids are never reused.
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct JobFile {
+    next_job: u64,
+    jobs: VecDeque<Job>,
+}
+
+/// The jobs recorded in model directory `dir` and the next id; a job recorded as running
+/// (the process died while it trained) now reads `interrupted`, and the file says so.
+pub(super) fn load_jobs(dir: &Path) -> Result<(VecDeque<Job>, u64), String> {
+    let path = dir.join(JOBS_FILE);
+    let bytes = match std::fs::read(&path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok((VecDeque::new(), 1)),
+        Err(e) => return Err(format!("{JOBS_FILE}: {e}")),
+    };
+    let mut f: JobFile = serde_json::from_slice(&bytes).map_err(|e| format!("{JOBS_FILE}: {e}"))?;
+    let mut changed = false;
+    for j in f.jobs.iter_mut() {
+        if j.status == JobStatus::Running {
+            tracing::warn!(model = %j.model, job = j.id, "training job was running when the server stopped; marked interrupted");
+            j.status = JobStatus::Interrupted;
+            changed = true;
+        }
+    }
+    let next = f
+        .jobs
+        .iter()
+        .map(|j| j.id + 1)
+        .max()
+        .unwrap_or(1)
+        .max(f.next_job);
+    f.next_job = next;
+    if changed {
+        write_jobs(dir, &f).map_err(|e| format!("{JOBS_FILE}: {e}"))?;
+    }
+    Ok((f.jobs, next))
+}
+
+fn write_jobs(dir: &Path, f: &JobFile) -> Result<(), ApiError> {
+    let bytes = serde_json::to_vec_pretty(f)
+        .map_err(|e| ApiError::Internal(format!("cannot encode {JOBS_FILE}: {e}")))?;
+    mpg_envs::dataset::write_atomic(&dir.join(JOBS_FILE), &bytes)?;
+    Ok(())
 }
 
 impl Job {
@@ -84,6 +144,25 @@ struct View {
     jobs: VecDeque<Job>,
     next_job: u64,
     deleted: bool,
+    /// The model's directory, where `jobs.json` lives.
+    dir: PathBuf,
+    /// Set at shutdown: no new job starts.
+    closing: bool,
+}
+
+impl View {
+    /// Write the job records. Called under the view's lock, which `mark_deleted` also takes,
+    /// so a record is never written into (and never recreates) a deleted model's directory.
+    fn persist(&self) -> Result<(), ApiError> {
+        if self.deleted {
+            return Ok(());
+        }
+        let f = JobFile {
+            next_job: self.next_job,
+            jobs: self.jobs.clone(),
+        };
+        write_jobs(&self.dir, &f)
+    }
 }
 
 /// A stored model: its entry (behind the slot's lock, with its infer queue) and its view.
@@ -96,8 +175,9 @@ pub(super) struct Model {
 }
 
 impl Model {
-    /// A handle for `entry`.
-    pub(super) fn new(entry: Entry) -> Model {
+    /// A handle for `entry`, remembering `jobs` (from [`load_jobs`]) and numbering new jobs
+    /// from `next_job`.
+    pub(super) fn new(entry: Entry, jobs: VecDeque<Job>, next_job: u64) -> Model {
         let s = entry.model.spec();
         let view = View {
             desc: describe(&entry),
@@ -105,9 +185,11 @@ impl Model {
             ad: s.act_dim(),
             action_space: s.action_space.clone(),
             running: None,
-            jobs: VecDeque::new(),
-            next_job: 1,
+            jobs,
+            next_job,
             deleted: false,
+            dir: entry.dir.clone(),
+            closing: false,
         };
         Model {
             slot: Arc::new(super::batcher::Slot::new(entry)),
@@ -163,6 +245,11 @@ impl Model {
     ) -> Result<(Job, Arc<AtomicBool>), ApiError> {
         let mut v = self.view()?;
         idle(&v)?;
+        if v.closing {
+            return Err(ApiError::Unavailable(
+                "the server is shutting down; no new training job starts".into(),
+            ));
+        }
         let id = v.next_job;
         v.next_job += 1;
         let job = Job {
@@ -175,11 +262,18 @@ impl Model {
             error: None,
         };
         let stop = Arc::new(AtomicBool::new(false));
-        v.running = Some((id, stop.clone()));
+        let before = v.jobs.clone();
         if v.jobs.len() >= KEPT_JOBS {
             v.jobs.pop_front();
         }
         v.jobs.push_back(job.clone());
+        // Recorded before it is acknowledged: a 202's job is known after any restart.
+        if let Err(e) = v.persist() {
+            v.jobs = before;
+            v.next_job = id;
+            return Err(e);
+        }
+        v.running = Some((id, stop.clone()));
         Ok((job, stop))
     }
 
@@ -201,13 +295,26 @@ impl Model {
         }
     }
 
-    /// Ask the running job, if any, to stop (the server is shutting down).
-    pub(super) fn cancel_running(&self) {
-        if let Ok(v) = self.view.lock()
-            && let Some((_, stop)) = &v.running
-        {
+    /// The server is shutting down: start no new job, and ask the running one, if any, to
+    /// stop. `true` while a job still runs.
+    pub(super) fn cancel_running(&self) -> bool {
+        let Ok(mut v) = self.view.lock() else {
+            return false;
+        };
+        v.closing = true;
+        if let Some((_, stop)) = &v.running {
             stop.store(true, Ordering::Relaxed);
+            return true;
         }
+        false
+    }
+
+    /// Whether a job trains the model now.
+    pub(super) fn is_training(&self) -> bool {
+        self.view
+            .lock()
+            .map(|v| v.running.is_some())
+            .unwrap_or(false)
     }
 
     /// Record how job `id` ended.
@@ -241,6 +348,11 @@ impl Model {
                     j.error = Some(e.public_message());
                 }
             }
+        }
+        // Failing this leaves the job `running` in the file, so a restart reports it
+        // `interrupted`: the model's checkpoint is what it then holds, as that status says.
+        if let Err(e) = v.persist() {
+            tracing::error!(job = id, error = %e, "cannot record how a training job ended");
         }
     }
 

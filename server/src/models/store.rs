@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::batcher::{Scorer, Slot};
-use super::jobs::Model;
+use super::jobs::{Model, load_jobs};
 use super::log::{self, LOG_FILE, parse_log, row_floats};
 use super::poisoned;
 use crate::ApiError;
@@ -209,10 +209,12 @@ impl Models {
             if name.starts_with('.') || !d.is_dir() {
                 continue;
             }
-            match load_one(&d, &name) {
-                Ok(entry) => {
+            match load_one(&d, &name).and_then(|e| Ok((load_jobs(&d)?, e))) {
+                Ok(((jobs, next_job), entry)) => {
                     tracing::info!(model = %name, observed = entry.logged, "loaded reward model");
-                    names.models.insert(name, Arc::new(Model::new(entry)));
+                    names
+                        .models
+                        .insert(name, Arc::new(Model::new(entry, jobs, next_job)));
                 }
                 Err(why) => {
                     // Paths below the data dir only: this list is public (readiness).
@@ -339,14 +341,26 @@ load, see GET /v2/health/ready, or an unfinished create); DELETE /v1/models/{nam
         Ok(models)
     }
 
-    /// Ask every running training job to stop (at shutdown: each keeps and checkpoints the
-    /// steps it ran).
-    pub(crate) fn cancel_jobs(&self) {
-        if let Ok(n) = self.names.read() {
-            for m in n.models.values() {
-                m.cancel_running();
+    /// At shutdown: start no new training job, ask every running one to stop (each keeps
+    /// and checkpoints the steps it ran, and records that it was cancelled), and wait up to
+    /// `bound` for them to end. `false` if one still runs after that (its record then reads
+    /// `interrupted` at the next start).
+    pub(crate) async fn stop_jobs(&self, bound: std::time::Duration) -> bool {
+        let all: Vec<Arc<Model>> = match self.names.read() {
+            Ok(n) => n.models.values().cloned().collect(),
+            Err(_) => return false,
+        };
+        let mut busy: Vec<Arc<Model>> = all.into_iter().filter(|m| m.cancel_running()).collect();
+        let t0 = std::time::Instant::now();
+        while !busy.is_empty() {
+            if t0.elapsed() > bound {
+                tracing::error!(jobs = busy.len(), "training jobs did not stop in time");
+                return false;
             }
+            tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+            busy.retain(|m| m.is_training());
         }
+        true
     }
 
     /// How many models there are.
@@ -373,7 +387,7 @@ impl Reservation {
 
     /// Store `entry` under the reserved name.
     pub(super) fn commit(self, entry: Entry) -> Result<Arc<Model>, ApiError> {
-        let m = Arc::new(Model::new(entry));
+        let m = Arc::new(Model::new(entry, Default::default(), 1));
         let mut n = self.names.write().map_err(|_| poisoned())?;
         n.models.insert(self.name.clone(), m.clone());
         n.reserved.remove(&self.name);
