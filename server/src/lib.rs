@@ -309,26 +309,64 @@ pub(crate) fn check_seed(what: &str, seed: u64) -> Result<(), ApiError> {
 }
 
 /// Parse JSON bytes into `T` (an empty body reads as `{}`), every failure a 400.
+///
+/// An integer may be written with a zero fraction (`10.0`): JSON Schema counts such a number
+/// as an integer, and so do clients that hold every number as a double. serde does not, so a
+/// body it refuses for a float where an integer goes is parsed again with those floats made
+/// integers; only that rare path pays for the generic parse.
 pub(crate) fn parse_slice<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
     if bytes.is_empty() {
         return serde_json::from_slice(b"{}")
             .map_err(|e| ApiError::BadRequest(format!("empty body: {e}")));
     }
-    serde_json::from_slice(bytes)
-        .map_err(|e| ApiError::BadRequest(format!("invalid JSON body: {e}")))
+    match serde_json::from_slice(bytes) {
+        Ok(v) => Ok(v),
+        Err(e)
+            if e.to_string().starts_with("invalid type: floating point")
+                || e.to_string().starts_with("data did not match any variant") =>
+        {
+            let mut v: serde_json::Value = serde_json::from_slice(bytes)
+                .map_err(|_| ApiError::BadRequest(format!("invalid JSON body: {e}")))?;
+            integral_floats_to_ints(&mut v);
+            serde_json::from_value(v)
+                .map_err(|e2| ApiError::BadRequest(format!("invalid JSON body: {e2} ({e})")))
+        }
+        Err(e) => Err(ApiError::BadRequest(format!("invalid JSON body: {e}"))),
+    }
+}
+
+/// Turn every float with a zero fraction that fits an `i64` or `u64` into that integer (a
+/// float field reads an integer just as well).
+pub(crate) fn integral_floats_to_ints(v: &mut serde_json::Value) {
+    use serde_json::Value;
+    // Iterative: a deeply nested body must not overflow the stack.
+    let mut stack = vec![v];
+    while let Some(v) = stack.pop() {
+        match v {
+            Value::Number(n) => {
+                if let Some(f) = n.as_f64().filter(|_| n.is_f64())
+                    && f.fract() == 0.0
+                {
+                    // 2^63 and 2^64 are exact doubles; the casts below are exact under them.
+                    if (0.0..18_446_744_073_709_551_616.0).contains(&f) {
+                        *n = (f as u64).into();
+                    } else if (-9_223_372_036_854_775_808.0..0.0).contains(&f) {
+                        *n = (f as i64).into();
+                    }
+                }
+            }
+            Value::Array(a) => stack.extend(a.iter_mut()),
+            Value::Object(o) => stack.extend(o.values_mut()),
+            _ => {}
+        }
+    }
 }
 
 /// Parse a JSON body into `T`, turning every failure into a 4xx with a message.
 pub(crate) fn parse_body<T: serde::de::DeserializeOwned>(
     body: Result<axum::body::Bytes, axum::extract::rejection::BytesRejection>,
 ) -> Result<T, ApiError> {
-    let bytes = body?;
-    if bytes.is_empty() {
-        return serde_json::from_slice(b"{}")
-            .map_err(|e| ApiError::BadRequest(format!("empty body: {e}")));
-    }
-    serde_json::from_slice(&bytes)
-        .map_err(|e| ApiError::BadRequest(format!("invalid JSON body: {e}")))
+    parse_slice(&body?)
 }
 
 /// Fix glibc's malloc thresholds for a long-running server: blocks of 4 MiB and more are
@@ -444,13 +482,16 @@ pub async fn serve_listener(
         });
     }
     drop(listener);
-    // Training jobs stop at their next step and checkpoint what they ran; the runtime waits
-    // for them as it shuts down.
-    jobs.models.cancel_jobs();
+    // Training jobs stop at their next step, checkpoint what they ran and record it, before
+    // the process exits.
+    jobs.models.stop_jobs(JOB_STOP_WAIT).await;
     let _ = stop_tx.send(true);
     while conns.join_next().await.is_some() {}
     Ok(())
 }
+
+/// Longest a shutdown waits for training jobs to stop (one step and a checkpoint each).
+const JOB_STOP_WAIT: Duration = Duration::from_secs(30);
 
 async fn shutdown_signal() {
     let ctrl_c = async {

@@ -7,6 +7,8 @@ use std::sync::OnceLock;
 
 use axum::http::header;
 use axum::response::IntoResponse;
+use utoipa::openapi::path::ParameterIn;
+use utoipa::openapi::schema::{ObjectBuilder, Schema, Type};
 use utoipa::openapi::security::{Http, HttpAuthScheme, SecurityScheme};
 use utoipa::openapi::{RefOr, Response, ResponseBuilder, SecurityRequirement};
 use utoipa::{Modify, OpenApi};
@@ -20,6 +22,9 @@ pub(crate) const PUBLIC: [&str; 4] = [
     "/metrics",
     "/openapi.json",
 ];
+
+/// What `valid_name` accepts, as a JSON Schema pattern.
+pub(crate) const NAME_PATTERN: &str = "^[A-Za-z0-9_-]{1,64}$";
 
 #[derive(OpenApi)]
 #[openapi(
@@ -80,6 +85,22 @@ impl Modify for CommonResponses {
                 &mut item.patch,
             ];
             for op in ops.into_iter().flatten() {
+                // Model and dataset names double as directory names (`valid_name`).
+                for p in op.parameters.iter_mut().flatten() {
+                    if let RefOr::T(p) = p
+                        && p.name == "name"
+                        && p.parameter_in == ParameterIn::Path
+                    {
+                        p.schema = Some(RefOr::T(Schema::Object(
+                            ObjectBuilder::new()
+                                .schema_type(Type::String)
+                                .min_length(Some(1))
+                                .max_length(Some(64))
+                                .pattern(Some(NAME_PATTERN))
+                                .build(),
+                        )));
+                    }
+                }
                 let r = &mut op.responses.responses;
                 let mut add = |code: &str, what: &str| {
                     r.entry(code.to_string())

@@ -186,8 +186,12 @@ pub(crate) async fn create(
     let b: OpenSession = parse_body(body)?;
     let options: mpg_envs::EnvOptions = match b.options {
         None | Some(Value::Null) => Default::default(),
-        Some(v) => mpg_envs::EnvOptions::from_value(v)
-            .map_err(|e| ApiError::BadRequest(format!("invalid options: {e}")))?,
+        Some(mut v) => {
+            // `{"horizon": 20.0}` is 20, as in every body (see `parse_slice`).
+            crate::integral_floats_to_ints(&mut v);
+            mpg_envs::EnvOptions::from_value(v)
+                .map_err(|e| ApiError::BadRequest(format!("invalid options: {e}")))?
+        }
     };
     let env = mpg_envs::make(&b.id, &options)?;
     let spec = spec_json(env.spec());
@@ -426,9 +430,11 @@ pub(crate) async fn step(
 #[serde(deny_unknown_fields)]
 #[into_params(parameter_in = Query)]
 pub(crate) struct RenderQuery {
-    /// Width, default 256.
+    /// Width, 1 to 2048, default 256.
+    #[param(minimum = 1, maximum = 2048)]
     width: Option<u32>,
-    /// Height, default 256.
+    /// Height, 1 to 2048, default 256.
+    #[param(minimum = 1, maximum = 2048)]
     height: Option<u32>,
 }
 

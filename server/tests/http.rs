@@ -537,3 +537,47 @@ async fn refuses_open_bind_without_token() {
         .unwrap_err();
     assert!(e.to_string().contains("without a token"), "{e}");
 }
+
+/// JSON Schema counts `7.0` as the integer 7 (and clients that hold every number as a double
+/// send it so): integer fields take it, and a fraction is still a 400.
+#[tokio::test]
+async fn integers_may_be_written_with_a_zero_fraction() {
+    let r = app(state(None));
+    let sid = open(
+        &r,
+        "MPG-GridCorners-BottomLeft-v0",
+        json!({"horizon": 20.0}),
+    )
+    .await;
+    let reset = |body: &'static str| {
+        let r = r.clone();
+        let uri = format!("/v1/envs/{sid}/reset");
+        async move {
+            let (s, b) = call(&r, "POST", &uri, Some(body), None).await;
+            (s, json_of(&b))
+        }
+    };
+    let (s, a) = reset(r#"{"seed": 7}"#).await;
+    assert_eq!(s, StatusCode::OK, "{a}");
+    let (s, b) = reset(r#"{"seed": 7.0}"#).await;
+    assert_eq!(s, StatusCode::OK, "{b}");
+    assert_eq!(a["obs"], b["obs"]);
+    for bad in [
+        r#"{"seed": 7.5}"#,
+        r#"{"seed": -1.0}"#,
+        r#"{"seed": 1e300}"#,
+    ] {
+        let (s, v) = reset(bad).await;
+        assert_eq!(s, StatusCode::BAD_REQUEST, "{bad}: {v}");
+    }
+    // A discrete action, an untagged enum's variant, likewise.
+    let (s, b) = call(
+        &r,
+        "POST",
+        &format!("/v1/envs/{sid}/step"),
+        Some(r#"{"action": 1.0}"#),
+        None,
+    )
+    .await;
+    assert_eq!(s, StatusCode::OK, "{}", String::from_utf8_lossy(&b));
+}

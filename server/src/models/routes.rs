@@ -262,6 +262,7 @@ pub(crate) async fn get(
     responses(
         (status = 204, description = "Deleted"),
         (status = 404, description = "No such model", body = ErrorBody),
+        (status = 409, description = "A job trains the model, or a create or delete of the name is at work", body = ErrorBody),
     ))]
 pub(crate) async fn delete(
     State(state): State<Arc<AppState>>,
