@@ -308,14 +308,15 @@ pub(crate) fn check_seed(what: &str, seed: u64) -> Result<(), ApiError> {
     Ok(())
 }
 
-/// Parse JSON bytes into `T` (an empty body reads as `{}`), every failure a 400.
+/// Parse JSON bytes into `T` (an empty or `null` body reads as `{}`), every failure a 400.
 ///
 /// An integer may be written with a zero fraction (`10.0`): JSON Schema counts such a number
 /// as an integer, and so do clients that hold every number as a double. serde does not, so a
 /// body it refuses for a float where an integer goes is parsed again with those floats made
 /// integers; only that rare path pays for the generic parse.
 pub(crate) fn parse_slice<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
-    if bytes.is_empty() {
+    // A JSON `null` is no body, as the document's optional bodies say (`oneOf [T, null]`).
+    if bytes.is_empty() || bytes.trim_ascii() == b"null" {
         return serde_json::from_slice(b"{}")
             .map_err(|e| ApiError::BadRequest(format!("empty body: {e}")));
     }

@@ -306,7 +306,7 @@ pub(crate) struct ResetResponse {
 /// Reset the env (an empty body is `{}`).
 #[utoipa::path(post, operation_id = "reset_session", path = "/v1/envs/{session}/reset", tag = "envs",
     params(("session" = String, Path, description = "Session id")),
-    request_body(content = ResetBody, description = "May be empty"),
+    request_body(content = Option<ResetBody>, description = "May be empty"),
     responses(
         (status = 200, description = "The first observation", body = ResetResponse),
         (status = 404, description = "No such session", body = ErrorBody),

@@ -562,6 +562,23 @@ async fn integers_may_be_written_with_a_zero_fraction() {
     let (s, b) = reset(r#"{"seed": 7.0}"#).await;
     assert_eq!(s, StatusCode::OK, "{b}");
     assert_eq!(a["obs"], b["obs"]);
+    // The body is optional (the document: `ResetBody` or `null`); none and `null` are `{}`.
+    for none in ["", "null"] {
+        let (s, v) = call(
+            &r,
+            "POST",
+            &format!("/v1/envs/{sid}/reset"),
+            Some(none),
+            None,
+        )
+        .await;
+        assert_eq!(
+            s,
+            StatusCode::OK,
+            "{none:?}: {}",
+            String::from_utf8_lossy(&v)
+        );
+    }
     for bad in [
         r#"{"seed": 7.5}"#,
         r#"{"seed": -1.0}"#,
