@@ -54,6 +54,12 @@ if [ "${MPG_FUZZ:-}" = 1 ]; then
     fuzz/run.sh
 fi
 
+# Opt-in (python3; pip fetches schemathesis the first time): schemathesis against the served OpenAPI document.
+if [ "${MPG_SCHEMATHESIS:-}" = 1 ]; then
+    step "schemathesis: every operation, --checks all, ${MPG_ST_MAX_EXAMPLES:-20} examples each"
+    server/tests/schemathesis/run.sh
+fi
+
 step "docs build without warnings"
 RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --locked --quiet
 
