@@ -38,6 +38,7 @@ pub mod nn;
 pub mod normalize;
 pub mod plot;
 pub mod policy;
+pub mod report;
 pub mod reward;
 pub mod run;
 pub mod saved;
