@@ -63,8 +63,10 @@ enum Command {
     Render(render::Args),
     /// Print one episode's observations (for parity checks across front doors).
     Rollout(rollout::Args),
-    /// Serve environments (and rewards) over HTTP.
+    /// Serve environments (and rewards) over HTTP; with `--runs DIR`, the dashboard too.
     Serve(serve::Args),
+    /// Serve the live dashboard of the runs under DIR on 127.0.0.1 and print its address.
+    Dashboard(serve::DashboardArgs),
     /// Measure speed.
     #[command(subcommand)]
     Bench(bench::Command),
@@ -88,6 +90,7 @@ fn main() {
         Command::Rollout(a) => rollout::run(a),
         Command::Render(a) => render::run(a),
         Command::Serve(a) => serve::run(a),
+        Command::Dashboard(a) => serve::dashboard(a),
         Command::Bench(c) => bench::run(c),
         Command::Train(a) => train::run(a),
         Command::Experiment(a) => experiment::run(a),

@@ -20,6 +20,7 @@
 
 #![warn(missing_docs)]
 
+mod dashboard;
 mod datasets;
 mod error;
 mod layers;
@@ -71,6 +72,8 @@ pub struct ServerConfig {
     pub permit_wait: Duration,
     /// Longest a client may take to send a request's headers before its connection is closed.
     pub header_read_timeout: Duration,
+    /// The runs the dashboard shows (`mpg serve --runs DIR`); `None` turns it off.
+    pub runs_dir: Option<PathBuf>,
 }
 
 impl Default for ServerConfig {
@@ -85,6 +88,7 @@ impl Default for ServerConfig {
             max_concurrency: 256,
             permit_wait: Duration::from_secs(5),
             header_read_timeout: Duration::from_secs(10),
+            runs_dir: None,
         }
     }
 }
@@ -131,8 +135,20 @@ fn routes() -> (OpenApiRouter<Arc<AppState>>, OpenApiRouter<Arc<AppState>>) {
         .routes(routes!(live))
         .routes(routes!(ready))
         .routes(routes!(metrics::render))
-        .routes(routes!(openapi::serve_doc));
+        .routes(routes!(openapi::serve_doc))
+        // The dashboard's page, script and style hold no data: left out of the document,
+        // which describes the API (docs/HTTP.md, "Dashboard").
+        .route("/dashboard", axum::routing::get(dashboard::page))
+        .route("/dashboard/app.js", axum::routing::get(dashboard::script))
+        .route("/dashboard/app.css", axum::routing::get(dashboard::style));
     let protected = OpenApiRouter::new()
+        .routes(routes!(dashboard::list_runs))
+        .routes(routes!(dashboard::report))
+        .routes(routes!(dashboard::curves))
+        .routes(routes!(dashboard::run))
+        .routes(routes!(dashboard::run_maps))
+        .routes(routes!(dashboard::run_episode))
+        .routes(routes!(dashboard::compare))
         .routes(routes!(server_metadata))
         .routes(routes!(sessions::list_ids, sessions::create))
         .routes(routes!(sessions::describe, sessions::close))
@@ -388,6 +404,9 @@ pub async fn serve(addr: SocketAddr, config: ServerConfig) -> Result<(), ApiErro
     tracing::info!(%local, "mpg server listening");
     // A line on stdout that scripts (and tests) can wait for.
     println!("listening on http://{local}");
+    if state.config.runs_dir.is_some() {
+        println!("dashboard on http://{local}/dashboard");
+    }
     serve_listener(listener, state, shutdown_signal()).await?;
     tracing::info!("mpg server stopped");
     Ok(())
