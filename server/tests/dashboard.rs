@@ -146,7 +146,11 @@ async fn the_report_is_mpg_reports() {
     let p = &expected["paired"][0];
     assert_eq!(cmp["paired"], *p);
     assert_eq!(cmp["rows"][0]["label"], "mpg");
-    let (s, _) = get(&r, &format!("/dashboard/api/compare?env={ENV}&a=mpg&b=gail")).await;
+    let (s, _) = get(
+        &r,
+        &format!("/dashboard/api/compare?env={ENV}&a=mpg&b=gail"),
+    )
+    .await;
     assert_eq!(s, StatusCode::NOT_FOUND);
 }
 
@@ -168,7 +172,11 @@ async fn a_run_has_its_series_maps_and_an_episode() {
         serde_json::to_value(&evals).unwrap(),
         "{d}"
     );
-    assert!(series.contains_key("reward_stats.disc_loss"), "{:?}", series.keys());
+    assert!(
+        series.contains_key("reward_stats.disc_loss"),
+        "{:?}",
+        series.keys()
+    );
     assert_eq!(series["reward_mean"].as_array().unwrap().len(), rows.len());
 
     let (s, m) = get(&r, "/dashboard/api/run/maps?id=mpg/seed0").await;
@@ -229,11 +237,10 @@ async fn damaged_runs_show_as_failed_and_the_rest_as_before() {
             let j = std::fs::read(d.join("curve.jsonl")).unwrap();
             std::fs::write(d.join("curve.jsonl"), &j[..j.len() / 2]).unwrap();
         }),
-        ("checkpoint", &|d: &Path| {
-            let st: Value = serde_json::from_slice(
-                &std::fs::read(d.join("checkpoint/state.json")).unwrap(),
-            )
-            .unwrap();
+        ("weights", &|d: &Path| {
+            let st: Value =
+                serde_json::from_slice(&std::fs::read(d.join("checkpoint/state.json")).unwrap())
+                    .unwrap();
             let w = d.join("checkpoint").join(st["weights"].as_str().unwrap());
             let bytes = std::fs::read(&w).unwrap();
             std::fs::write(&w, &bytes[..bytes.len() / 2]).unwrap();
@@ -263,7 +270,7 @@ async fn damaged_runs_show_as_failed_and_the_rest_as_before() {
         let file = match *name {
             "csv" => "curve.csv",
             "jsonl" => "curve.jsonl",
-            "checkpoint" => "weights-",
+            "weights" => "weights-",
             "result" => "result.json",
             _ => "policy.safetensors",
         };
@@ -280,7 +287,7 @@ async fn damaged_runs_show_as_failed_and_the_rest_as_before() {
     // checkpoint are a 409, not a 500.
     let (s, _) = get(&r, "/dashboard/api/run?id=bad/csv").await;
     assert_eq!(s, StatusCode::OK);
-    let (s, e) = get(&r, "/dashboard/api/run/maps?id=bad/checkpoint").await;
+    let (s, e) = get(&r, "/dashboard/api/run/maps?id=bad/weights").await;
     assert_eq!(s, StatusCode::CONFLICT, "{e}");
     let (s, e) = get(&r, "/dashboard/api/run/episode?id=bad/policy").await;
     assert_eq!(s, StatusCode::CONFLICT, "{e}");
@@ -312,7 +319,10 @@ async fn a_run_without_a_result_is_running_while_it_writes() {
     assert!(live["latest_success"].is_f64());
     let dead = by_id(&list, "dead");
     assert_eq!(dead["status"], "failed", "{dead}");
-    assert!(dead["error"].as_str().unwrap().contains("stopped"), "{dead}");
+    assert!(
+        dead["error"].as_str().unwrap().contains("stopped"),
+        "{dead}"
+    );
     let (_, rep) = get(&r, "/dashboard/api/report").await;
     assert_eq!(rep["report"]["rows"], serde_json::json!([]));
     let (_, c) = get(&r, "/dashboard/api/curves").await;

@@ -148,10 +148,16 @@ for (const [id, v] of Object.entries(blank)) {
 }
 // 5. The expected elements, and a clean console.
 const dom = await js(`({ rows: document.querySelectorAll('tr.run').length,
+  cells: [...${row}.cells].map((c) => c.textContent),
+  reportCells: [...document.querySelectorAll('#report tbody tr:first-child td')].map((c) => c.textContent),
   series: document.querySelectorAll('#series figure canvas').length,
   status: ${row}.dataset.status, polls: window.dashboard.polls })`);
 log("dom:", JSON.stringify(dom));
 if (dom.series < 3) fail("fewer than three series charts of the run");
+if (dom.cells.length !== 11 || dom.cells[0] !== runId || dom.cells[2] !== "mpg" || dom.cells[6] !== "finished")
+  fail("the run's row reads " + JSON.stringify(dom.cells));
+if (dom.reportCells.length !== 6 || dom.reportCells[1] !== "mpg" || !/^\d+\.\d \(one seed\)$/.test(dom.reportCells[2]))
+  fail("the report's row reads " + JSON.stringify(dom.reportCells));
 if (errors.length) fail("browser console errors:\n  " + errors.join("\n  "));
 log("ok: the run appeared, its curve grew live, maps and the episode rendered, no console errors");
 cleanup();

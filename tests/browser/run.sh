@@ -11,7 +11,7 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 MPG=${MPG:-target/release/mpg}
 SHOT=${SHOT:-docs/dashboard.png}
-STEPS=${STEPS:-12288}
+STEPS=${STEPS:-24576}
 [ -x "$MPG" ] || { echo "browser: no $MPG (cargo build --release -p mpg-cli first)" >&2; exit 1; }
 
 if ! command -v chromium >/dev/null 2>&1; then
@@ -34,7 +34,7 @@ pids=()
 cleanup() {
   for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done
   wait 2>/dev/null || true
-  rm -rf "$tmp"
+  rm -rf "$tmp" 2>/dev/null || { sleep 1; rm -rf "$tmp" || true; }
 }
 trap cleanup EXIT
 mkdir -p "$tmp/runs"

@@ -48,7 +48,11 @@ pub(crate) async fn page() -> Html<&'static str> {
 
 /// The page's script.
 pub(crate) async fn script() -> Response {
-    ([(header::CONTENT_TYPE, "text/javascript; charset=utf-8")], SCRIPT).into_response()
+    (
+        [(header::CONTENT_TYPE, "text/javascript; charset=utf-8")],
+        SCRIPT,
+    )
+        .into_response()
 }
 
 /// The page's style.
@@ -94,7 +98,9 @@ pub(crate) struct RunList {
         (status = 200, description = "Every run, with method, env, seed, status and success", body = RunList),
         (status = 404, description = "The server runs without --runs", body = ErrorBody),
     ))]
-pub(crate) async fn list_runs(State(state): State<Arc<AppState>>) -> Result<Json<RunList>, ApiError> {
+pub(crate) async fn list_runs(
+    State(state): State<Arc<AppState>>,
+) -> Result<Json<RunList>, ApiError> {
     let list = blocking(&state, |dir| {
         let runs: Vec<RunSummary> = runs::list(&dir).into_iter().map(|r| r.summary).collect();
         Ok(RunList {
@@ -140,7 +146,9 @@ fn report_of(dir: &std::path::Path, all: &[Run]) -> Result<ReportView, ApiError>
         (status = 200, description = "Rows (mean success ± 95% CI per env and method), paired differences, mean curves", body = ReportView),
         (status = 404, description = "The server runs without --runs", body = ErrorBody),
     ))]
-pub(crate) async fn report(State(state): State<Arc<AppState>>) -> Result<Json<ReportView>, ApiError> {
+pub(crate) async fn report(
+    State(state): State<Arc<AppState>>,
+) -> Result<Json<ReportView>, ApiError> {
     let v = blocking(&state, |dir| report_of(&dir, &runs::list(&dir))).await?;
     Ok(Json(v))
 }
@@ -185,7 +193,10 @@ pub(crate) async fn curves(State(state): State<Arc<AppState>>) -> Result<Json<Cu
         for r in &all {
             let points = mpg_train::report::eval_points(&r.rows);
             if let (Some(e), Some(m)) = (&r.summary.env, &r.summary.method) {
-                groups.entry((e.clone(), m.clone())).or_default().push(points.clone());
+                groups
+                    .entry((e.clone(), m.clone()))
+                    .or_default()
+                    .push(points.clone());
             }
             out.push(RunCurve {
                 id: r.summary.id.clone(),
@@ -215,7 +226,8 @@ pub(crate) struct RunQuery {
 }
 
 fn one_run(dir: &std::path::Path, id: &str) -> Result<Run, ApiError> {
-    runs::find(dir, id).ok_or_else(|| ApiError::NotFound(format!("no run `{id}` under the runs directory")))
+    runs::find(dir, id)
+        .ok_or_else(|| ApiError::NotFound(format!("no run `{id}` under the runs directory")))
 }
 
 /// A run's figures over training.
@@ -253,7 +265,11 @@ pub(crate) async fn run(
         };
         for row in &r.rows {
             let x = row.env_steps;
-            put("success".into(), x, row.eval.as_ref().map(|e| e.success_rate));
+            put(
+                "success".into(),
+                x,
+                row.eval.as_ref().map(|e| e.success_rate),
+            );
             put("train_success".into(), x, row.train_success);
             put("reward_mean".into(), x, Some(row.reward_mean));
             put("bc_weight".into(), x, Some(row.bc_weight));

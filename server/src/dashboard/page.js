@@ -38,7 +38,7 @@ function el(tag, attrs, ...kids) {
   for (const [k, v] of Object.entries(attrs || {})) {
     if (k === "class") e.className = v; else if (k.startsWith("data-")) e.setAttribute(k, v); else e[k] = v;
   }
-  for (const k of kids) e.append(k === null || k === undefined ? "" : String(k));
+  for (const k of kids) e.append(k instanceof Node ? k : k === null || k === undefined ? "" : String(k));
   return e;
 }
 function colourOf(key, keys) { return PALETTE[Math.max(0, keys.indexOf(key)) % PALETTE.length]; }
@@ -240,7 +240,7 @@ async function refreshDetail(summary) {
   } else if (state.episodeFor !== summary.id) {
     state.episodeFor = summary.id;
     const e = await api("run/episode?id=" + encodeURIComponent(summary.id));
-    enote.textContent = `(seed ${e.seed}: ${e.steps} steps, ${e.success ? "success" : "no success"}; every ${e.every}th frame)`;
+    enote.textContent = `(seed ${e.seed}: ${e.steps} steps, ${e.success ? "success" : "no success"}; a frame every ${e.every} step${e.every > 1 ? "s" : ""})`;
     playEpisode(e);
   }
 }

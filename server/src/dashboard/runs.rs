@@ -171,7 +171,9 @@ pub(crate) fn check_safetensors(p: &Path) -> Result<(), String> {
         }
         let hi = t["data_offsets"][1].as_u64().unwrap_or(u64::MAX);
         if hi > data as u64 {
-            return Err(bad(&format!("tensor `{name}` runs past the end (truncated)")));
+            return Err(bad(&format!(
+                "tensor `{name}` runs past the end (truncated)"
+            )));
         }
     }
     Ok(())
@@ -222,7 +224,10 @@ fn check_csv(p: &Path) -> Result<(), String> {
 }
 
 fn read_json(p: &Path) -> Result<Value, String> {
-    let name = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = p
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let bytes = std::fs::read(p).map_err(|e| format!("{name}: {e}"))?;
     serde_json::from_slice(&bytes).map_err(|e| format!("{name}: {e}"))
 }
@@ -289,7 +294,11 @@ pub(crate) fn read_run(id: String, dir: &Path, now: SystemTime) -> Run {
     let finished = result_path.is_file();
     if finished {
         match read_json(&result_path) {
-            Ok(v) => match (v["env"].as_str(), v["method"].as_str(), v["success_rate"].as_f64()) {
+            Ok(v) => match (
+                v["env"].as_str(),
+                v["method"].as_str(),
+                v["success_rate"].as_f64(),
+            ) {
                 (Some(env), Some(method), Some(succ)) => {
                     s.env = Some(env.into());
                     s.method = Some(method.into());
@@ -311,7 +320,10 @@ pub(crate) fn read_run(id: String, dir: &Path, now: SystemTime) -> Run {
     }
     s.env_steps = rows.last().map_or(0, |r| r.env_steps);
     s.evals = rows.iter().filter(|r| r.eval.is_some()).count();
-    s.latest_success = rows.iter().rev().find_map(|r| r.eval.as_ref().map(|e| e.success_rate));
+    s.latest_success = rows
+        .iter()
+        .rev()
+        .find_map(|r| r.eval.as_ref().map(|e| e.success_rate));
     let newest = [
         modified(dir),
         modified(&dir.join("curve.jsonl")),
@@ -336,7 +348,9 @@ pub(crate) fn read_run(id: String, dir: &Path, now: SystemTime) -> Run {
         .filter(|d| is_plain_name(d))
         .is_some_and(|d| {
             let model = dir.join("checkpoint").join(d).join("model");
-            model.join(mpg_train::mpg_reward::checkpoint::MANIFEST).is_file()
+            model
+                .join(mpg_train::mpg_reward::checkpoint::MANIFEST)
+                .is_file()
         })
         && matches!(
             family,

@@ -114,7 +114,8 @@ pub(crate) fn episode(run: &Run) -> Result<Episode, String> {
     if !run.summary.has_policy {
         return Err("the run has no saved policy yet (it is saved when the run finishes)".into());
     }
-    let policy = mpg_train::SavedPolicy::load(&run.dir.join("policy")).map_err(|e| e.to_string())?;
+    let policy =
+        mpg_train::SavedPolicy::load(&run.dir.join("policy")).map_err(|e| e.to_string())?;
     let seed = eval_seed(&run.dir.join("result.json"));
     let mut env = mpg_envs::make(policy.env(), policy.options()).map_err(|e| e.to_string())?;
     let spec = env.spec().clone();
