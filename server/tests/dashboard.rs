@@ -339,7 +339,27 @@ async fn paths_outside_the_directory_are_refused() {
     copy_dir(&trained().join("bc/seed0"), &t.path().join("outside"));
     #[cfg(unix)]
     std::os::unix::fs::symlink(t.path().join("outside"), dir.join("link")).unwrap();
+    // A run inside whose result is a link to a file outside.
+    #[cfg(unix)]
+    {
+        copy_dir(&trained().join("bc/seed1"), &dir.join("linked-file"));
+        let f = dir.join("linked-file/result.json");
+        std::fs::rename(&f, t.path().join("secret.json")).unwrap();
+        std::os::unix::fs::symlink(t.path().join("secret.json"), &f).unwrap();
+    }
     let r = router(Some(&dir), None);
+    let (_, list) = get(&r, "/dashboard/api/runs").await;
+    #[cfg(unix)]
+    {
+        let linked = by_id(&list, "linked-file");
+        assert_eq!(linked["status"], "failed", "{linked}");
+        assert!(
+            linked["error"].as_str().unwrap().contains("symbolic link"),
+            "{linked}"
+        );
+        assert_eq!(linked["final_success"], Value::Null);
+        std::fs::remove_dir_all(dir.join("linked-file")).unwrap();
+    }
     let (_, list) = get(&r, "/dashboard/api/runs").await;
     let ids: Vec<&str> = list["runs"]
         .as_array()

@@ -219,7 +219,9 @@ pub fn aggregate(dirs: &[PathBuf], files: &[(usize, PathBuf)]) -> Result<Report>
         let v: Value = std::fs::read(f)
             .ok()
             .and_then(|b| serde_json::from_slice(&b).ok())
-            .ok_or_else(|| TrainError::InvalidInput(format!("{}: not a result file", f.display())))?;
+            .ok_or_else(|| {
+                TrainError::InvalidInput(format!("{}: not a result file", f.display()))
+            })?;
         let (Some(env), Some(method), Some(s)) = (
             v["env"].as_str(),
             v["method"].as_str(),
@@ -261,10 +263,17 @@ pub fn aggregate(dirs: &[PathBuf], files: &[(usize, PathBuf)]) -> Result<Report>
         };
         let succ: Vec<f64> = runs.iter().map(|r| r.success).collect();
         let (mean, ci) = mean_ci(&succ);
-        let tail: Vec<f64> = runs.iter().map(|r| tail_mean(&r.curve, r.success)).collect();
+        let tail: Vec<f64> = runs
+            .iter()
+            .map(|r| tail_mean(&r.curve, r.success))
+            .collect();
         let (tail_m, tail_ci) = mean_ci(&tail);
         let (wall, _) = mean_ci(&runs.iter().map(|r| r.wall).collect::<Vec<_>>());
-        curves.push(mean_curve(env, &label, runs.iter().map(|r| r.curve.as_slice())));
+        curves.push(mean_curve(
+            env,
+            &label,
+            runs.iter().map(|r| r.curve.as_slice()),
+        ));
         rows.push(json!({
             "env": env,
             "method": method,
@@ -518,19 +527,38 @@ mod tests {
     #[test]
     fn collect_groups_the_runs_of_a_directory_by_env_and_method() {
         let t = tempfile::tempdir().unwrap();
-        write_run(&t.path().join("mpg/seed0"), "mpg", 0, 0.8, &[(0, 0.0), (100, 0.8)]);
-        write_run(&t.path().join("mpg/seed1"), "mpg", 1, 0.6, &[(0, 0.2), (100, 0.6)]);
+        write_run(
+            &t.path().join("mpg/seed0"),
+            "mpg",
+            0,
+            0.8,
+            &[(0, 0.0), (100, 0.8)],
+        );
+        write_run(
+            &t.path().join("mpg/seed1"),
+            "mpg",
+            1,
+            0.6,
+            &[(0, 0.2), (100, 0.6)],
+        );
         write_run(&t.path().join("bc/seed0"), "bc", 0, 0.1, &[]);
         write_run(&t.path().join("bc/seed1"), "bc", 1, 0.3, &[]);
         // A checkpoint's files are not runs.
         write_run(&t.path().join("mpg/seed1/checkpoint"), "mpg", 9, 1.0, &[]);
         let r = collect(&[t.path().to_path_buf()]).unwrap();
-        let labels: Vec<&str> = r.rows.iter().map(|r| r["label"].as_str().unwrap()).collect();
+        let labels: Vec<&str> = r
+            .rows
+            .iter()
+            .map(|r| r["label"].as_str().unwrap())
+            .collect();
         assert_eq!(labels, ["bc", "mpg"]);
         let mpg = &r.rows[1];
         assert_eq!(mpg["seeds"], json!([0, 1]));
         let (m, c) = mean_ci(&[0.8, 0.6]);
-        assert_eq!((mpg["mean"].as_f64(), mpg["ci95"].as_f64()), (Some(m), Some(c)));
+        assert_eq!(
+            (mpg["mean"].as_f64(), mpg["ci95"].as_f64()),
+            (Some(m), Some(c))
+        );
         assert_eq!(r.curves[1].points, vec![(0.0, 0.1), (100.0, 0.7)]);
         assert!(r.curves[0].points.is_empty());
         assert_eq!(r.paired.len(), 1);

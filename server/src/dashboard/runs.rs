@@ -148,10 +148,24 @@ fn modified(p: &Path) -> Option<SystemTime> {
     std::fs::symlink_metadata(p).ok()?.modified().ok()
 }
 
+/// Whether `p` is a symbolic link (or cannot be looked at). Nothing the dashboard reads
+/// may be one: a link in a run could point anywhere.
+pub(crate) fn is_link(p: &Path) -> bool {
+    std::fs::symlink_metadata(p).map_or(true, |m| m.file_type().is_symlink())
+}
+
+/// `fs::read` that refuses a symbolic link.
+fn read_plain(p: &Path) -> std::io::Result<Vec<u8>> {
+    if std::fs::symlink_metadata(p)?.file_type().is_symlink() {
+        return Err(std::io::Error::other("a symbolic link (not followed)"));
+    }
+    std::fs::read(p)
+}
+
 /// Read and check a safetensors file's framing: the header length and the header JSON fit
 /// in the file, and the data the header declares is all there (a half-written file is not).
 pub(crate) fn check_safetensors(p: &Path) -> Result<(), String> {
-    let bytes = std::fs::read(p).map_err(|e| format!("{}: {e}", p.display()))?;
+    let bytes = read_plain(p).map_err(|e| format!("{}: {e}", p.display()))?;
     let bad = |why: &str| format!("{}: {why}", p.display());
     let n = bytes
         .get(..8)
@@ -181,7 +195,7 @@ pub(crate) fn check_safetensors(p: &Path) -> Result<(), String> {
 
 /// Every row of a `curve.jsonl`, strictly: a line that does not parse is an error naming it.
 pub(crate) fn read_curve(p: &Path) -> Result<Vec<CurveRow>, String> {
-    let text = match std::fs::read_to_string(p) {
+    let text = match read_plain(p).map(|b| String::from_utf8_lossy(&b).into_owned()) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
         Err(e) => return Err(format!("curve.jsonl: {e}")),
@@ -197,7 +211,7 @@ pub(crate) fn read_curve(p: &Path) -> Result<Vec<CurveRow>, String> {
 
 /// `curve.csv` has its header and every line as many fields as the header.
 fn check_csv(p: &Path) -> Result<(), String> {
-    let text = match std::fs::read_to_string(p) {
+    let text = match read_plain(p).map(|b| String::from_utf8_lossy(&b).into_owned()) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
         Err(e) => return Err(format!("curve.csv: {e}")),
@@ -228,7 +242,7 @@ fn read_json(p: &Path) -> Result<Value, String> {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let bytes = std::fs::read(p).map_err(|e| format!("{name}: {e}"))?;
+    let bytes = read_plain(p).map_err(|e| format!("{name}: {e}"))?;
     serde_json::from_slice(&bytes).map_err(|e| format!("{name}: {e}"))
 }
 
@@ -238,6 +252,9 @@ fn read_checkpoint(dir: &Path) -> Result<Option<Value>, String> {
     let state_path = ck.join("state.json");
     if !state_path.is_file() {
         return Ok(None);
+    }
+    if is_link(&ck) {
+        return Err("checkpoint: a symbolic link (not followed)".into());
     }
     let st = read_json(&state_path).map_err(|e| format!("checkpoint/{e}"))?;
     let weights = st["weights"]
@@ -313,7 +330,10 @@ pub(crate) fn read_run(id: String, dir: &Path, now: SystemTime) -> Run {
         let policy = dir.join("policy.safetensors");
         if policy.is_file() {
             match check_safetensors(&policy) {
-                Ok(()) => s.has_policy = dir.join("policy.json").is_file(),
+                Ok(()) if is_link(&dir.join("policy.json")) => {
+                    errors.push("policy.json: missing or a symbolic link".into());
+                }
+                Ok(()) => s.has_policy = true,
                 Err(e) => errors.push(e),
             }
         }

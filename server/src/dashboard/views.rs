@@ -40,6 +40,9 @@ pub(crate) fn maps(run: &Run) -> Result<Maps, String> {
         .filter(|d| is_plain_name(d))
         .ok_or("checkpoint/state.json names no reward folder")?;
     let dir = run.dir.join("checkpoint").join(reward_dir).join("model");
+    if !run.summary.has_maps {
+        return Err("the run's checkpoint holds no reward model to draw (or it is a link)".into());
+    }
     let model = checkpoint::load(&dir).map_err(|e| format!("reward checkpoint: {e}"))?;
     let maps = match model.spec().family {
         mpg_envs::Family::GridCorners => oracle::grid_maps(&model),
