@@ -223,12 +223,15 @@ fn decode_base64(s: &str) -> Vec<u8> {
     out
 }
 
+/// A way to break a copy of a run.
+type Damage = dyn Fn(&Path);
+
 #[tokio::test]
 async fn damaged_runs_show_as_failed_and_the_rest_as_before() {
     let (_t, dir) = runs_copy();
     let r = router(Some(&dir), None);
     let (_, before) = get(&r, "/dashboard/api/report").await;
-    let damage: [(&str, &dyn Fn(&Path)); 5] = [
+    let damage: [(&str, &Damage); 5] = [
         ("csv", &|d: &Path| {
             let csv = std::fs::read(d.join("curve.csv")).unwrap();
             std::fs::write(d.join("curve.csv"), &csv[..csv.len() - 7]).unwrap();

@@ -153,6 +153,9 @@ pub(crate) async fn report(
     Ok(Json(v))
 }
 
+/// `(env steps, success rate)` of each evaluation of a run.
+type Points = Vec<(f64, f64)>;
+
 /// One run's evaluation curve.
 #[derive(Serialize, ToSchema)]
 pub(crate) struct RunCurve {
@@ -188,7 +191,7 @@ pub(crate) async fn curves(State(state): State<Arc<AppState>>) -> Result<Json<Cu
             .into_iter()
             .filter(|r| r.summary.status != Status::Failed)
             .collect();
-        let mut groups: BTreeMap<(String, String), Vec<Vec<(f64, f64)>>> = BTreeMap::new();
+        let mut groups: BTreeMap<(String, String), Vec<Points>> = BTreeMap::new();
         let mut out = Vec::new();
         for r in &all {
             let points = mpg_train::report::eval_points(&r.rows);

@@ -116,7 +116,7 @@ fn walk(dir: &Path, depth: usize, out: &mut Vec<PathBuf>) {
         // `file_type` is the entry's own (lstat): a link to a directory is not a directory.
         .filter(|e| e.file_type().is_ok_and(|t| t.is_dir()))
         .map(|e| e.path())
-        .filter(|p| !p.file_name().is_some_and(|n| n == "checkpoint"))
+        .filter(|p| p.file_name().is_none_or(|n| n != "checkpoint"))
         .collect();
     dirs.sort();
     for d in dirs {
