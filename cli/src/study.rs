@@ -18,7 +18,7 @@ use mpg_train::plot::{LineChart, Series, line_chart};
 use serde_json::{Value, json};
 
 use crate::experiment::{GridJob, run_grid};
-use crate::report::mean_ci;
+use mpg_train::report::mean_ci;
 use crate::train::train_err;
 use crate::{CliError, CliResult};
 

@@ -24,8 +24,20 @@ if ! command -v chromium >/dev/null 2>&1; then
     exit 0
   fi
 fi
-command -v node >/dev/null 2>&1 || { echo "browser: node is required (Node 20.10 or later)" >&2; exit 1; }
-node_major=$(node -p 'process.versions.node.split(".")[0]')
+# The driver speaks the DevTools protocol over Node's own WebSocket (Node 22, or 20.10+ with a
+# flag). Debian's nodejs package is older than that, so a machine without a usable Node skips
+# this test, loudly, rather than failing for want of a tool.
+if ! command -v node >/dev/null 2>&1; then
+  echo "browser: SKIPPED: no node on PATH (Node 20.10 or later is needed)"
+  exit 0
+fi
+node_ver=$(node -p 'process.versions.node')
+node_major=${node_ver%%.*}
+node_minor=$(echo "$node_ver" | cut -d. -f2)
+if [ "$node_major" -lt 20 ] || { [ "$node_major" -eq 20 ] && [ "$node_minor" -lt 10 ]; }; then
+  echo "browser: SKIPPED: node $node_ver has no WebSocket (Node 20.10 or later is needed)"
+  exit 0
+fi
 NODE_FLAGS=()
 [ "$node_major" -lt 22 ] && NODE_FLAGS=(--experimental-websocket)
 
