@@ -39,7 +39,7 @@ MPG_BIN="$PWD/target/release/mpg" .venv/bin/python -m pytest -q -p no:cacheprovi
 # The dashboard in a real browser: Debian's chromium (installed by the script if missing),
 # `mpg serve --runs` beside a short `mpg train`, the page checked over the DevTools protocol.
 step "dashboard: headless Chromium against mpg serve --runs while a run trains"
-tests/browser/run.sh
+SHOT="${TMPDIR:-/tmp}/mpg-dashboard.png" tests/browser/run.sh
 
 # Opt-in (PyTorch is ~2.8 GB from PyPI): SB3 check_env, torchrl, examples, Minari, imitation.
 if [ "${MPG_TEST_TORCH:-}" = 1 ]; then

@@ -18,9 +18,9 @@ use mpg_train::plot::{LineChart, Series, line_chart};
 use serde_json::{Value, json};
 
 use crate::experiment::{GridJob, run_grid};
-use mpg_train::report::mean_ci;
 use crate::train::train_err;
 use crate::{CliError, CliResult};
+use mpg_train::report::mean_ci;
 
 /// Which analysis.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -98,7 +98,7 @@ pub struct Args {
     /// Seeds per method and point (0..N).
     #[arg(long, default_value_t = 5)]
     seeds: u64,
-    /// Output directory [default: runs/study-<kind>-<env id>].
+    /// Output directory [default: `runs/study-KIND-ENV_ID`].
     #[arg(long)]
     out: Option<PathBuf>,
     /// Demo directory [default: OUT/data].
@@ -347,12 +347,14 @@ pub fn run(a: Args) -> CliResult {
     Ok(())
 }
 
+/// A method's runs at one point: the point's x value, its label, final success by seed.
+type AtPoint = (Option<f64>, String, BTreeMap<u64, f64>);
+
 /// Final success per seed of each method at each point, from each point's report.
 fn tabulate(kind: Kind, id: &str, out: &Path, pts: &[Point]) -> CliResult<Value> {
     let mut rows = Vec::new();
     // method → (x, seed → success) over the points, for the sweep plot and the pairing.
-    let mut per_method: BTreeMap<String, Vec<(Option<f64>, String, BTreeMap<u64, f64>)>> =
-        BTreeMap::new();
+    let mut per_method: BTreeMap<String, Vec<AtPoint>> = BTreeMap::new();
     for p in pts {
         let dir = out.join(&p.label);
         if !dir.exists() {

@@ -1,6 +1,8 @@
 //! `mpg study` end to end on the grid world, every kind at its `--quick` budget: the grid of
 //! runs, the table and the plot, and a resume after a run is lost.
 
+#![allow(clippy::unwrap_used)]
+
 use std::path::Path;
 use std::process::Command;
 

@@ -1,6 +1,8 @@
 //! `data.target_demos` and `data.pool_tasks`: the selections `mpg study` makes are nested,
 //! share the preset's files, and refuse what cannot be honoured.
 
+#![allow(clippy::unwrap_used)]
+
 use mpg_envs::Family;
 use mpg_train::run::{DataConfig, RunConfig, prepare_data, prepare_data_with};
 
