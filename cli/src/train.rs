@@ -141,18 +141,6 @@ fn row_message(row: &CurveRow, last_success: Option<f64>) -> String {
     m
 }
 
-/// The evaluation points of a curve: `(env steps, success rate)`.
-pub fn eval_points(curve: &[CurveRow]) -> Vec<(f64, f64)> {
-    curve
-        .iter()
-        .filter_map(|r| {
-            r.eval
-                .as_ref()
-                .map(|e| (r.env_steps as f64, e.success_rate))
-        })
-        .collect()
-}
-
 fn read_curve(out: &Path) -> CliResult<Vec<CurveRow>> {
     let p = out.join("curve.jsonl");
     let text = std::fs::read_to_string(&p)
@@ -223,7 +211,7 @@ pub fn train_one(a: &Args) -> CliResult<(RunResult, PathBuf)> {
     let curve = read_curve(&out)?;
     let series = Series {
         label: method.to_string(),
-        points: eval_points(&curve),
+        points: mpg_train::report::eval_points(&curve),
         band: Vec::new(),
     };
     let chart = LineChart::success(curve_title(id, &[method.name()], &[a.seed]));
