@@ -15,6 +15,7 @@ use std::path::{Path, PathBuf};
 
 use mpg_train::learned::TrainMethod;
 use mpg_train::plot::{LineChart, Series, line_chart};
+use mpg_train::run::merge_json;
 use serde_json::{Value, json};
 
 use crate::experiment::{GridJob, run_grid};
@@ -95,9 +96,9 @@ pub struct Args {
     /// Target environment id.
     #[arg(long)]
     env: String,
-    /// Seeds per method and point (0..N).
-    #[arg(long, default_value_t = 5)]
-    seeds: u64,
+    /// Seeds per method and point (0..N) [default: 5; 1 with --quick].
+    #[arg(long)]
+    seeds: Option<u64>,
     /// Output directory [default: `runs/study-KIND-ENV_ID`].
     #[arg(long)]
     out: Option<PathBuf>,
@@ -145,23 +146,6 @@ struct Point {
     x: Option<f64>,
     methods: Vec<TrainMethod>,
     overlay: Value,
-}
-
-/// Deep merge of JSON objects (`over` wins).
-fn merge(base: &mut Value, over: &Value) {
-    match (base, over) {
-        (Value::Object(b), Value::Object(o)) => {
-            for (k, v) in o {
-                match b.get_mut(k) {
-                    Some(slot) => merge(slot, v),
-                    None => {
-                        b.insert(k.clone(), v.clone());
-                    }
-                }
-            }
-        }
-        (b, o) => *b = o.clone(),
-    }
 }
 
 fn parse_methods(s: &str) -> CliResult<Vec<TrainMethod>> {
@@ -241,7 +225,7 @@ pub fn run(a: Args) -> CliResult {
         .clone()
         .unwrap_or_else(|| PathBuf::from("runs").join(format!("study-{}-{id}", kind.name())));
     let data = a.data.clone().unwrap_or_else(|| out.join("data"));
-    let seeds = if a.quick && a.seeds == 5 { 1 } else { a.seeds };
+    let seeds = a.seeds.unwrap_or(if a.quick { 1 } else { 5 });
     if seeds == 0 {
         return Err(CliError::Usage("--seeds must be at least 1".into()));
     }
@@ -287,9 +271,9 @@ pub fn run(a: Args) -> CliResult {
     }
     let mut base = json!({});
     if a.quick {
-        merge(
+        merge_json(
             &mut base,
-            &serde_json::from_str(QUICK).map_err(|e| CliError::Usage(e.to_string()))?,
+            serde_json::from_str(QUICK).map_err(|e| CliError::Usage(e.to_string()))?,
         );
     }
     if let Some(c) = &a.config {
@@ -300,14 +284,14 @@ pub fn run(a: Args) -> CliResult {
         };
         let v: Value =
             serde_json::from_str(&text).map_err(|e| CliError::Usage(format!("--config: {e}")))?;
-        merge(&mut base, &v);
+        merge_json(&mut base, v);
     }
     let steps = a.steps.or(a.quick.then_some(1024));
     let pts = points(kind, &values, &methods, a.quick);
     let mut jobs = Vec::new();
     for p in &pts {
         let mut overlay = base.clone();
-        merge(&mut overlay, &p.overlay);
+        merge_json(&mut overlay, p.overlay.clone());
         let overlay = overlay.to_string();
         // Checked and its demos made before any run starts, so that a bad point fails the
         // study at once and parallel runs never race on a file.

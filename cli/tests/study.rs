@@ -123,3 +123,25 @@ fn bad_studies_fail_before_any_run() {
     // Nothing ran: no run directory was made.
     assert!(!Path::new(o).join("lambda10").exists());
 }
+
+/// `--quick` makes one seed the default, not a cap: five asked for are five run.
+#[test]
+fn an_explicit_seed_count_holds_under_quick() {
+    let dir = tempfile::tempdir().unwrap();
+    for (seeds, want) in [(Some("5"), vec![0, 1, 2, 3, 4]), (None, vec![0])] {
+        let out = dir.path().join(seeds.unwrap_or("default"));
+        let o = out.to_str().unwrap();
+        let mut args = vec![
+            "study", "lambda", "--env", ENV, "--quick", "--values", "10", "--out", o, "--json",
+        ];
+        if let Some(n) = seeds {
+            args.extend(["--seeds", n]);
+        }
+        let (code, stdout, stderr) = mpg(&args);
+        assert_eq!(code, 0, "{stderr}");
+        let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+        let rows = v["study"]["rows"].as_array().unwrap();
+        assert_eq!(rows.len(), 1, "{v}");
+        assert_eq!(rows[0]["seeds"], serde_json::json!(want), "{seeds:?}: {v}");
+    }
+}

@@ -379,32 +379,36 @@ fn wait_job(addr: SocketAddr, url: &str) -> Value {
     }
 }
 
+/// `http` that must answer `want`; the body.
+fn expect(addr: SocketAddr, method: &str, path: &str, body: Option<&Value>, want: u16) -> Value {
+    let (s, v) = http(addr, method, path, body).unwrap();
+    assert_eq!(s, want, "{method} {path}: {v}");
+    v
+}
+
 #[test]
 fn jobs_survive_a_sigkill_and_a_running_one_reads_interrupted() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path();
     let srv = Server::start(data, None);
-    let (s, v) = http(srv.addr, "POST", "/v1/models", Some(&create_body("m"))).unwrap();
-    assert_eq!(s, 201, "{v}");
-    let (s, v) = http(
+    expect(srv.addr, "POST", "/v1/models", Some(&create_body("m")), 201);
+    expect(
         srv.addr,
         "POST",
         "/v1/models/m/pretrain",
         Some(&json!({"steps": 3})),
-    )
-    .unwrap();
-    assert_eq!(s, 202, "{v}");
+        202,
+    );
     let first = wait_job(srv.addr, "/v1/models/m/jobs/1");
     assert_eq!(first["status"], "succeeded", "{first}");
     let before = scores(srv.addr, "m");
-    let (s, v) = http(
+    let v = expect(
         srv.addr,
         "POST",
         "/v1/models/m/pretrain",
         Some(&json!({"steps": 100_000})),
-    )
-    .unwrap();
-    assert_eq!(s, 202, "{v}");
+        202,
+    );
     assert_eq!(v["id"], 2);
     std::thread::sleep(Duration::from_millis(400));
     let (_, v) = http(srv.addr, "GET", "/v1/models/m/jobs/2", None).unwrap();
@@ -415,24 +419,21 @@ fn jobs_survive_a_sigkill_and_a_running_one_reads_interrupted() {
     assert_eq!(ready(srv.addr)["broken_models"], json!([]));
     // The finished job keeps its result; the one the kill cut off reads interrupted, and the
     // model is its last checkpoint: the state the first job left.
-    let (s, v) = http(srv.addr, "GET", "/v1/models/m/jobs/1", None).unwrap();
-    assert_eq!(s, 200, "{v}");
+    let v = expect(srv.addr, "GET", "/v1/models/m/jobs/1", None, 200);
     assert_eq!(v, first);
-    let (s, v) = http(srv.addr, "GET", "/v1/models/m/jobs/2", None).unwrap();
-    assert_eq!(s, 200, "{v}");
+    let v = expect(srv.addr, "GET", "/v1/models/m/jobs/2", None, 200);
     assert_eq!(v["status"], "interrupted", "{v}");
     assert_eq!(v["steps"], 100_000);
     assert!(v.get("stats").is_none(), "{v}");
     assert_eq!(scores(srv.addr, "m"), before);
     // Ids are never reused, and the model trains again.
-    let (s, v) = http(
+    let v = expect(
         srv.addr,
         "POST",
         "/v1/models/m/update",
         Some(&json!({"steps": 1})),
-    )
-    .unwrap();
-    assert_eq!(s, 202, "{v}");
+        202,
+    );
     assert_eq!(v["id"], 3, "{v}");
     assert_eq!(
         wait_job(srv.addr, "/v1/models/m/jobs/3")["status"],
@@ -458,19 +459,22 @@ fn sigterm_during_a_job_stops_it_in_bound_and_keeps_its_steps() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path();
     let mut srv = Server::start(data, None);
-    let (s, v) = http(srv.addr, "POST", "/v1/models", Some(&create_body("m"))).unwrap();
-    assert_eq!(s, 201, "{v}");
+    expect(srv.addr, "POST", "/v1/models", Some(&create_body("m")), 201);
     let before = scores(srv.addr, "m");
-    let (s, v) = http(srv.addr, "POST", "/v1/models/m/observe", Some(&rows(1, 5))).unwrap();
-    assert_eq!(s, 200, "{v}");
-    let (s, v) = http(
+    expect(
+        srv.addr,
+        "POST",
+        "/v1/models/m/observe",
+        Some(&rows(1, 5)),
+        200,
+    );
+    expect(
         srv.addr,
         "POST",
         "/v1/models/m/pretrain",
         Some(&json!({"steps": 100_000})),
-    )
-    .unwrap();
-    assert_eq!(s, 202, "{v}");
+        202,
+    );
     std::thread::sleep(Duration::from_millis(400));
     let t0 = Instant::now();
     // SAFETY: a plain kill(2) of our own child.
@@ -494,8 +498,7 @@ fn sigterm_during_a_job_stops_it_in_bound_and_keeps_its_steps() {
 
     let srv = Server::start(data, None);
     assert_eq!(ready(srv.addr)["broken_models"], json!([]));
-    let (s, v) = http(srv.addr, "GET", "/v1/models/m/jobs/1", None).unwrap();
-    assert_eq!(s, 200, "{v}");
+    let v = expect(srv.addr, "GET", "/v1/models/m/jobs/1", None, 200);
     assert_eq!(v["status"], "cancelled", "{v} ({took:?})");
     let ran = v["stats"]["disc_steps"].as_u64().unwrap();
     assert!(ran > 0 && ran < 100_000, "{v}");
