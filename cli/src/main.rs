@@ -42,7 +42,7 @@ pub type CliResult<T = ()> = Result<T, CliError>;
 #[derive(Parser)]
 #[command(
     name = "mpg",
-    version,
+    version = concat!(env!("CARGO_PKG_VERSION"), " (commit ", env!("MPG_BUILD_COMMIT"), ")"),
     about = "Few-shot inverse RL with multi-task demonstrations (MPG)"
 )]
 struct Cli {
@@ -84,6 +84,11 @@ enum Command {
 }
 
 fn main() {
+    if let c @ ("" | "unknown") = env!("MPG_BUILD_COMMIT") {
+        let _ = c;
+    } else {
+        mpg_train::set_build_commit(env!("MPG_BUILD_COMMIT"));
+    }
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Envs(a) => envs::run(a),

@@ -32,6 +32,8 @@ const SMALL: &str = r#"{"train": {"num_envs": 4, "rollout_steps": 64, "policy_hi
 fn trained() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
+        // What `mpg` records from its build: the runs carry it.
+        mpg_train::set_build_commit("0123abcd4567");
         let root = tempfile::tempdir().unwrap().keep();
         let data = run::prepare_data(&root.join("data"), ENV, &|_, _, _| {}).unwrap();
         let family = mpg_envs::registry::lookup(ENV).unwrap().family;
@@ -116,6 +118,13 @@ async fn the_runs_are_listed_with_what_their_files_say() {
             assert_eq!(run["experiment"], "");
             assert_eq!(run["final_success"], result["success_rate"]);
             assert_eq!(run["has_policy"], true, "{run}");
+            assert_eq!(
+                run["policy_iteration"],
+                Value::Null,
+                "the final policy: {run}"
+            );
+            assert_eq!(run["commit"], "0123abcd4567", "{run}");
+            assert_eq!(result["commit"], "0123abcd4567");
         }
     }
     // The learned reward's checkpoint holds a reward model to draw; BC's holds none.
@@ -178,6 +187,20 @@ async fn a_run_has_its_series_maps_and_an_episode() {
         series.keys()
     );
     assert_eq!(series["reward_mean"].as_array().unwrap().len(), rows.len());
+    // The reward's two components, on the evaluation rows after the first (which has no
+    // rollout scored yet).
+    for k in ["d_term_mean", "shaping_mean"] {
+        let have = rows
+            .iter()
+            .filter(|r| r.reward_stats.contains_key(k))
+            .count();
+        assert_eq!(have, evals.len() - 1, "{k}");
+        let got = series[&format!("reward_stats.{k}")]
+            .as_array()
+            .unwrap()
+            .len();
+        assert_eq!(got, have, "{k}");
+    }
 
     let (s, m) = get(&r, "/dashboard/api/run/maps?id=mpg/seed0").await;
     assert_eq!(s, StatusCode::OK, "{m}");
@@ -320,6 +343,20 @@ async fn a_run_without_a_result_is_running_while_it_writes() {
     assert_eq!(live["seed"], 0);
     assert_eq!(live["final_success"], Value::Null);
     assert!(live["latest_success"].is_f64());
+    // Its latest checkpoint's policy replays while it trains, and says which it is.
+    let st: Value =
+        serde_json::from_slice(&std::fs::read(dir.join("live/checkpoint/state.json")).unwrap())
+            .unwrap();
+    assert_eq!(live["has_policy"], true, "{live}");
+    assert_eq!(live["policy_iteration"], st["iteration"], "{live}");
+    assert_eq!(
+        live["commit"], "0123abcd4567",
+        "from the checkpoint: {live}"
+    );
+    let (s, e) = get(&r, "/dashboard/api/run/episode?id=live").await;
+    assert_eq!(s, StatusCode::OK, "{e}");
+    assert_eq!(e["iteration"], st["iteration"]);
+    assert!(e["frames"].as_u64().unwrap() >= 2, "{e}");
     let dead = by_id(&list, "dead");
     assert_eq!(dead["status"], "failed", "{dead}");
     assert!(
@@ -331,6 +368,19 @@ async fn a_run_without_a_result_is_running_while_it_writes() {
     let (_, c) = get(&r, "/dashboard/api/curves").await;
     assert_eq!(c["runs"].as_array().unwrap().len(), 1);
     assert_eq!(c["methods"][0]["label"], "mpg");
+    // A truncated checkpoint policy fails that run, naming the file.
+    let stem = st["policy"].as_str().unwrap();
+    let p = dir
+        .join("live/checkpoint")
+        .join(format!("{stem}.safetensors"));
+    let bytes = std::fs::read(&p).unwrap();
+    std::fs::write(&p, &bytes[..bytes.len() - 64]).unwrap();
+    let (_, list) = get(&r, "/dashboard/api/runs").await;
+    let live = by_id(&list, "live");
+    assert_eq!(live["status"], "failed", "{live}");
+    assert!(live["error"].as_str().unwrap().contains(stem), "{live}");
+    let (s, _) = get(&r, "/dashboard/api/run/episode?id=live").await;
+    assert_eq!(s, StatusCode::CONFLICT);
 }
 
 #[tokio::test]

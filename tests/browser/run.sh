@@ -24,22 +24,12 @@ if ! command -v chromium >/dev/null 2>&1; then
     exit 0
   fi
 fi
-# The driver speaks the DevTools protocol over Node's own WebSocket (Node 22, or 20.10+ with a
-# flag). Debian's nodejs package is older than that, so a machine without a usable Node skips
-# this test, loudly, rather than failing for want of a tool.
-if ! command -v node >/dev/null 2>&1; then
-  echo "browser: SKIPPED: no node on PATH (Node 20.10 or later is needed)"
-  exit 0
-fi
-node_ver=$(node -p 'process.versions.node')
-node_major=${node_ver%%.*}
-node_minor=$(echo "$node_ver" | cut -d. -f2)
-if [ "$node_major" -lt 20 ] || { [ "$node_major" -eq 20 ] && [ "$node_minor" -lt 10 ]; }; then
-  echo "browser: SKIPPED: node $node_ver has no WebSocket (Node 20.10 or later is needed)"
-  exit 0
-fi
-NODE_FLAGS=()
-[ "$node_major" -lt 22 ] && NODE_FLAGS=(--experimental-websocket)
+# The driver speaks the DevTools protocol over Chromium's --remote-debugging-pipe with
+# Python's standard library alone.
+PYTHON=${PYTHON:-python3}
+# What the run's row must show: the commit the binary records (`–` when it knows none).
+COMMIT=$("$MPG" --version | sed -n 's/.*(commit \(.*\))$/\1/p')
+case "$COMMIT" in ""|unknown) COMMIT="–" ;; esac
 
 tmp=$(mktemp -d)
 pids=()
@@ -74,7 +64,7 @@ CONFIG='{"train": {"num_envs": 4, "rollout_steps": 64, "policy_hidden": [32, 32]
 pids+=($!)
 
 mkdir -p "$(dirname "$SHOT")"
-timeout 170 node "${NODE_FLAGS[@]}" tests/browser/driver.mjs "$(command -v chromium)" "$url" mpg-s0 "$SHOT" "$tmp/profile" || {
+timeout 170 "$PYTHON" tests/browser/driver.py "$(command -v chromium)" "$url" mpg-s0 "$SHOT" "$tmp/profile" "$COMMIT" || {
   echo "browser: FAILED; train stderr:"; tail -5 "$tmp/train.err"; echo "serve stderr:"; tail -5 "$tmp/serve.err"; exit 1;
 }
 echo "browser: ok"

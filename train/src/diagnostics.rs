@@ -22,6 +22,10 @@
 //! - `disc_auc_pool`, `disc_auc_policy`: the target discriminator's ROC AUC separating the
 //!   held-out expert transitions from multi-task pool transitions and from this rollout's.
 //!
+//! Beside these the adapter reports the reward's two components over the rollout as
+//! ordinary reward stats, `shaping_mean` (λ·(p(s) − p(s'))) and `d_term_mean` (the rest of
+//! the reward: the discriminator's term), so a curve shows which of them moves.
+//!
 //! Only the pure statistics live here; the reward adapter (`learned.rs`) scores the probe
 //! data with its model.
 
@@ -99,6 +103,11 @@ fn pearson(x: &[f64], y: &[f64]) -> Option<f64> {
         return None;
     }
     Some(sxy / (sxx * syy).sqrt())
+}
+
+/// Arithmetic mean; `None` for an empty slice.
+pub fn mean(v: &[f64]) -> Option<f64> {
+    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
 }
 
 /// Population standard deviation; `None` for an empty slice.

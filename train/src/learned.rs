@@ -334,10 +334,25 @@ impl RewardSource for LearnedReward {
                 Some(broken as f64 / sc.len() as f64),
             );
         }
-        if fresh && matches!(method, Method::Mpg | Method::NoMultitask | Method::GailProx) {
-            let shaping: Vec<f64> = (sc.proximity.iter().zip(&sc.proximity_next))
+        // The reward's two components over this rollout, so that curves can show which
+        // one moves: the shaping term λ·(p(s) − p(s')) and the discriminator's term (the
+        // reward less the shaping: d, −ln(1 − d) or the logit, as the method reads d).
+        let shaping: Option<Vec<f64>> = (fresh && method.has_proximity()).then(|| {
+            (sc.proximity.iter().zip(&sc.proximity_next))
                 .map(|(&p, &q)| (c.lambda * (p - q)) as f64)
+                .collect()
+        });
+        if let Some(sh) = &shaping {
+            put(&mut m, "shaping_mean", diagnostics::mean(sh));
+        }
+        if fresh && method.has_discriminator() {
+            let d_term: Vec<f64> = (sc.reward.iter().enumerate())
+                .map(|(i, &r)| r as f64 - shaping.as_ref().map_or(0.0, |s| s[i]))
                 .collect();
+            put(&mut m, "d_term_mean", diagnostics::mean(&d_term));
+        }
+        if fresh && matches!(method, Method::Mpg | Method::NoMultitask | Method::GailProx) {
+            let shaping = shaping.unwrap_or_default();
             let d: Vec<f64> = sc.discriminator.iter().map(|&v| v as f64).collect();
             let ratio = match (diagnostics::std_dev(&shaping), diagnostics::std_dev(&d)) {
                 (Some(a), Some(b)) if b > 0.0 => Some(a / b),
@@ -656,6 +671,14 @@ mod tests {
         let share = m["prox_violation_share"].as_f64().unwrap();
         assert!((0.0..=1.0).contains(&share), "{share}");
         assert!(m["shaping_std_ratio"].as_f64().unwrap() >= 0.0);
+        // The two components add up to the reward the rollout was labelled with.
+        let mean = |v: &[f32]| v.iter().map(|&x| x as f64).sum::<f64>() / v.len() as f64;
+        let parts = m["d_term_mean"].as_f64().unwrap() + m["shaping_mean"].as_f64().unwrap();
+        assert!(
+            (parts - mean(&before)).abs() < 1e-5,
+            "{parts} vs {}",
+            mean(&before)
+        );
         // Against the same rows as positives and negatives the AUC is exactly one half.
         assert_eq!(m["disc_auc_policy"].as_f64().unwrap(), 0.5);
 
@@ -674,6 +697,11 @@ mod tests {
         g.relabel(&tr, &mut before).unwrap();
         let gm = g.diagnose(&tr).unwrap();
         assert!(gm.contains_key("disc_auc_pool"), "{gm:?}");
+        let d_term = gm["d_term_mean"].as_f64().unwrap();
+        assert!(
+            (d_term - mean(&before)).abs() < 1e-5,
+            "GAIL's reward is all d term"
+        );
         assert!(
             !gm.keys()
                 .any(|k| k.starts_with("prox_") || k.starts_with("shaping")),

@@ -61,3 +61,23 @@ pub use policy::{ActOutput, ActionKind, ActorCritic, PolicySnapshot};
 pub use reward::{EnvReward, RewardSource, RewardStats, Transitions};
 pub use saved::SavedPolicy;
 pub use trainer::{CurveRow, LoopTime, TrainResult, Trainer};
+
+/// The commit the running program was built from, as its front door recorded it.
+static BUILD_COMMIT: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+
+/// Record the commit this program was built from (e.g. `3f2a9c1d0e4b`, `-dirty` appended
+/// when the tree had uncommitted changes). Runs write it into their checkpoint and
+/// `result.json` (`commit`), so a figure can be traced to the code that made it. The
+/// library cannot know it: the binary does (`mpg` embeds it at build time). Set once; later
+/// calls are ignored.
+pub fn set_build_commit(commit: &str) {
+    let c = commit.trim();
+    if !c.is_empty() {
+        let _ = BUILD_COMMIT.set(c.to_owned());
+    }
+}
+
+/// The commit [`set_build_commit`] recorded, if any.
+pub fn build_commit() -> Option<&'static str> {
+    BUILD_COMMIT.get().map(String::as_str)
+}

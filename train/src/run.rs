@@ -161,7 +161,7 @@ impl RunConfig {
         if !json.trim().is_empty() {
             let over: serde_json::Value =
                 serde_json::from_str(json).map_err(|e| TrainError::Config(e.to_string()))?;
-            merge(&mut base, over);
+            merge_json(&mut base, over);
         }
         let c: RunConfig =
             serde_json::from_value(base).map_err(|e| TrainError::Config(e.to_string()))?;
@@ -206,7 +206,7 @@ struct Complete {
 /// `base` overlaid with the JSON document `json` (unknown fields are an error).
 fn parse_overlay(base: &RunConfig, json: &str) -> serde_json::Result<RunConfig> {
     let mut v = serde_json::to_value(base)?;
-    merge(&mut v, serde_json::from_str(json)?);
+    merge_json(&mut v, serde_json::from_str(json)?);
     let c: Complete = serde_json::from_value(v)?;
     Ok(RunConfig {
         train: c.train,
@@ -219,13 +219,20 @@ fn parse_overlay(base: &RunConfig, json: &str) -> serde_json::Result<RunConfig> 
     })
 }
 
-/// Deep merge of JSON objects (`over` wins; non-objects replace).
-fn merge(base: &mut serde_json::Value, over: serde_json::Value) {
+/// Deep merge of JSON objects, the rule of every config overlay: keys of `over` replace
+/// `base`'s, objects merge key by key, any other value replaces the whole slot.
+///
+/// ```
+/// let mut b = serde_json::json!({"train": {"seed": 1, "num_envs": 8}, "method": "mpg"});
+/// mpg_train::run::merge_json(&mut b, serde_json::json!({"train": {"seed": 2}}));
+/// assert_eq!(b, serde_json::json!({"train": {"seed": 2, "num_envs": 8}, "method": "mpg"}));
+/// ```
+pub fn merge_json(base: &mut serde_json::Value, over: serde_json::Value) {
     match (base, over) {
         (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
             for (k, v) in o {
                 match b.get_mut(&k) {
-                    Some(slot) => merge(slot, v),
+                    Some(slot) => merge_json(slot, v),
                     None => {
                         b.insert(k, v);
                     }
@@ -680,6 +687,7 @@ fn run_democond(
         loop_time: Default::default(),
         bc: Some(stats.finetune.clone()),
         config: config.train.clone(),
+        commit: crate::build_commit().map(String::from),
     };
     let json = serde_json::to_vec_pretty(&serde_json::json!({ "democond": stats }))
         .map_err(|e| TrainError::InvalidInput(e.to_string()))?;

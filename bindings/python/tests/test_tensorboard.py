@@ -114,6 +114,12 @@ def test_tensorboard_finds_the_curve_scalars(run):
                 if isinstance(r["reward_stats"].get(key), float)}
         assert want, key
         assert series(f"reward/{key}") == want, key
+    # The reward's two components, on the evaluation rows beside the diagnostics.
+    for key in ["d_term_mean", "shaping_mean"]:
+        want = {r["env_steps"]: f32(r["reward_stats"][key]) for r in rows
+                if key in r["reward_stats"]}
+        assert want, key
+        assert series(f"reward/{key}") == want, key
     for key in DIAGNOSTICS:
         want = {r["env_steps"]: f32(r["reward_stats"][key]) for r in rows
                 if key in r["reward_stats"]}

@@ -317,10 +317,10 @@ pub(crate) async fn run_maps(
 #[utoipa::path(get, operation_id = "dashboard_run_episode", path = "/dashboard/api/run/episode", tag = "dashboard",
     params(RunQuery),
     responses(
-        (status = 200, description = "The first episode of the run's evaluation, replayed with its saved policy, as a PNG sheet of frames", body = Episode),
+        (status = 200, description = "The first episode of the run's evaluation, replayed with its final policy (or, while it trains, its latest checkpoint's), as a PNG sheet of frames", body = Episode),
         (status = 400, description = "No id, or an unknown query field", body = ErrorBody),
         (status = 404, description = "No such run", body = ErrorBody),
-        (status = 409, description = "No saved policy yet (it is saved when the run finishes)", body = ErrorBody),
+        (status = 409, description = "No policy to replay yet (one is saved with each checkpoint and at the end)", body = ErrorBody),
     ))]
 pub(crate) async fn run_episode(
     State(state): State<Arc<AppState>>,

@@ -197,7 +197,22 @@ function drawMap(canvas, grid, lo, hi) {
   canvas.dataset.cells = String(rows * cols);
 }
 
+// The reward's two parts in one chart: which of them moves is the first question about
+// a learned reward that does not train (an inert or a drowning shaping term).
+const COMPONENTS = [["reward_stats.d_term_mean", "d term"], ["reward_stats.shaping_mean", "λ·Δp"], ["reward_mean", "reward"]];
+function renderComponents(series) {
+  const fig = document.getElementById("components");
+  const parts = COMPONENTS.filter(([k]) => series[k] && series[k].length && k !== "reward_mean");
+  fig.hidden = !parts.length;
+  if (!parts.length) return;
+  const lines = COMPONENTS.filter(([k]) => series[k] && series[k].length)
+    .map(([k, label], i) => ({ colour: PALETTE[i], label, points: series[k] }));
+  lineChart(fig.querySelector("canvas"), lines, { title: "reward components (mean per step)", ylabel: "reward" });
+  fig.dataset.lines = String(lines.length);
+}
+
 function renderSeries(series) {
+  renderComponents(series);
   const div = document.getElementById("series");
   const keys = Object.keys(series).sort((a, b) => (a === "success" ? -1 : b === "success" ? 1 : a.localeCompare(b)));
   const have = new Map([...div.querySelectorAll("figure")].map((f) => [f.dataset.key, f]));
@@ -235,12 +250,16 @@ async function refreshDetail(summary) {
     state.mapsSteps = summary.env_steps;
   }
   const enote = document.getElementById("episode-note");
+  // The policy replayed: the final one, or while training the latest checkpoint's.
+  const version = summary.id + "@" + (summary.policy_iteration ?? "final");
   if (!summary.has_policy) {
-    enote.textContent = "(replayed once the run has saved its policy, at its end)";
-  } else if (state.episodeFor !== summary.id) {
-    state.episodeFor = summary.id;
+    enote.textContent = "(replayed once the run has saved a checkpoint)";
+  } else if (state.episodeFor !== version) {
+    state.episodeFor = version;
     const e = await api("run/episode?id=" + encodeURIComponent(summary.id));
-    enote.textContent = `(seed ${e.seed}: ${e.steps} steps, ${e.success ? "success" : "no success"}; a frame every ${e.every} step${e.every > 1 ? "s" : ""})`;
+    const which = e.iteration === null || e.iteration === undefined ? "final policy" : `policy of iteration ${e.iteration}`;
+    enote.textContent = `(${which}, seed ${e.seed}: ${e.steps} steps, ${e.success ? "success" : "no success"}; a frame every ${e.every} step${e.every > 1 ? "s" : ""})`;
+    document.getElementById("episode").dataset.iteration = String(e.iteration ?? "final");
     playEpisode(e);
   }
 }
@@ -265,7 +284,7 @@ function playEpisode(e) {
 
 function select(id) {
   state.selected = id; state.detailSteps = -1; state.mapsSteps = -1; state.detailStatus = null;
-  if (state.episodeFor !== id) { clearInterval(state.episodeTimer); state.episodeFor = null; }
+  if (!(state.episodeFor || "").startsWith(id + "@")) { clearInterval(state.episodeTimer); state.episodeFor = null; }
   document.getElementById("detail").hidden = false;
   document.getElementById("detail-id").textContent = id;
   for (const tr of document.querySelectorAll("tr.run")) tr.classList.toggle("selected", tr.dataset.id === id);

@@ -54,7 +54,8 @@ pub(crate) struct RunSummary {
     pub env: Option<String>,
     /// Training seed, likewise.
     pub seed: Option<u64>,
-    /// The commit the run was built from, when its files record one (today's runs do not).
+    /// The commit of the `mpg` that wrote the run (`result.json`'s, else the checkpoint's),
+    /// when its files record one (runs of builds before it was recorded do not).
     pub commit: Option<String>,
     /// Running, finished or failed.
     pub status: Status,
@@ -73,8 +74,12 @@ pub(crate) struct RunSummary {
     /// Whether the reward maps can be drawn (a grid-corners or Maze2D run with a reward
     /// checkpoint).
     pub has_maps: bool,
-    /// Whether an episode can be replayed (the run saved its policy, at its end).
+    /// Whether an episode can be replayed: the final policy of a finished run, or the
+    /// latest checkpoint's policy of one that is training.
     pub has_policy: bool,
+    /// The training iteration of the policy that would be replayed, when it is a
+    /// checkpoint's (`null` for a finished run's final policy).
+    pub policy_iteration: Option<u64>,
 }
 
 /// A run as read: its summary, where it is, and its curve rows.
@@ -84,6 +89,8 @@ pub(crate) struct Run {
     pub rows: Vec<CurveRow>,
     /// The checkpoint's `state.json`, when it has one that reads.
     pub state: Option<Value>,
+    /// The policy to replay (the stem of its `.json` and `.safetensors`), when there is one.
+    pub policy_stem: Option<PathBuf>,
 }
 
 /// Every run directory under `root`, in path order (at most [`MAX_RUNS`]); symbolic links
@@ -289,7 +296,9 @@ pub(crate) fn read_run(id: String, dir: &Path, now: SystemTime) -> Run {
         idle_s: 0.0,
         has_maps: false,
         has_policy: false,
+        policy_iteration: None,
     };
+    let mut policy_stem = None;
     let mut errors: Vec<String> = Vec::new();
     let rows = read_curve(&dir.join("curve.jsonl")).unwrap_or_else(|e| {
         errors.push(e);
@@ -306,6 +315,7 @@ pub(crate) fn read_run(id: String, dir: &Path, now: SystemTime) -> Run {
         s.method = st["method"].as_str().map(String::from);
         s.env = st["env"].as_str().map(String::from);
         s.seed = st["config"]["seed"].as_u64();
+        s.commit = st["commit"].as_str().map(String::from);
     }
     let result_path = dir.join("result.json");
     let finished = result_path.is_file();
@@ -333,9 +343,31 @@ pub(crate) fn read_run(id: String, dir: &Path, now: SystemTime) -> Run {
                 Ok(()) if is_link(&dir.join("policy.json")) => {
                     errors.push("policy.json: missing or a symbolic link".into());
                 }
-                Ok(()) => s.has_policy = true,
+                Ok(()) => {
+                    s.has_policy = true;
+                    policy_stem = Some(dir.join("policy"));
+                }
                 Err(e) => errors.push(e),
             }
+        }
+    } else if let Some(st) = &state
+        && let Some(stem) = st["policy"].as_str().filter(|p| is_plain_name(p))
+    {
+        // A running run's latest policy, saved with its checkpoint.
+        let ck = dir.join("checkpoint");
+        let weights = ck.join(format!("{stem}.safetensors"));
+        match check_safetensors(&weights) {
+            Ok(()) if is_link(&ck.join(format!("{stem}.json"))) => {
+                errors.push(format!(
+                    "checkpoint/{stem}.json: missing or a symbolic link"
+                ));
+            }
+            Ok(()) => {
+                s.has_policy = true;
+                s.policy_iteration = st["iteration"].as_u64();
+                policy_stem = Some(ck.join(stem));
+            }
+            Err(e) => errors.push(e),
         }
     }
     s.env_steps = rows.last().map_or(0, |r| r.env_steps);
@@ -396,6 +428,7 @@ pub(crate) fn read_run(id: String, dir: &Path, now: SystemTime) -> Run {
         dir: dir.to_path_buf(),
         rows,
         state,
+        policy_stem,
     }
 }
 

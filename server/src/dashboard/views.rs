@@ -100,6 +100,9 @@ pub(crate) struct Episode {
     pub steps: u32,
     /// Whether the episode succeeded.
     pub success: bool,
+    /// The training iteration of the replayed policy when it is a running run's latest
+    /// checkpoint's; `null` for a finished run's final policy.
+    pub iteration: Option<u64>,
     /// Frame width, pixels.
     pub width: u32,
     /// Frame height, pixels.
@@ -114,12 +117,20 @@ pub(crate) struct Episode {
 
 /// Replay one episode of `run`'s saved policy (deterministic, as the evaluation acts).
 pub(crate) fn episode(run: &Run) -> Result<Episode, String> {
-    if !run.summary.has_policy {
-        return Err("the run has no saved policy yet (it is saved when the run finishes)".into());
-    }
-    let policy =
-        mpg_train::SavedPolicy::load(&run.dir.join("policy")).map_err(|e| e.to_string())?;
-    let seed = eval_seed(&run.dir.join("result.json"));
+    let Some(stem) = run.policy_stem.as_ref().filter(|_| run.summary.has_policy) else {
+        return Err(
+            "the run has no policy to replay yet (one is saved with each checkpoint \
+                    and at the end)"
+                .into(),
+        );
+    };
+    let policy = mpg_train::SavedPolicy::load(stem).map_err(|e| e.to_string())?;
+    let seed = match (&run.summary.policy_iteration, &run.state) {
+        (Some(_), Some(st)) => st["config"]["eval"]["seed"]
+            .as_u64()
+            .unwrap_or(mpg_train::EVAL_SEED),
+        _ => eval_seed(&run.dir.join("result.json")),
+    };
     let mut env = mpg_envs::make(policy.env(), policy.options()).map_err(|e| e.to_string())?;
     let spec = env.spec().clone();
     let mut pol: Box<dyn mpg_envs::Policy> = Box::new(policy);
@@ -161,6 +172,7 @@ pub(crate) fn episode(run: &Run) -> Result<Episode, String> {
         seed,
         steps: t,
         success,
+        iteration: run.summary.policy_iteration,
         width: w,
         height: h,
         frames,

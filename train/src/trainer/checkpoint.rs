@@ -42,6 +42,13 @@ struct State {
     weights: String,
     reward_dir: String,
     curve: Vec<CurveRow>,
+    /// Stem of the policy as of this checkpoint, saved as `save_policy` saves the final one
+    /// (so a running run's latest policy can be replayed, e.g. by the dashboard).
+    #[serde(default)]
+    policy: Option<String>,
+    /// The commit of the program that wrote the checkpoint ([`crate::build_commit`]).
+    #[serde(default)]
+    commit: Option<String>,
 }
 
 impl Trainer {
@@ -178,6 +185,8 @@ impl Trainer {
         }
         let bytes = safetensors_bytes(&named)?;
         write_atomic(&dir.join(&weights), &bytes)?;
+        let policy = format!("policy-{:08}", self.iteration);
+        self.save_policy(&dir.join(&policy))?;
         let rdir = dir.join(&reward_dir);
         std::fs::create_dir_all(&rdir).map_err(|e| TrainError::io(&rdir, e))?;
         self.reward.save(&rdir)?;
@@ -199,6 +208,8 @@ impl Trainer {
             weights: weights.clone(),
             reward_dir: reward_dir.clone(),
             curve: self.curve.clone(),
+            policy: Some(policy.clone()),
+            commit: crate::build_commit().map(String::from),
         };
         let json =
             serde_json::to_vec_pretty(&st).map_err(|e| TrainError::InvalidInput(e.to_string()))?;
@@ -208,7 +219,8 @@ impl Trainer {
             for e in entries.flatten() {
                 let name = e.file_name().to_string_lossy().into_owned();
                 let stale = (name.starts_with("weights-") && name != weights)
-                    || (name.starts_with("reward-") && name != reward_dir);
+                    || (name.starts_with("reward-") && name != reward_dir)
+                    || (name.starts_with("policy-") && !name.starts_with(&format!("{policy}.")));
                 if stale {
                     let p = e.path();
                     let _ = if p.is_dir() {

@@ -134,6 +134,10 @@ pub struct TrainResult {
     pub bc: Option<BcStats>,
     /// The config.
     pub config: TrainConfig,
+    /// The commit the program that finished the run was built from
+    /// ([`crate::build_commit`]), when it recorded one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub commit: Option<String>,
 }
 
 impl Trainer {

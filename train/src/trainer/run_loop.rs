@@ -180,6 +180,7 @@ impl Trainer {
             loop_time: session.loop_time,
             bc: self.bc_stats.clone(),
             config: self.config.clone(),
+            commit: crate::build_commit().map(String::from),
         };
         if let Some(dir) = &self.out_dir {
             self.write_curve()?;
