@@ -129,6 +129,7 @@ pub fn run(a: Args) -> CliResult {
         .collect();
     let log_text = text("proximity, log scale", "log10 p(s)");
     heatmap(&p_log_png, &log10, -6.0, 0.0, cell, &log_text).map_err(train_err)?;
+    let truth = against_truth(&a, &model, &maps.proximity)?;
     let source = match &a.checkpoint {
         Some(p) => json!({ "checkpoint": p }),
         None => json!({ "pretrain_steps": a.steps, "seed": a.seed }),
@@ -142,6 +143,7 @@ pub fn run(a: Args) -> CliResult {
         "proximity_scale_max": p_hi,
         "proximity_min": finite().fold(f32::INFINITY, f32::min),
         "stats": stats,
+        "against_truth": truth,
     });
     let bytes = serde_json::to_vec_pretty(&doc).map_err(|e| CliError::Usage(e.to_string()))?;
     mpg_envs::dataset::write_atomic(&a.out.join("maps.json"), &bytes)?;
@@ -164,8 +166,69 @@ pub fn run(a: Args) -> CliResult {
         for f in [&d_png, &p_png, &p_log_png, &a.out.join("maps.json")] {
             println!("  {}", f.display());
         }
+        if let Some(r) = truth["prox_rank_true"].as_f64() {
+            print!("  Spearman(p, true distance to the demos' cells) {r:.3}");
+            if let Some(e) = truth["prox_lp_mae"].as_f64() {
+                print!(", mean |p − p*| against the exact LP {e:.2e}");
+            }
+            println!(" over {} cells", truth["cells"]);
+        }
     }
     Ok(())
+}
+
+/// The proximity map against ground truth over every free cell, from the cells the
+/// target demos (of `--data`, the preset's) visit: Spearman with the true distance (grid:
+/// steps, from the exact LP `p* = min(1, ζ·steps)`; Maze2D: BFS cells) and, on the grid,
+/// the mean |p − p*|. The same figures a run reports per evaluation over its rollout's
+/// states (`prox_rank_true`, `prox_lp_mae`), here over the whole map.
+fn against_truth(a: &Args, model: &RewardModel, prox: &[Vec<f32>]) -> CliResult<serde_json::Value> {
+    if !model.method().has_proximity() {
+        return Ok(json!({}));
+    }
+    let id = model.spec().id.clone();
+    let data = prepare_data(&a.data, &id, &|_, _, _| {}).map_err(train_err)?;
+    let od = data.target.obs_dim;
+    let (mut p, mut dist, mut star) = (Vec::new(), Vec::new(), Vec::new());
+    match model.spec().family {
+        mpg_envs::Family::GridCorners => {
+            let zeta = f64::from(model.config().zeta);
+            let mut cells: Vec<(i32, i32)> = (data.target.observations)
+                .chunks_exact(od)
+                .map(mpg_envs::grid::observed_cell)
+                .collect();
+            cells.sort_unstable();
+            cells.dedup();
+            let lp = oracle::grid_proximity(&cells, zeta).map_err(reward_err)?;
+            for (x, y) in mpg_envs::grid::GridCorners::cells() {
+                let (r, c) = (y as usize - 1, x as usize - 1);
+                p.push(f64::from(prox[r][c]));
+                star.push(lp[r][c]);
+                dist.push(if zeta > 0.0 {
+                    lp[r][c] / zeta
+                } else {
+                    lp[r][c]
+                });
+            }
+        }
+        _ => {
+            let field = mpg_envs::maze::StateSetDistance::new(&data.target.observations);
+            for (r, c) in mpg_envs::maze::MazeMap::get().free_cells() {
+                let o = mpg_envs::maze::observation([r as f32, c as f32], [0.0, 0.0]);
+                if let Some(d) = field.cells(&o) {
+                    p.push(f64::from(prox[r][c]));
+                    dist.push(f64::from(d));
+                }
+            }
+        }
+    }
+    let mae = (!star.is_empty())
+        .then(|| p.iter().zip(&star).map(|(a, b)| (a - b).abs()).sum::<f64>() / star.len() as f64);
+    Ok(json!({
+        "cells": p.len(),
+        "prox_rank_true": mpg_train::diagnostics::spearman(&p, &dist),
+        "prox_lp_mae": mae,
+    }))
 }
 
 /// The reward model the maps are drawn from: `--checkpoint`'s (checked against the id when

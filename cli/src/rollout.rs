@@ -24,7 +24,9 @@ pub struct Args {
     #[arg(long, default_value = "bits")]
     format: String,
     /// Score every step with a reward checkpoint (a run's `checkpoint/` folder or a reward
-    /// model folder): `json` output gains the per-step discriminator, proximity and reward.
+    /// model folder): `json` output gains the per-step discriminator, proximity and reward,
+    /// and the episode's proximity diagnostics (Spearman with the steps still to go to
+    /// success, the share of transitions breaking `p(s) ≤ p(s') + ζ`).
     #[arg(long)]
     reward: Option<std::path::PathBuf>,
 }
@@ -46,7 +48,7 @@ pub fn run(a: Args) -> CliResult {
     env.reset(Some(a.seed), &mut obs)?;
     pol.reset(a.seed);
     let mut rows = vec![obs.clone()];
-    let (mut actions, mut dones) = (Vec::new(), Vec::new());
+    let (mut actions, mut dones, mut successes) = (Vec::new(), Vec::new(), Vec::new());
     for _ in 0..a.steps {
         pol.act(&obs, &mut act)?;
         let out = env.step(&act, &mut obs)?;
@@ -54,6 +56,7 @@ pub fn run(a: Args) -> CliResult {
         actions.extend_from_slice(&act);
         let end = out.terminated || out.truncated;
         dones.push(if end { 1.0 } else { 0.0 });
+        successes.push(out.success);
         if end {
             break;
         }
@@ -75,11 +78,27 @@ pub fn run(a: Args) -> CliResult {
             model
                 .score(&flat[..n * od], &actions, &flat[od..], &dones, &mut s)
                 .map_err(reward_err)?;
+            // The run's per-evaluation diagnostics, over this one episode.
+            let ends: Vec<bool> = dones.iter().map(|&d| d > 0.0).collect();
+            let to_go = mpg_train::diagnostics::rollout_steps_to_success(1, &ends, &successes);
+            let (x, y) = mpg_train::diagnostics::known_pairs(&s.proximity, &to_go);
+            let zeta = model.config().zeta;
+            let broken = (s.proximity.iter().zip(&s.proximity_next))
+                .filter(|&(&p, &q)| p - q - zeta > 0.0)
+                .count();
+            let diagnostics = model.method().has_proximity().then(|| {
+                serde_json::json!({
+                    "prox_rank_to_success": mpg_train::diagnostics::spearman(&x, &y),
+                    "steps_ranked": x.len(),
+                    "prox_violation_share": broken as f64 / n.max(1) as f64,
+                })
+            });
             Some(serde_json::json!({
                 "reward": s.reward,
                 "discriminator": s.discriminator,
                 "proximity": s.proximity,
                 "proximity_next": s.proximity_next,
+                "diagnostics": diagnostics,
             }))
         }
     };

@@ -78,6 +78,23 @@ fn train_runs_end_to_end_and_writes_a_valid_result() {
     assert_eq!(r["env"], "MPG-GridCorners-BottomLeft-v0");
     let s = r["success_rate"].as_f64().unwrap();
     assert!((0.0..=1.0).contains(&s));
+    // The grid's proximity is held against the exact LP at every evaluation after the first.
+    let curve = std::fs::read_to_string(out.join("curve.jsonl")).unwrap();
+    let rows: Vec<serde_json::Value> = curve
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let lp: Vec<f64> = (rows.iter())
+        .filter_map(|r| r["reward_stats"]["prox_lp_mae"].as_f64())
+        .collect();
+    assert!(
+        !lp.is_empty() && lp.iter().all(|e| (0.0..=1.0).contains(e)),
+        "{lp:?}"
+    );
+    assert!(
+        rows.iter()
+            .any(|r| r["reward_stats"]["prox_rank_true"].is_f64())
+    );
     assert_eq!(r["run_config"]["reward"]["method"], "mpg");
     assert_eq!(
         r["target_demos"][0], 1,
@@ -387,6 +404,13 @@ fn heatmap_draws_the_grid_maps_and_refuses_other_families() {
     let rows = maps["discriminator"].as_array().unwrap();
     assert_eq!(rows.len(), 6);
     assert!(rows.iter().all(|r| r.as_array().unwrap().len() == 6));
+    // The map against the exact LP and the true distance, over every cell.
+    let t = &maps["against_truth"];
+    assert_eq!(t["cells"], 36, "{t}");
+    let rho = t["prox_rank_true"].as_f64().unwrap();
+    assert!((-1.0..=1.0).contains(&rho), "{t}");
+    let mae = t["prox_lp_mae"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&mae), "{t}");
     let (code, _, stderr) = mpg(&["heatmap", "MPG-DoorLock-v0", "--data", d, "--out", o]);
     assert_eq!(code, 2);
     assert!(
@@ -460,6 +484,10 @@ fn a_trained_run_is_drawn_and_scored_from_its_checkpoint() {
     for k in ["reward", "discriminator", "proximity", "proximity_next"] {
         assert_eq!(r["scores"][k].as_array().unwrap().len(), steps, "{k}");
     }
+    let dg = &r["scores"]["diagnostics"];
+    let share = dg["prox_violation_share"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&share), "{dg}");
+    assert!(dg["steps_ranked"].as_u64().unwrap() <= steps as u64, "{dg}");
     let (_, again, _) = mpg(&args);
     assert_eq!(stdout, again);
     let (code, _, stderr) = mpg(&[&args[..6], &["--format", "bits"]].concat());

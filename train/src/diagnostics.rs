@@ -15,6 +15,10 @@
 //! - `prox_rank_true`: where the env knows the true temporal distance to the expert's
 //!   states (Maze2D: BFS over free cells from the cells the target demos visit), Spearman's
 //!   correlation of the proximity with it over this rollout's states.
+//! - `prox_lp_mae`: where the exact proximity is known (grid corners: the LP of
+//!   `mpg_reward::oracle` over the world's transition graph, from the cells the target demos
+//!   visit, at the reward's ζ), the mean |p(s) − p*(s)| over this rollout's states: the
+//!   paper's Eq. 3 solved exactly against what the network learned, while it trains.
 //! - `prox_violation_share`: the share of this rollout's transitions breaking the
 //!   proximity's constraint `p(s) ≤ p(s') + ζ`.
 //! - `shaping_std_ratio`: std(λ·(p(s) − p(s'))) / std(d) over the rollout: near 0 the
@@ -32,10 +36,11 @@
 use mpg_envs::dataset::Dataset;
 
 /// The diagnostics' keys in `reward_stats`, in the order reports show them.
-pub const KEYS: [&str; 7] = [
+pub const KEYS: [&str; 8] = [
     "prox_rank_expert",
     "prox_rank_policy",
     "prox_rank_true",
+    "prox_lp_mae",
     "prox_violation_share",
     "shaping_std_ratio",
     "disc_auc_pool",
@@ -103,6 +108,17 @@ fn pearson(x: &[f64], y: &[f64]) -> Option<f64> {
         return None;
     }
     Some(sxy / (sxx * syy).sqrt())
+}
+
+/// Mean |a − b| over the pairs where `b` is known; `None` without one.
+pub fn mean_abs_error(values: &[f32], truth: &[Option<f64>]) -> Option<f64> {
+    let (x, y) = known_pairs(values, truth);
+    mean(
+        &x.iter()
+            .zip(&y)
+            .map(|(a, b)| (a - b).abs())
+            .collect::<Vec<_>>(),
+    )
 }
 
 /// Arithmetic mean; `None` for an empty slice.
@@ -190,6 +206,8 @@ pub struct Probe {
     pub pool: ProbeRows,
     /// The env's true distance to the expert's states, if it has one.
     pub truth: Option<TrueDistance>,
+    /// The exact optimum `p*(s)` of the proximity objective, where it is computable.
+    pub optimum: Option<TrueDistance>,
 }
 
 impl std::fmt::Debug for Probe {
@@ -198,6 +216,7 @@ impl std::fmt::Debug for Probe {
             .field("expert_rows", &self.expert.len())
             .field("pool_rows", &self.pool.len())
             .field("truth", &self.truth.is_some())
+            .field("optimum", &self.optimum.is_some())
             .finish()
     }
 }
@@ -258,12 +277,19 @@ impl Probe {
             expert_to_go: steps_to_success(expert),
             pool: ProbeRows::take(pool, (0..k).map(|j| j * n / k.max(1))),
             truth: None,
+            optimum: None,
         }
     }
 
     /// The same probe, with the env's true distance to the expert's states.
     pub fn with_truth(mut self, truth: TrueDistance) -> Probe {
         self.truth = Some(truth);
+        self
+    }
+
+    /// The same probe, with the exact proximity `p*(s)` (read with the model's own ζ).
+    pub fn with_optimum(mut self, optimum: TrueDistance) -> Probe {
+        self.optimum = Some(optimum);
         self
     }
 }

@@ -377,6 +377,18 @@ impl RewardSource for LearnedReward {
             let (x, y) = diagnostics::known_pairs(&dist, &to_go);
             put(&mut m, "prox_rank_true", diagnostics::spearman(&x, &y));
         }
+        if fresh
+            && method.has_proximity()
+            && let Some(opt) = &probe.optimum
+        {
+            let od = batch.obs_dim;
+            let star: Vec<Option<f64>> = batch.obs.chunks_exact(od).map(|o| opt(o)).collect();
+            put(
+                &mut m,
+                "prox_lp_mae",
+                diagnostics::mean_abs_error(&sc.proximity, &star),
+            );
+        }
         let expert = score_rows(&self.model, &probe.expert, &mut self.probe_scores)?;
         if let Some(sign) = distance_sign {
             let dist: Vec<f32> = expert.proximity.iter().map(|&p| sign * p).collect();

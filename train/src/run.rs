@@ -417,6 +417,32 @@ fn probe_for(id: &str, config: &RunConfig, data: &RunData) -> Result<Probe> {
             let field = mpg_envs::maze::StateSetDistance::new(&data.target.observations);
             probe.with_truth(std::sync::Arc::new(move |o| field.cells(o).map(f64::from)))
         }
+        Family::GridCorners => {
+            // The exact optimum of Eq. 3 over the world's graph, from the cells the target
+            // demos visit, at the reward's ζ: p*(s) = min(1, ζ · steps to them).
+            let zeta = f64::from(config.reward.zeta);
+            let mut cells: Vec<(i32, i32)> = (data.target.observations)
+                .chunks_exact(data.target.obs_dim)
+                .map(mpg_envs::grid::observed_cell)
+                .collect();
+            cells.sort_unstable();
+            cells.dedup();
+            let lp = std::sync::Arc::new(mpg_reward::oracle::grid_proximity(&cells, zeta)?);
+            let at = move |o: &[f32]| {
+                let (x, y) = mpg_envs::grid::observed_cell(o);
+                let row = lp.get(usize::try_from(y - 1).ok()?)?;
+                row.get(usize::try_from(x - 1).ok()?).copied()
+            };
+            let at = std::sync::Arc::new(at);
+            let steps = at.clone();
+            let probe = probe.with_optimum(at);
+            if zeta > 0.0 {
+                // In steps, the scale of Maze2D's truth (capped where p* reaches 1).
+                probe.with_truth(std::sync::Arc::new(move |o| steps(o).map(|p| p / zeta)))
+            } else {
+                probe
+            }
+        }
         _ => probe,
     })
 }

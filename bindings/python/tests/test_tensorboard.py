@@ -32,7 +32,7 @@ SMALL = {
 
 # The diagnostics of train/src/diagnostics.rs (KEYS) that the grid run reports on its
 # evaluation rows.
-DIAGNOSTICS = ["prox_rank_expert", "prox_violation_share", "disc_auc_policy"]
+DIAGNOSTICS = ["prox_rank_expert", "prox_violation_share", "disc_auc_policy", "prox_lp_mae"]
 
 
 def f32(x):
