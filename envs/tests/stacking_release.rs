@@ -217,14 +217,17 @@ fn a_block_opened_in_mid_air_falls_to_the_table() {
 }
 
 #[test]
-#[ignore = "fails today on some seeds: the block lands up to 15 mm off centre with the full \
-            grip, 1-2.5 mm in the plane but up to 12 mm across it with a gentle one; see \
-            docs/BENCHMARKS.md (Block Stacking)"]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "physics-heavy: run with cargo test --release"
+)]
 fn a_block_released_onto_another_rests_centred() {
-    // A gentle grip (servo target 6 mm inside the faces): with both servos saturated at
-    // full grip the block and fingers drift together, and the block leaves with one finger.
-    const GRIP: f32 = -0.28;
-    for seed in 0..5 {
+    // The expert's full grip: Block Stacking's mirrored finger drive keeps the held block
+    // under the palm (with independent servos, both saturated, it drifted with the fingers
+    // and left with one of them; see docs/BENCHMARKS.md, Block Stacking).
+    const GRIP: f32 = 1.0;
+    let mut worst = 0.0f32;
+    for seed in 0..20 {
         let (mut env, mut obs) = grasp_purple(seed, 0.25, GRIP);
         let bottom = block(&obs, Colour::Blue);
         // Over the blue block, let the sway die out, then lower until the purple one is
@@ -246,9 +249,12 @@ fn a_block_released_onto_another_rests_centred() {
         let bottom = block(&obs, Colour::Blue);
         let (dx, dy) = (top[0] - bottom[0], top[1] - bottom[1]);
         eprintln!(
-            "seed {seed}: placed {:.2} mm off centre",
-            dx.hypot(dy) * 1e3
+            "seed {seed}: placed {:.2} mm off centre (x {:+.2}, y {:+.2})",
+            dx.hypot(dy) * 1e3,
+            dx * 1e3,
+            dy * 1e3
         );
+        worst = worst.max(dx.hypot(dy));
         assert!(
             dx.hypot(dy) < 0.01,
             "seed {seed}: {dx} {dy} off the centre of the bottom block"
@@ -259,6 +265,7 @@ fn a_block_released_onto_another_rests_centred() {
         );
         assert!(env.task().episode().unwrap().evaluate(TARGET).success);
     }
+    eprintln!("worst placement over seeds 0-19: {:.2} mm", worst * 1e3);
 }
 
 #[test]

@@ -12,7 +12,8 @@
 //!   [`Scene::tcp`], [`Scene::opening`] and [`Scene::gripper_touches`].
 //! - [`Gripper`] ([`gripper`]): a kinematic palm moved like a mocap target by at most
 //!   [`ACTION_SCALE`] per axis per step, and two dynamic fingers on prismatic joints with
-//!   force-based position servos limited to [`GRIP_FORCE`].
+//!   force-based position servos limited to [`GRIP_FORCE`], driven independently or
+//!   mirrored ([`FingerDrive`]; [`Scene::with_drive`]).
 //! - [`contact`]: the world settings every scene shares.
 //! - [`render`]: a ray caster that draws every collider in the colour packed in its
 //!   `user_data`, seen by a fixed [`Camera`].
@@ -56,8 +57,8 @@ pub use contact::{
     CONTACT_DAMPING_RATIO, CONTACT_SOFTNESS_HZ, CONTROL_DT, PIPELINE_STEPS, SOLVER_ITERATIONS,
 };
 pub use gripper::{
-    ACTION_SCALE, FINGER_CLOSED, FINGER_DROP, FINGER_HALF, FINGER_OPEN, FINGER_REACH, GRIP_FORCE,
-    Gripper, PALM_HALF,
+    ACTION_SCALE, FINGER_CLOSED, FINGER_DROP, FINGER_HALF, FINGER_OPEN, FINGER_REACH, FingerDrive,
+    GRIP_FORCE, Gripper, PALM_HALF,
 };
 pub use render::{Camera, rgb, unpack_rgb};
 pub use scene::{Scene, Table};

@@ -6,7 +6,7 @@ use rapier3d::parry::shape::Cuboid;
 use rapier3d::prelude::*;
 
 use super::contact::{self, PIPELINE_STEPS};
-use super::gripper::{ACTION_SCALE, FINGER_HALF, FINGER_REACH, Gripper, PALM_HALF};
+use super::gripper::{ACTION_SCALE, FINGER_HALF, FINGER_REACH, FingerDrive, Gripper, PALM_HALF};
 use super::render::{self, Camera, colours};
 
 /// Half-thickness of the table top.
@@ -48,6 +48,17 @@ impl Scene {
     /// A world with the floor, `table` and the gripper at `hand` (clipped to the bounds)
     /// with its fingers open.
     pub fn new(table: Table, hand_low: Vector, hand_high: Vector, hand: Vector) -> Scene {
+        Self::with_drive(table, hand_low, hand_high, hand, FingerDrive::Independent)
+    }
+
+    /// [`Scene::new`] with the gripper's fingers driven by `drive`.
+    pub fn with_drive(
+        table: Table,
+        hand_low: Vector,
+        hand_high: Vector,
+        hand: Vector,
+        drive: FingerDrive,
+    ) -> Scene {
         let mut world = contact::world();
         let table_pos = table.top;
         let ground = world
@@ -70,7 +81,7 @@ impl Scene {
             &mut world.bodies,
         );
         let hand = hand.clamp(hand_low, hand_high);
-        let gripper = Gripper::insert(&mut world, hand);
+        let gripper = Gripper::insert_with(&mut world, hand, drive);
         Scene {
             world,
             ground,
@@ -364,6 +375,84 @@ mod tests {
         // The fingers hang below the palm and stay with it.
         let tcp = s.tcp();
         assert!((s.hand().z - tcp.z - FINGER_DROP).abs() < 2e-3, "{tcp:?}");
+    }
+
+    /// Grasp a cube standing 5 mm off the palm centre, lift it, carry it 0.2 m along x and
+    /// stop; return every step's palm, finger and cube x, bit for bit, and the scene.
+    fn grasp_and_carry(drive: FingerDrive) -> (Vec<u32>, Scene, RigidBodyHandle) {
+        let table = Table {
+            top: Vector::new(0.0, 0.6, 0.0),
+            half_xy: [0.7, 0.4],
+        };
+        let mut s = Scene::with_drive(
+            table,
+            Vector::new(-0.5, 0.4, 0.05),
+            Vector::new(0.5, 1.0, 0.5),
+            Vector::new(0.0, 0.6, 0.2),
+            drive,
+        );
+        let h = 0.04;
+        let (cube, _) = s.add_dynamic(
+            RigidBodyBuilder::dynamic().translation(Vector::new(0.005, 0.6, h)),
+            vec![ColliderBuilder::cuboid(h, h, h).mass(0.1).friction(1.0)],
+        );
+        let mut trace = Vec::new();
+        let hold_z = 2.0 * h + PALM_HALF.z + 0.004;
+        let script = (0..60)
+            .map(|_| (0.0, -1.0))
+            .chain((0..20).map(|_| (0.0, 1.0)))
+            .chain((0..20).map(|_| (0.0, 1.0)))
+            .chain((0..20).map(|_| (1.0, 1.0)))
+            .chain((0..60).map(|_| (0.0, 1.0)));
+        for (k, (ax, grip)) in script.enumerate() {
+            let z = if k < 80 { hold_z } else { 0.25 };
+            let az = ((z - s.hand().z) / ACTION_SCALE).clamp(-0.4, 1.0);
+            s.step_control(&[ax, 0.0, az, grip]);
+            let [a, b] = s.gripper.fingers;
+            for v in [
+                s.hand().x,
+                s.translation(a).x,
+                s.translation(b).x,
+                s.translation(cube).x,
+            ] {
+                trace.push(v.to_bits());
+            }
+        }
+        (trace, s, cube)
+    }
+
+    #[test]
+    fn the_default_scene_drives_its_fingers_independently() {
+        // FactorWorld builds its scenes with `Scene::new`: that must stay the independent
+        // drive, step for step, whatever the mirrored drive does.
+        let (a, s, _) = grasp_and_carry(FingerDrive::Independent);
+        assert_eq!(s.gripper.drive(), FingerDrive::Independent);
+        let t = scene();
+        assert_eq!(t.gripper.drive(), FingerDrive::Independent);
+        let (b, _, _) = grasp_and_carry(FingerDrive::Independent);
+        assert_eq!(a, b);
+        let (m, _, _) = grasp_and_carry(FingerDrive::Mirrored);
+        assert_ne!(
+            a, m,
+            "the mirrored drive should differ from the independent one"
+        );
+    }
+
+    #[test]
+    fn mirrored_fingers_keep_a_carried_cube_under_the_palm() {
+        let (_, s, cube) = grasp_and_carry(FingerDrive::Mirrored);
+        let [a, b] = s.gripper.fingers;
+        let mid = (s.translation(a).x + s.translation(b).x) * 0.5 - s.hand().x;
+        assert!(
+            s.translation(cube).z > 0.15,
+            "not lifted: {:?}",
+            s.translation(cube)
+        );
+        assert!(
+            mid.abs() < 1e-3,
+            "fingers' midpoint {mid} off the palm centre"
+        );
+        assert!(s.is_finite());
     }
 
     #[test]

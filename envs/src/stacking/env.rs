@@ -86,7 +86,8 @@ impl Episode {
             0.0,
             HAND_START_Z,
         );
-        let mut scene = Scene::new(TABLE, HAND_LOW, HAND_HIGH, hand);
+        let mut scene =
+            Scene::with_drive(TABLE, HAND_LOW, HAND_HIGH, hand, sim::FingerDrive::Mirrored);
         let mut handles = [scene.ground; 5];
         for (c, x) in Colour::ALL.into_iter().zip(xs) {
             let (h, _) = scene.add_dynamic(

@@ -18,7 +18,11 @@
 //! ## Physics
 //! The rig's settings unchanged (80 Hz control, one pipeline step with
 //! [`crate::sim::SOLVER_ITERATIONS`] TGS substeps, contact softness 300 Hz, kinematic palm,
-//! 20 N force-based finger servos). Blocks are free dynamic bodies of 0.1 kg with friction
+//! 20 N force-based finger servos), with one difference: the fingers use the rig's mirrored
+//! drive ([`crate::sim::FingerDrive::Mirrored`]), which keeps a held block centred under the
+//! palm; with independent servos, both saturated on the block, it drifted with the fingers
+//! and landed up to 15 mm off centre when let go (docs/BENCHMARKS.md, Block Stacking).
+//! Blocks are free dynamic bodies of 0.1 kg with friction
 //! 1, the mass the rig's grasp was tuned for (`rapier-notes.md`): a block that is let go
 //! falls and tumbles, one set down on another rests there. The palm is 16 mm thick and
 //! its fingers reach 48 mm below the hand, so a grasp holds the upper part of a block, the
