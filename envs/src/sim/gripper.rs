@@ -36,9 +36,8 @@ const FINGER_KP: f32 = 1000.0;
 const FINGER_KD: f32 = 50.0;
 /// Grip force limit, N.
 pub const GRIP_FORCE: f32 = 20.0;
-/// Servo force limit of [`FingerDrive::Mirrored`]: the grip takes [`GRIP_FORCE`] of it, the
-/// rest is headroom for the centring.
-const MIRRORED_FORCE: f32 = 2.0 * GRIP_FORCE;
+/// Servo force limit of [`FingerDrive::Mirrored`]: the grip and the centring.
+const MIRRORED_FORCE: f32 = GRIP_FORCE + CENTRE_FORCE;
 /// Centring of [`FingerDrive::Mirrored`]: N per metre of the fingers' midpoint off the palm
 /// centre, and its limit. The limit is below what tips a block standing on the table (a
 /// push at the pads' height tips a 0.1 kg block of edge 0.08 before it slides, from about

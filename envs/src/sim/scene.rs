@@ -438,21 +438,41 @@ mod tests {
         );
     }
 
-    #[test]
-    fn mirrored_fingers_keep_a_carried_cube_under_the_palm() {
-        let (_, s, cube) = grasp_and_carry(FingerDrive::Mirrored);
-        let [a, b] = s.gripper.fingers;
-        let mid = (s.translation(a).x + s.translation(b).x) * 0.5 - s.hand().x;
+    /// After [`grasp_and_carry`], knock the held cube along +x and hold still for 80 steps;
+    /// return how far the fingers' midpoint is then from the palm centre.
+    fn knocked_midpoint(drive: FingerDrive) -> f32 {
+        let (_, mut s, cube) = grasp_and_carry(drive);
         assert!(
             s.translation(cube).z > 0.15,
             "not lifted: {:?}",
             s.translation(cube)
         );
-        assert!(
-            mid.abs() < 1e-3,
-            "fingers' midpoint {mid} off the palm centre"
-        );
+        if let Some(b) = s.world.bodies.get_mut(cube) {
+            b.apply_impulse(Vector::new(0.03, 0.0, 0.0), true);
+        }
+        for _ in 0..80 {
+            s.step_control(&[0.0, 0.0, 0.0, 1.0]);
+        }
         assert!(s.is_finite());
+        let [a, b] = s.gripper.fingers;
+        (s.translation(a).x + s.translation(b).x) * 0.5 - s.hand().x
+    }
+
+    #[test]
+    fn mirrored_fingers_bring_a_knocked_cube_back_under_the_palm() {
+        // With both independent servos saturated nothing pulls the pair back (the drift
+        // behind Block Stacking's off-centre releases); the mirrored drive's centring does.
+        let independent = knocked_midpoint(FingerDrive::Independent);
+        let mirrored = knocked_midpoint(FingerDrive::Mirrored);
+        eprintln!("midpoint after the knock: independent {independent}, mirrored {mirrored}");
+        assert!(
+            independent.abs() > 3e-3,
+            "independent drive re-centred ({independent})"
+        );
+        assert!(
+            mirrored.abs() < 1e-3,
+            "mirrored drive left the fingers at {mirrored}"
+        );
     }
 
     #[test]

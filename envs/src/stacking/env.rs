@@ -88,6 +88,11 @@ impl Episode {
         );
         let mut scene =
             Scene::with_drive(TABLE, HAND_LOW, HAND_HIGH, hand, sim::FingerDrive::Mirrored);
+        // rapier recycles a contact pair's points while the pair has moved less than 5 cm
+        // since its last full update; a finger that closes on a block from the open width
+        // (12 mm) then still carries the speculative contact it met on the way down, with
+        // that contact's normal, and is pushed back off a face it no longer nears.
+        scene.world.integration_parameters.contact_recycling = false;
         let mut handles = [scene.ground; 5];
         for (c, x) in Colour::ALL.into_iter().zip(xs) {
             let (h, _) = scene.add_dynamic(

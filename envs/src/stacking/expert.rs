@@ -39,7 +39,7 @@ const FETCH_TOL: f32 = 0.0025;
 /// Horizontal tolerance over the bottom block before lowering the carried one.
 const PLACE_TOL: f32 = 0.004;
 /// Horizontal moves slow down linearly over the last 1 / (100 × this) metres: a held block
-/// sways between the two independently servoed fingers when the hand stops short.
+/// sways with the fingers when the hand stops short.
 const BRAKE: f32 = 0.25;
 /// Hand height of the retreat (the success test wants the hand 0.2 over the top block).
 const RETREAT_Z: f32 = 0.4;

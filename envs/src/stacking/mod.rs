@@ -16,12 +16,14 @@
 //! The paper's multi-task data come from PurpleOnGreen, BlackOnBlue and GreenOnWhite.
 //!
 //! ## Physics
-//! The rig's settings unchanged (80 Hz control, one pipeline step with
+//! The rig's settings (80 Hz control, one pipeline step with
 //! [`crate::sim::SOLVER_ITERATIONS`] TGS substeps, contact softness 300 Hz, kinematic palm,
-//! 20 N force-based finger servos), with one difference: the fingers use the rig's mirrored
-//! drive ([`crate::sim::FingerDrive::Mirrored`]), which keeps a held block centred under the
-//! palm; with independent servos, both saturated on the block, it drifted with the fingers
-//! and landed up to 15 mm off centre when let go (docs/BENCHMARKS.md, Block Stacking).
+//! 20 N force-based finger servos), with two differences, both so that a block is held, and
+//! let go, centred: the fingers use the rig's mirrored drive
+//! ([`crate::sim::FingerDrive::Mirrored`]), which pulls a held block back under the palm
+//! (with independent servos, both saturated on it, it drifted with the fingers), and rapier's
+//! contact recycling is off (a recycled contact from the approach pushed a closing finger
+//! off the block). See docs/BENCHMARKS.md, Block Stacking.
 //! Blocks are free dynamic bodies of 0.1 kg with friction
 //! 1, the mass the rig's grasp was tuned for (`rapier-notes.md`): a block that is let go
 //! falls and tumbles, one set down on another rests there. The palm is 16 mm thick and
