@@ -1,6 +1,12 @@
 //! The floating two-finger gripper: a kinematic palm moved like a mocap target, and two
 //! dynamic fingers on prismatic joints driven by force-limited position servos.
 //!
+//! The palm is kinematic (moved exactly where it is told) because a dynamic palm pulled
+//! by a soft joint let grasped objects slip more in every configuration tried
+//! (`rapier-notes.md`). The finger servos are force-based: rapier's acceleration-based
+//! default scales the motor force by the finger's small mass, so the real grip force
+//! would be far below [`GRIP_FORCE`] and grasped objects slide out.
+//!
 //! Two finger drives ([`FingerDrive`]), on the same joints. [`FingerDrive::Independent`]
 //! (FactorWorld's, and the default): each finger's servo has the commanded target. Once
 //! both servos saturate on a held object their forces cancel wherever the fingers are, so the
@@ -53,8 +59,8 @@ pub enum FingerDrive {
     /// `rapier-notes.md`).
     #[default]
     Independent,
-    /// The grip servo between the fingers and a centring servo that keeps them symmetric
-    /// about the palm (Block Stacking).
+    /// The same servos with targets that squeeze with [`GRIP_FORCE`] wherever the fingers
+    /// are and pull their midpoint back to the palm centre (Block Stacking).
     Mirrored,
 }
 
@@ -151,8 +157,8 @@ impl Gripper {
 
     /// Set the finger servos from `u` in [−1, 1]: open (−1) to closed (+1), linearly, as
     /// each finger's offset from the palm centre. A mirrored gripper's targets also depend
-    /// on where the fingers are now (see the module docs), so it is called once per
-    /// pipeline step.
+    /// on where the fingers are when it is called (see the module docs): the scene calls it
+    /// once per control step, before the physics step.
     pub fn set_grip(&self, world: &mut PhysicsWorld, u: f32) {
         let u = u.clamp(-1.0, 1.0);
         let s = FINGER_OPEN + (FINGER_CLOSED - FINGER_OPEN) * (u + 1.0) * 0.5;

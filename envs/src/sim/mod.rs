@@ -43,6 +43,11 @@
 //!   computes no contacts between kinematic and fixed bodies, so each step's hand motion is
 //!   shape-cast against the static parts (the gripper's bounding box) and stopped and slid
 //!   at contact, as the arm's contacts stop Meta-World's mocap.
+//! - **Contact recycling**: rapier's default (on) is kept: FactorWorld's results were
+//!   measured with it. It keeps a contact pair's points while the pair has moved less than
+//!   5 cm since its last full update, so a finger that closes from near a face it brushed on
+//!   the way down can be pushed by a stale contact; Block Stacking, whose fingers close on
+//!   every block from 12 mm off, turns it off.
 //! - **Determinism**: `enhanced-determinism` is not enabled. The same binary gives
 //!   bit-identical episodes, which needs a fresh world per episode and a fixed insertion
 //!   order: [`Scene::new`] always inserts the ground, table, floor and gripper in that
