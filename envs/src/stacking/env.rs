@@ -37,6 +37,15 @@ pub const HAND_START_Z: f32 = 0.3;
 /// See [`HAND_START_Z`].
 pub const HAND_START_X: f32 = 0.4;
 
+/// The finger drive: mirrored, so a held block stays under the palm and is let go centred
+/// (with independent servos, both saturated on the block, it drifted with the fingers).
+pub const FINGER_DRIVE: sim::FingerDrive = sim::FingerDrive::Mirrored;
+/// rapier's contact recycling, off: it keeps a contact pair's points while the pair has
+/// moved less than 5 cm since its last full update, so a finger closing on a block from the
+/// open width (12 mm off) still carried the speculative contact it met on the way down,
+/// with that contact's normal, and was pushed back off a face it no longer neared.
+pub const CONTACT_RECYCLING: bool = false;
+
 /// The table: top at the origin, wide along the blocks' axis.
 pub const TABLE: Table = Table {
     top: Vector::ZERO,
@@ -86,13 +95,8 @@ impl Episode {
             0.0,
             HAND_START_Z,
         );
-        let mut scene =
-            Scene::with_drive(TABLE, HAND_LOW, HAND_HIGH, hand, sim::FingerDrive::Mirrored);
-        // rapier recycles a contact pair's points while the pair has moved less than 5 cm
-        // since its last full update; a finger that closes on a block from the open width
-        // (12 mm) then still carries the speculative contact it met on the way down, with
-        // that contact's normal, and is pushed back off a face it no longer nears.
-        scene.world.integration_parameters.contact_recycling = false;
+        let mut scene = Scene::with_drive(TABLE, HAND_LOW, HAND_HIGH, hand, FINGER_DRIVE);
+        scene.world.integration_parameters.contact_recycling = CONTACT_RECYCLING;
         let mut handles = [scene.ground; 5];
         for (c, x) in Colour::ALL.into_iter().zip(xs) {
             let (h, _) = scene.add_dynamic(
@@ -300,6 +304,8 @@ fn spec(id: &str, pair: Pair, options: &EnvOptions) -> Result<EnvSpec> {
                 "contact_softness_hz": sim::CONTACT_SOFTNESS_HZ,
                 "grip_force_n": sim::GRIP_FORCE,
                 "finger_drop": FINGER_DROP,
+                "finger_drive": format!("{FINGER_DRIVE:?}").to_lowercase(),
+                "contact_recycling": CONTACT_RECYCLING,
             },
             "expert_noise": super::expert::EXPERT_NOISE,
         }),
