@@ -12,7 +12,8 @@
 //!   [`Scene::tcp`], [`Scene::opening`] and [`Scene::gripper_touches`].
 //! - [`Gripper`] ([`gripper`]): a kinematic palm moved like a mocap target by at most
 //!   [`ACTION_SCALE`] per axis per step, and two dynamic fingers on prismatic joints with
-//!   force-based position servos limited to [`GRIP_FORCE`].
+//!   force-based position servos limited to [`GRIP_FORCE`], driven independently or
+//!   mirrored ([`FingerDrive`]; [`Scene::with_drive`]).
 //! - [`contact`]: the world settings every scene shares.
 //! - [`render`]: a ray caster that draws every collider in the colour packed in its
 //!   `user_data`, seen by a fixed [`Camera`].
@@ -42,6 +43,11 @@
 //!   computes no contacts between kinematic and fixed bodies, so each step's hand motion is
 //!   shape-cast against the static parts (the gripper's bounding box) and stopped and slid
 //!   at contact, as the arm's contacts stop Meta-World's mocap.
+//! - **Contact recycling**: rapier's default (on) is kept: FactorWorld's results were
+//!   measured with it. It keeps a contact pair's points while the pair has moved less than
+//!   5 cm since its last full update, so a finger that closes from near a face it brushed on
+//!   the way down can be pushed by a stale contact; Block Stacking, whose fingers close on
+//!   every block from 12 mm off, turns it off.
 //! - **Determinism**: `enhanced-determinism` is not enabled. The same binary gives
 //!   bit-identical episodes, which needs a fresh world per episode and a fixed insertion
 //!   order: [`Scene::new`] always inserts the ground, table, floor and gripper in that
@@ -56,8 +62,8 @@ pub use contact::{
     CONTACT_DAMPING_RATIO, CONTACT_SOFTNESS_HZ, CONTROL_DT, PIPELINE_STEPS, SOLVER_ITERATIONS,
 };
 pub use gripper::{
-    ACTION_SCALE, FINGER_CLOSED, FINGER_DROP, FINGER_HALF, FINGER_OPEN, FINGER_REACH, GRIP_FORCE,
-    Gripper, PALM_HALF,
+    ACTION_SCALE, FINGER_CLOSED, FINGER_DROP, FINGER_HALF, FINGER_OPEN, FINGER_REACH, FingerDrive,
+    GRIP_FORCE, Gripper, PALM_HALF,
 };
 pub use render::{Camera, rgb, unpack_rgb};
 pub use scene::{Scene, Table};
