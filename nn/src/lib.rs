@@ -14,7 +14,8 @@
 //!   many times.
 //! - [`act`]: [`Act`] and the vectorised [`sigmoid_inplace`] / [`tanh_inplace`].
 //! - [`layers`]: [`Dense`] / [`Tape`] (forward, backward), [`FastMlp`] (forward only, owned
-//!   weights), the stacked LSTM ([`lstm_forward`], [`lstm_backward`]).
+//!   weights), the stacked LSTM ([`lstm_forward`], [`lstm_backward`]), self-attention and
+//!   layer normalisation ([`attention_forward`], [`layer_norm_forward`] and their backwards).
 //! - [`optim`]: [`Adam`] and its update loop [`adam_update`].
 //! - [`reduce`]: [`sum_squares`], [`all_finite`], [`column_stats`].
 //! - [`fp`]: [`flush_subnormals`](fp::flush_subnormals) and [`join_flushed`](fp::join_flushed);
@@ -60,6 +61,9 @@ pub mod reduce;
 pub use act::{Act, sigmoid, sigmoid_inplace, tanh_inplace};
 pub use error::{NnError, Result};
 pub use kernels::{Panels, SMALL_M, gemm, panel_gemm};
+pub use layers::attention::{
+    attention_backward, attention_forward, layer_norm_backward, layer_norm_forward,
+};
 pub use layers::dense::{Dense, Tape};
 pub use layers::lstm::{LstmShape, LstmTape, lstm_backward, lstm_forward};
 pub use layers::mlp::{FastMlp, grow};
