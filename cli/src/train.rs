@@ -18,7 +18,7 @@ use crate::{CliError, CliResult};
 pub struct Args {
     /// Target environment id (e.g. `MPG-DoorLock-v0`).
     pub id: String,
-    /// Method: mpg, gail, mt-airl, dvd, goalpro, sqil, disc-only, prox-only, no-multitask, bc, democond-bc.
+    /// Method: mpg, gail, mt-airl, dvd, goalpro, sqil, disc-only, prox-only, no-multitask, bc, democond-bc, transformer-bc.
     #[arg(long, default_value = "mpg")]
     pub method: String,
     /// Seed of networks, action noise and training envs.
@@ -231,7 +231,7 @@ pub fn run(a: Args) -> CliResult {
     }
     let (r, out) = train_one(&a)?;
     let t = &r.train;
-    // Only the files this method wrote (DemoConditioned-BC has no PPO policy or checkpoint).
+    // Only the files this method wrote (DemoConditioned-BC and Transformer-BC have no PPO policy or checkpoint).
     let mut files = serde_json::Map::new();
     for (k, name) in [
         ("result", "result.json"),
@@ -240,6 +240,8 @@ pub fn run(a: Args) -> CliResult {
         ("policy", "policy.safetensors"),
         ("checkpoint", "checkpoint"),
         ("democond", "democond.json"),
+        ("transformer_bc", "transformer_bc.json"),
+        ("transformer_bc_policy", "transformer_bc_policy.safetensors"),
     ] {
         let p = out.join(name);
         if p.exists() {

@@ -316,6 +316,58 @@ fn democond_bc_pretrains_on_the_pool_and_runs_no_rl() {
     );
 }
 
+/// Transformer-BC trains as DemoConditioned-BC does (no RL), writes its stats and a policy
+/// that loads back and acts.
+#[test]
+fn transformer_bc_pretrains_on_the_pool_and_saves_its_policy() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, out) = (dir.path().join("data"), dir.path().join("run"));
+    let config = SMALL.replacen(
+        '{',
+        r#"{"transformer_bc": {"pool_steps": 300, "finetune_steps": 100, "d_model": 16,
+          "heads": 2, "ff": 32, "demo_len": 10, "hidden": [32]}, "#,
+        1,
+    );
+    let (d, o) = (data.to_str().unwrap(), out.to_str().unwrap());
+    let (code, stdout, stderr) = mpg(&[
+        "train",
+        "MPG-GridCorners-BottomLeft-v0",
+        "--method",
+        "transformer-bc",
+        "--data",
+        d,
+        "--out",
+        o,
+        "--config",
+        &config,
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(v["method"], "transformer-bc");
+    assert_eq!(v["env_steps"], 0);
+    assert!(v["files"]["transformer_bc"].is_string(), "{v}");
+    assert!(v["files"]["transformer_bc_policy"].is_string(), "{v}");
+    assert!(v["files"].get("checkpoint").is_none(), "{v}");
+    let stats: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("transformer_bc.json")).unwrap()).unwrap();
+    let pool = &stats["transformer_bc"]["pool"];
+    assert_eq!(pool["steps"], 300, "{stats}");
+    assert!(
+        pool["final_loss"].as_f64() < pool["initial_loss"].as_f64(),
+        "{stats}"
+    );
+    let result: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("result.json")).unwrap()).unwrap();
+    assert_eq!(result["run_config"]["transformer_bc"]["d_model"], 16);
+    let (mut policy, env, _) =
+        mpg_train::transformer_bc::load(&out.join("transformer_bc_policy")).unwrap();
+    assert_eq!(env, "MPG-GridCorners-BottomLeft-v0");
+    let mut action = [0.0f32];
+    mpg_envs::Policy::act(&mut policy, &[1.0, 1.0, 0.0], &mut action).unwrap();
+    assert!((0.0..4.0).contains(&action[0]), "{action:?}");
+}
+
 #[test]
 fn bc_trains_no_rl() {
     let dir = tempfile::tempdir().unwrap();

@@ -36,6 +36,9 @@ pub enum TrainMethod {
     Bc,
     /// DemoConditioned-BC: a demo-conditioned policy pretrained on the pool, then fine-tuned.
     DemoCondBc,
+    /// Transformer-BC: DemoConditioned-BC with a transformer over the demo's steps as the
+    /// demo encoder.
+    TransformerBc,
 }
 
 impl TrainMethod {
@@ -44,15 +47,17 @@ impl TrainMethod {
         let mut v: Vec<TrainMethod> = Method::ALL.into_iter().map(TrainMethod::Reward).collect();
         v.push(TrainMethod::Bc);
         v.push(TrainMethod::DemoCondBc);
+        v.push(TrainMethod::TransformerBc);
         v
     }
 
-    /// The canonical name (`mpg`, `gail`, ..., `bc`, `democond-bc`).
+    /// The canonical name (`mpg`, `gail`, ..., `bc`, `democond-bc`, `transformer-bc`).
     pub fn name(self) -> &'static str {
         match self {
             TrainMethod::Reward(m) => m.name(),
             TrainMethod::Bc => "bc",
             TrainMethod::DemoCondBc => "democond-bc",
+            TrainMethod::TransformerBc => "transformer-bc",
         }
     }
 

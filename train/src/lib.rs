@@ -27,6 +27,7 @@ mod backprop;
 pub mod bc;
 #[cfg(test)]
 mod candle_ref;
+pub mod conditioned;
 pub mod config;
 pub mod democond;
 pub mod diagnostics;
@@ -44,6 +45,7 @@ pub mod run;
 pub mod saved;
 pub mod tensorboard;
 pub mod trainer;
+pub mod transformer_bc;
 mod weights;
 
 pub use bc::{BcStats, Demos};

@@ -17,6 +17,7 @@ use crate::learned::{LearnedReward, LoopConfig, NoRl, RewardConfig, Stats, Train
 use crate::reward::RewardSource;
 use crate::tensorboard;
 use crate::trainer::{CurveRow, TrainResult, Trainer};
+use crate::transformer_bc::{self, TransformerBcConfig};
 use mpg_envs::dataset::{self, Dataset, GenerateConfig};
 use mpg_envs::{EnvOptions, Family};
 
@@ -40,6 +41,8 @@ pub struct RunConfig {
     /// DemoConditioned-BC (`--method democond-bc`, and the policy start `start.from =
     /// "democond"`).
     pub democond: DemoCondConfig,
+    /// Transformer-BC (`--method transformer-bc`).
+    pub transformer_bc: TransformerBcConfig,
     /// What the RL policy's BC initialisation (and auxiliary BC loss) learns from.
     pub start: PolicyStart,
     /// Which demos the run learns from: the family preset's unless a study varies them.
@@ -148,6 +151,7 @@ impl RunConfig {
             loop_: LoopConfig::default(),
             options: EnvOptions::default(),
             democond: DemoCondConfig::default(),
+            transformer_bc: TransformerBcConfig::default(),
             start: PolicyStart::default(),
             data: DataConfig::default(),
         }
@@ -170,6 +174,7 @@ impl RunConfig {
             .validate()
             .map_err(|e| TrainError::Config(e.to_string()))?;
         c.data.validate(family)?;
+        c.transformer_bc.validate()?;
         Ok(c)
     }
 }
@@ -199,6 +204,7 @@ struct Complete {
     loop_: LoopConfig,
     options: EnvOptions,
     democond: DemoCondConfig,
+    transformer_bc: TransformerBcConfig,
     start: PolicyStart,
     data: DataConfig,
 }
@@ -214,6 +220,7 @@ fn parse_overlay(base: &RunConfig, json: &str) -> serde_json::Result<RunConfig> 
         loop_: c.loop_,
         options: c.options,
         democond: c.democond,
+        transformer_bc: c.transformer_bc,
         start: c.start,
         data: c.data,
     })
@@ -517,7 +524,33 @@ pub fn run(
             (Box::new(NoRl), None, 0.0)
         }
         TrainMethod::DemoCondBc => {
-            let r = run_democond(id, &spec, &config, data, out, t0, &mut tb)?;
+            let (mut policy, stats) = democond::train(
+                &spec,
+                &data.target,
+                &data.pool,
+                &config.democond,
+                config.train.seed,
+            )?;
+            let done = (&mut policy as &mut dyn mpg_envs::Policy, stats, "democond");
+            let r = run_conditioned(method, id, &config, data, done, out, t0, &mut tb)?;
+            return tb.finish().map(|()| r);
+        }
+        TrainMethod::TransformerBc => {
+            let (mut policy, stats) = transformer_bc::train(
+                &spec,
+                &data.target,
+                &data.pool,
+                &config.transformer_bc,
+                config.train.seed,
+            )?;
+            let stem = out.join(transformer_bc::POLICY_STEM);
+            transformer_bc::save(&policy, &config.transformer_bc, id, &config.options, &stem)?;
+            let done = (
+                &mut policy as &mut dyn mpg_envs::Policy,
+                stats,
+                "transformer_bc",
+            );
+            let r = run_conditioned(method, id, &config, data, done, out, t0, &mut tb)?;
             return tb.finish().map(|()| r);
         }
     };
@@ -624,23 +657,21 @@ fn democond_start(
 /// First env seed of the policy-start episodes: far past every preset's and evaluation's.
 const START_SEED: u64 = 1 << 40;
 
-/// DemoConditioned-BC: no RL, so no trainer; pretrain, fine-tune, evaluate, report.
-fn run_democond(
+/// A demo-conditioned method (DemoConditioned-BC, Transformer-BC): no RL, so no trainer.
+/// `trained` is the policy after pretraining and fine-tuning, its stats and their file's
+/// key (`<key>.json`); evaluate and report.
+#[allow(clippy::too_many_arguments)]
+fn run_conditioned(
+    method: TrainMethod,
     id: &str,
-    spec: &mpg_envs::EnvSpec,
     config: &RunConfig,
     data: &RunData,
+    trained: (&mut dyn mpg_envs::Policy, democond::DemoCondStats, &str),
     out: &Path,
     t0: Instant,
     tb: &mut TbLog,
 ) -> Result<RunResult> {
-    let (mut policy, stats) = democond::train(
-        spec,
-        &data.target,
-        &data.pool,
-        &config.democond,
-        config.train.seed,
-    )?;
+    let (policy, stats, key) = trained;
     let ev = &config.train.eval;
     let episodes = match ev.final_episodes {
         0 => ev.episodes.max(1),
@@ -654,7 +685,7 @@ fn run_democond(
         ev.success,
         config.train.env_threads,
     )?;
-    let final_eval = evaluator.run_policy(&mut policy)?;
+    let final_eval = evaluator.run_policy(policy)?;
     // A one-point learning curve (no RL: the policy after fine-tuning), so that the files of
     // a run are the same for every method.
     let row = CurveRow {
@@ -667,7 +698,7 @@ fn run_democond(
     dataset::write_atomic(&out.join("curve.jsonl"), &line)?;
     tb.row(&row);
     let train = TrainResult {
-        method: TrainMethod::DemoCondBc.name().into(),
+        method: method.name().into(),
         env: id.into(),
         options: config.options.clone(),
         seed: config.train.seed,
@@ -681,9 +712,9 @@ fn run_democond(
         bc: Some(stats.finetune.clone()),
         config: config.train.clone(),
     };
-    let json = serde_json::to_vec_pretty(&serde_json::json!({ "democond": stats }))
+    let json = serde_json::to_vec_pretty(&serde_json::json!({ key: stats }))
         .map_err(|e| TrainError::InvalidInput(e.to_string()))?;
-    dataset::write_atomic(&out.join("democond.json"), &json)?;
+    dataset::write_atomic(&out.join(format!("{key}.json")), &json)?;
     let result = RunResult {
         train,
         run_config: config.clone(),

@@ -102,7 +102,12 @@ pub fn layer_norm_backward(
     }
     dx.clear();
     let mut g = vec![0.0f32; d];
-    for (r, (row, dyr)) in x.chunks_exact(d).zip(dy.chunks_exact(d)).take(n).enumerate() {
+    for (r, (row, dyr)) in x
+        .chunks_exact(d)
+        .zip(dy.chunks_exact(d))
+        .take(n)
+        .enumerate()
+    {
         let (mean, rstd) = (stats[2 * r], stats[2 * r + 1]);
         let (mut m1, mut m2) = (0.0f32, 0.0f32);
         for j in 0..d {
@@ -157,7 +162,18 @@ pub fn attention_forward(
             softmax_scaled(row, scale);
         }
         // out_h (t × d_h, row stride d) = P · V_h
-        gemm(t, t, dh, p, (t, 1), v, (3 * d, 1), 0.0, &mut out[h * dh..], d);
+        gemm(
+            t,
+            t,
+            dh,
+            p,
+            (t, 1),
+            v,
+            (3 * d, 1),
+            0.0,
+            &mut out[h * dh..],
+            d,
+        );
     }
     Ok(())
 }
