@@ -1,6 +1,6 @@
 //! What every demo-conditioned method shares: the policy `π(a | s, e(τ))` over an embedding
 //! of a demonstration from a pluggable encoder ([`DemoEncoder`]), and the protocol that
-//! trains it ([`train_with`]): behaviour cloning on the multi-task pool balanced over its
+//! trains it (`train_with`): behaviour cloning on the multi-task pool balanced over its
 //! tasks (each task's demos condition the cloning of that task's actions), fine-tuning on
 //! the target demos, then conditioning on them. DemoConditioned-BC ([`crate::democond`]) and
 //! Transformer-BC ([`crate::transformer_bc`]) differ only in the encoder.
