@@ -122,6 +122,13 @@ pub enum PolicyChoice {
     Random,
     /// A trained policy (deterministic, as in the trainer's evaluation).
     Saved(Box<mpg_train::SavedPolicy>),
+    /// A Transformer-BC policy (`transformer_bc_policy.safetensors` of a run), conditioned
+    /// on the target demos it trained with; with the env it trained on and that env's spec.
+    Conditioned(
+        Box<mpg_train::transformer_bc::TransformerBcPolicy>,
+        String,
+        Box<mpg_envs::EnvSpec>,
+    ),
 }
 
 impl PolicyChoice {
@@ -136,6 +143,16 @@ impl PolicyChoice {
                     return Err(CliError::Usage(format!(
                         "--policy `{path}`: neither `expert`, `random` nor a saved policy (`policy.safetensors` of a run)"
                     )));
+                }
+                if is_transformer_bc(p) {
+                    let (policy, env, options) =
+                        mpg_train::transformer_bc::load(p).map_err(train::train_err)?;
+                    let spec = mpg_envs::registry::spec(&env, &options)?;
+                    return Ok(PolicyChoice::Conditioned(
+                        Box::new(policy),
+                        env,
+                        Box::new(spec),
+                    ));
                 }
                 let saved = mpg_train::SavedPolicy::load(p).map_err(train::train_err)?;
                 Ok(PolicyChoice::Saved(Box::new(saved)))
@@ -161,8 +178,26 @@ impl PolicyChoice {
                 }
                 Ok(Box::new((**p).clone()))
             }
+            PolicyChoice::Conditioned(p, env, theirs) => {
+                if theirs.obs_dim() != spec.obs_dim() || theirs.action_space != spec.action_space {
+                    return Err(CliError::Usage(format!(
+                        "the policy was trained on `{env}`, whose spaces differ from `{}`'s",
+                        spec.id
+                    )));
+                }
+                Ok(Box::new((**p).clone()))
+            }
         }
     }
+}
+
+/// Whether the metadata beside `path` is a Transformer-BC policy's (any other, or none, is
+/// left to [`mpg_train::SavedPolicy::load`] and its errors).
+fn is_transformer_bc(path: &std::path::Path) -> bool {
+    std::fs::read(path.with_extension("json"))
+        .ok()
+        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+        .is_some_and(|v| v["format"] == mpg_train::transformer_bc::FORMAT)
 }
 
 /// Parse `--options` JSON.

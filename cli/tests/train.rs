@@ -366,6 +366,26 @@ fn transformer_bc_pretrains_on_the_pool_and_saves_its_policy() {
     let mut action = [0.0f32];
     mpg_envs::Policy::act(&mut policy, &[1.0, 1.0, 0.0], &mut action).unwrap();
     assert!((0.0..4.0).contains(&action[0]), "{action:?}");
+    // `mpg eval --policy` on the run's held-out seeds repeats its final evaluation.
+    let stem = out.join("transformer_bc_policy.safetensors");
+    let (code, stdout, stderr) = mpg(&[
+        "eval",
+        "MPG-GridCorners-BottomLeft-v0",
+        "--policy",
+        stem.to_str().unwrap(),
+        "--episodes",
+        "50",
+        "--seed",
+        "1000000000",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    let e: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(result["final_eval"]["episodes"], 50);
+    assert_eq!(e["success_rate"], v["success_rate"]);
+    let (code, _, stderr) = mpg(&["eval", "MPG-Maze2D-v0", "--policy", stem.to_str().unwrap()]);
+    assert_ne!(code, 0);
+    assert!(stderr.contains("spaces differ"), "{stderr}");
 }
 
 #[test]

@@ -450,7 +450,8 @@ struct Meta {
     config: TransformerBcConfig,
 }
 
-const FORMAT: &str = "mpg-transformer-bc-1";
+/// The `format` of a saved Transformer-BC policy's metadata.
+pub const FORMAT: &str = "mpg-transformer-bc-1";
 
 /// The stem a run writes its trained policy under (`<out>/transformer_bc_policy.{json,safetensors}`).
 pub const POLICY_STEM: &str = "transformer_bc_policy";
