@@ -504,3 +504,32 @@ async fn the_dashboard_is_off_without_a_runs_directory() {
         assert!(v.to_string().contains("--runs"), "{uri}: {v}");
     }
 }
+
+/// A Transformer-BC run saves its own policy: the dashboard replays that one.
+#[tokio::test]
+async fn a_transformer_bc_run_replays_its_own_policy() {
+    let t = tempfile::tempdir().unwrap();
+    let dir = t.path().join("runs");
+    let data = run::prepare_data(&t.path().join("data"), ENV, &|_, _, _| {}).unwrap();
+    let family = mpg_envs::registry::lookup(ENV).unwrap().family;
+    let c = RunConfig::from_json_over(
+        family,
+        r#"{"transformer_bc": {"pool_steps": 20, "finetune_steps": 10, "d_model": 16,
+            "heads": 2, "blocks": 1, "ff": 16, "demo_len": 8, "hidden": [16]},
+            "train": {"eval": {"episodes": 2}}}"#,
+    )
+    .unwrap();
+    let out = dir.join("transformer-bc").join("seed0");
+    let m: TrainMethod = "transformer-bc".parse().unwrap();
+    run::run(m, ENV, &c, &data, &out, false, &mut |_| {}).unwrap();
+    let r = router(Some(&dir), None);
+    let (_, list) = get(&r, "/dashboard/api/runs").await;
+    let tbc = by_id(&list, "transformer-bc/seed0");
+    assert_eq!(tbc["status"], "finished", "{tbc}");
+    assert_eq!(tbc["method"], "transformer-bc");
+    assert_eq!(tbc["has_policy"], true, "{tbc}");
+    let (s, e) = get(&r, "/dashboard/api/run/episode?id=transformer-bc/seed0").await;
+    assert_eq!(s, StatusCode::OK, "{e}");
+    assert!(e["frames"].as_u64().unwrap() >= 2, "{e}");
+    assert_eq!(e["iteration"], Value::Null);
+}

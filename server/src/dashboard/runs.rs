@@ -82,6 +82,11 @@ pub(crate) struct RunSummary {
     pub policy_iteration: Option<u64>,
 }
 
+/// File stem of a finished run's final policy (`mpg_train::SavedPolicy`).
+pub(crate) const POLICY_STEM: &str = "policy";
+/// File stem of a Transformer-BC run's policy (`mpg_train::transformer_bc::save`).
+pub(crate) const TRANSFORMER_BC_STEM: &str = "transformer_bc_policy";
+
 /// A run as read: its summary, where it is, and its curve rows.
 pub(crate) struct Run {
     pub summary: RunSummary,
@@ -337,15 +342,19 @@ pub(crate) fn read_run(id: String, dir: &Path, now: SystemTime) -> Run {
             },
             Err(e) => errors.push(e),
         }
-        let policy = dir.join("policy.safetensors");
-        if policy.is_file() {
+        // The trainer's policy, or a demo-conditioned baseline's that saves its own.
+        let stem = [POLICY_STEM, TRANSFORMER_BC_STEM]
+            .into_iter()
+            .find(|n| dir.join(format!("{n}.safetensors")).is_file());
+        if let Some(stem) = stem {
+            let policy = dir.join(format!("{stem}.safetensors"));
             match check_safetensors(&policy) {
-                Ok(()) if is_link(&dir.join("policy.json")) => {
-                    errors.push("policy.json: missing or a symbolic link".into());
+                Ok(()) if is_link(&dir.join(format!("{stem}.json"))) => {
+                    errors.push(format!("{stem}.json: missing or a symbolic link"));
                 }
                 Ok(()) => {
                     s.has_policy = true;
-                    policy_stem = Some(dir.join("policy"));
+                    policy_stem = Some(dir.join(stem));
                 }
                 Err(e) => errors.push(e),
             }

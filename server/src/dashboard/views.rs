@@ -124,16 +124,26 @@ pub(crate) fn episode(run: &Run) -> Result<Episode, String> {
                 .into(),
         );
     };
-    let policy = mpg_train::SavedPolicy::load(stem).map_err(|e| e.to_string())?;
+    let is_tbc =
+        stem.file_name().and_then(|n| n.to_str()) == Some(super::runs::TRANSFORMER_BC_STEM);
+    let (mut pol, env_id, options): (Box<dyn mpg_envs::Policy>, String, mpg_envs::EnvOptions) =
+        if is_tbc {
+            let (p, env, options) =
+                mpg_train::transformer_bc::load(stem).map_err(|e| e.to_string())?;
+            (Box::new(p), env, options)
+        } else {
+            let p = mpg_train::SavedPolicy::load(stem).map_err(|e| e.to_string())?;
+            let (env, options) = (p.env().to_string(), p.options().clone());
+            (Box::new(p), env, options)
+        };
     let seed = match (&run.summary.policy_iteration, &run.state) {
         (Some(_), Some(st)) => st["config"]["eval"]["seed"]
             .as_u64()
             .unwrap_or(mpg_train::EVAL_SEED),
         _ => eval_seed(&run.dir.join("result.json")),
     };
-    let mut env = mpg_envs::make(policy.env(), policy.options()).map_err(|e| e.to_string())?;
+    let mut env = mpg_envs::make(&env_id, &options).map_err(|e| e.to_string())?;
     let spec = env.spec().clone();
-    let mut pol: Box<dyn mpg_envs::Policy> = Box::new(policy);
     let (w, h) = (FRAME, FRAME);
     let every = spec.horizon.div_ceil(MAX_FRAMES).max(1);
     let mut obs = vec![0.0; spec.obs_dim()];
