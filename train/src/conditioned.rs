@@ -30,6 +30,8 @@ pub(crate) struct Protocol {
     pub hidden: Vec<usize>,
     /// Mixed into the seed, so that two methods trained with one seed draw differently.
     pub seed_salt: u64,
+    /// What the fine-tuning samples.
+    pub finetune_on: crate::democond::FinetuneOn,
 }
 
 /// A demo encoder: `demo_len` rows of `(z-scored s, a)` (one-hot `a` for a discrete action)
@@ -612,9 +614,20 @@ pub(crate) fn train_with<E: DemoEncoder>(
         pool_losses.push(step.run(&mut p, &p_tasks, t, proto, &mut rng)?);
     }
     let mut ft_losses = Vec::with_capacity(proto.finetune_steps);
+    // Target tasks first, then (the paper's recipe) the pool's: one draw over all of them,
+    // which with the target alone is the draw it always was.
+    let (k, pool_k) = match proto.finetune_on {
+        crate::democond::FinetuneOn::Target => (t_tasks.spans.len(), 0),
+        crate::democond::FinetuneOn::TargetAndPool => (t_tasks.spans.len(), p_tasks.spans.len()),
+    };
     for _ in 0..proto.finetune_steps {
-        let t = rng.random_range(0..t_tasks.spans.len());
-        ft_losses.push(step.run(&mut p, &t_tasks, t, proto, &mut rng)?);
+        let j = rng.random_range(0..k + pool_k);
+        let (tasks, t) = if j < k {
+            (&t_tasks, j)
+        } else {
+            (&p_tasks, j - k)
+        };
+        ft_losses.push(step.run(&mut p, tasks, t, proto, &mut rng)?);
     }
     if pool_losses.iter().chain(&ft_losses).any(|l| !l.is_finite()) {
         return Err(TrainError::Diverged(format!("{name} loss is not finite")));

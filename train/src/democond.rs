@@ -28,7 +28,7 @@ use crate::error::{Result, TrainError};
 pub struct DemoCondConfig {
     /// Gradient steps on the pool.
     pub pool_steps: usize,
-    /// Gradient steps of fine-tuning on the target demos.
+    /// Gradient steps of fine-tuning (on the data `finetune_on` names).
     pub finetune_steps: usize,
     /// (s, a) rows per step.
     pub batch_size: usize,
@@ -42,6 +42,21 @@ pub struct DemoCondConfig {
     pub demo_len: usize,
     /// Policy hidden widths (relu).
     pub hidden: Vec<usize>,
+    /// What the fine-tuning samples: the target demos (default) or, as the paper trains
+    /// it, the target demos and the pool.
+    pub finetune_on: FinetuneOn,
+}
+
+/// What a demo-conditioned method fine-tunes on after its pretraining on the pool.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FinetuneOn {
+    /// The target demos alone.
+    #[default]
+    Target,
+    /// The target demos and the multi-task pool, each task equally often: the paper's
+    /// "fine-tunes it on D_target ∪ D_multi" (§5).
+    TargetAndPool,
 }
 
 impl Default for DemoCondConfig {
@@ -55,6 +70,7 @@ impl Default for DemoCondConfig {
             encoder_hidden: 128,
             demo_len: 50,
             hidden: vec![256, 256],
+            finetune_on: FinetuneOn::Target,
         }
     }
 }
@@ -70,6 +86,7 @@ impl DemoCondConfig {
             demo_len: self.demo_len,
             hidden: self.hidden.clone(),
             seed_salt: 0xdc_bc,
+            finetune_on: self.finetune_on,
         }
     }
 }
@@ -239,6 +256,42 @@ mod tests {
         let on_top = success(CORNERS[2], &mut p);
         assert!(on_right >= 0.8 && on_top >= 0.8, "{on_right} {on_top}");
         assert!(right_on_top <= 0.3, "{right_on_top}");
+    }
+
+    /// The paper's fine-tuning draws pool tasks too: another policy from the same seed, and
+    /// the default (target only) is what it always was.
+    #[test]
+    fn fine_tuning_on_the_target_and_the_pool_draws_from_both() {
+        let spec = registry::spec(CORNERS[0], &EnvOptions::default()).unwrap();
+        let mut pool = Dataset::default();
+        for (k, id) in CORNERS[1..].iter().enumerate() {
+            pool.extend(&demos(id, 4, 100 + 1000 * k as u64)).unwrap();
+        }
+        let target = demos(CORNERS[0], 2, 0);
+        let base = DemoCondConfig {
+            pool_steps: 20,
+            finetune_steps: 30,
+            hidden: vec![16],
+            embed: 8,
+            encoder_hidden: 8,
+            demo_len: 6,
+            batch_size: 16,
+            ..Default::default()
+        };
+        let both = DemoCondConfig {
+            finetune_on: FinetuneOn::TargetAndPool,
+            ..base.clone()
+        };
+        let (a, _) = train(&spec, &target, &pool, &base, 3).unwrap();
+        let (a2, _) = train(&spec, &target, &pool, &base, 3).unwrap();
+        let (b, sb) = train(&spec, &target, &pool, &both, 3).unwrap();
+        assert_eq!(a.params, a2.params, "same config and seed, same bits");
+        assert_ne!(a.params, b.params, "the pool changes what fine-tuning sees");
+        assert!(sb.finetune.final_loss.is_finite());
+        let parsed: DemoCondConfig =
+            serde_json::from_str(r#"{"finetune_on": "target_and_pool"}"#).unwrap();
+        assert_eq!(parsed.finetune_on, FinetuneOn::TargetAndPool);
+        assert!(serde_json::from_str::<DemoCondConfig>(r#"{"finetune_on": "pool"}"#).is_err());
     }
 
     #[test]

@@ -36,7 +36,7 @@ use crate::policy::ActionKind;
 pub struct TransformerBcConfig {
     /// Gradient steps on the pool.
     pub pool_steps: usize,
-    /// Gradient steps of fine-tuning on the target demos.
+    /// Gradient steps of fine-tuning (on the data `finetune_on` names).
     pub finetune_steps: usize,
     /// (s, a) rows per step.
     pub batch_size: usize,
@@ -54,6 +54,8 @@ pub struct TransformerBcConfig {
     pub demo_len: usize,
     /// Policy hidden widths (relu).
     pub hidden: Vec<usize>,
+    /// What the fine-tuning samples (as DemoConditioned-BC's).
+    pub finetune_on: crate::democond::FinetuneOn,
 }
 
 impl Default for TransformerBcConfig {
@@ -69,6 +71,7 @@ impl Default for TransformerBcConfig {
             ff: 128,
             demo_len: 50,
             hidden: vec![256, 256],
+            finetune_on: crate::democond::FinetuneOn::Target,
         }
     }
 }
@@ -130,6 +133,7 @@ impl TransformerBcConfig {
             demo_len: self.demo_len,
             hidden: self.hidden.clone(),
             seed_salt: 0x7f_bc,
+            finetune_on: self.finetune_on,
         }
     }
 
