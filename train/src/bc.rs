@@ -253,7 +253,7 @@ fn nll_grads(
 }
 
 /// Mean losses over the first and the last 10% of the steps.
-fn stats(steps: usize, losses: &[f64]) -> BcStats {
+pub(crate) fn stats(steps: usize, losses: &[f64]) -> BcStats {
     let k = (steps / 10).max(1).min(steps.max(1));
     let mean = |s: &[f64]| {
         if s.is_empty() {

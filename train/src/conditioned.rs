@@ -527,28 +527,13 @@ pub(crate) fn obs_stats(sets: &[&Dataset], od: usize) -> (Vec<f32>, Vec<f32>) {
 pub struct DemoCondStats {
     /// Pretraining on the pool.
     pub pool: BcStats,
-    /// Fine-tuning on the target demos.
+    /// Fine-tuning (on the data `finetune_on` names).
     pub finetune: BcStats,
 }
 
-fn summarise(losses: &[f64]) -> BcStats {
-    let k = (losses.len() / 10).max(1).min(losses.len().max(1));
-    let mean = |s: &[f64]| {
-        if s.is_empty() {
-            f64::NAN
-        } else {
-            s.iter().sum::<f64>() / s.len() as f64
-        }
-    };
-    BcStats {
-        steps: losses.len(),
-        initial_loss: mean(&losses[..k.min(losses.len())]),
-        final_loss: mean(&losses[losses.len().saturating_sub(k)..]),
-    }
-}
-
 /// The protocol of every demo-conditioned method, with the encoder `encoder(input width)`:
-/// pretrain on `pool` (balanced over its tasks), fine-tune on `target`, and return the policy
+/// pretrain on `pool` (balanced over its tasks), fine-tune on `target` (and `pool` with
+/// `finetune_on: target_and_pool`), and return the policy
 /// conditioned on the target demos.
 pub(crate) fn train_with<E: DemoEncoder>(
     spec: &EnvSpec,
@@ -636,8 +621,8 @@ pub(crate) fn train_with<E: DemoEncoder>(
     Ok((
         p,
         DemoCondStats {
-            pool: summarise(&pool_losses),
-            finetune: summarise(&ft_losses),
+            pool: crate::bc::stats(pool_losses.len(), &pool_losses),
+            finetune: crate::bc::stats(ft_losses.len(), &ft_losses),
         },
     ))
 }
