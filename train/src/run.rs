@@ -908,7 +908,10 @@ mod tests {
         // FactorWorld's MPG starts from DemoConditioned-BC's behaviour with λ 10 (chosen on
         // seeds 0–9, RESULTS "Steps 3 and 4 together"); Block Stacking, unmeasured with it,
         // keeps the paper's start and weight.
-        assert_eq!((fw.start.from, fw.reward.lambda), (StartFrom::Democond, 10.0));
+        assert_eq!(
+            (fw.start.from, fw.reward.lambda),
+            (StartFrom::Democond, 10.0)
+        );
         assert_eq!((bs.start.from, bs.reward.lambda), (StartFrom::Demos, 100.0));
         assert_eq!((bs.reward.c_thresh, fw.reward.c_thresh), (0.9, 0.8));
         assert_eq!(bs.loop_.pretrain_steps, 20 * fw.loop_.pretrain_steps);
