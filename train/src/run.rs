@@ -94,7 +94,8 @@ impl DataConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PolicyStart {
-    /// `demos`: the target demos (the paper's BC initialisation); `democond`: the target
+    /// Where the RL methods start (`--method bc`, which runs no RL, always clones the target
+    /// demos alone). `demos`: the target demos (the paper's BC initialisation); `democond`: the target
     /// demos plus the successful episodes of a DemoConditioned-BC policy trained on the pool
     /// and the target demos (`democond` settings) — RL then starts from, and is held near,
     /// the stronger behaviour model. The reward learns from the target demos either way.
@@ -587,9 +588,13 @@ pub fn run(
             return tb.finish().map(|()| r);
         }
     };
+    // `start` is where RL starts from; BC runs no RL and stays the baseline it is, the
+    // clone of the target demos, whatever the family's start.
     let start = match config.start.from {
-        StartFrom::Demos => None,
-        StartFrom::Democond => Some(democond_start(id, &spec, &config, data)?),
+        StartFrom::Democond if method != TrainMethod::Bc => {
+            Some(democond_start(id, &spec, &config, data)?)
+        }
+        _ => None,
     };
     let bc_demos = start.as_ref().map_or(&data.target, |s| &s.0);
     let mut trainer = Trainer::new(
@@ -813,6 +818,22 @@ mod tests {
             );
         }
         assert_eq!(democond_start(id, &spec, &config, &data).unwrap().0, d);
+        // BC stays the clone of the target demos: the start is RL's.
+        config.train.bc.pretrain_steps = 20;
+        config.train.eval.episodes = 2;
+        let out = tempfile::tempdir().unwrap();
+        let r = run(
+            TrainMethod::Bc,
+            id,
+            &config,
+            &data,
+            out.path(),
+            false,
+            &mut |_| {},
+        )
+        .unwrap();
+        assert_eq!(r.start_episodes, None);
+        assert_eq!(r.target_demos.0, target.num_episodes());
     }
 
     #[test]
