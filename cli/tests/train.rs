@@ -500,7 +500,19 @@ fn a_trained_run_is_drawn_and_scored_from_its_checkpoint() {
     let ckpt = out.join("checkpoint");
     let maps = dir.path().join("maps");
     let (c, m) = (ckpt.to_str().unwrap(), maps.to_str().unwrap());
-    let (code, stdout, stderr) = mpg(&["heatmap", "--checkpoint", c, "--out", m, "--json"]);
+    // The run's demos: the map is held against the truth from them (and nothing is written
+    // into the working directory).
+    let d = data.to_str().unwrap();
+    let (code, stdout, stderr) = mpg(&[
+        "heatmap",
+        "--checkpoint",
+        c,
+        "--data",
+        d,
+        "--out",
+        m,
+        "--json",
+    ]);
     assert_eq!(code, 0, "{stderr}");
     let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
     assert!(v["proximity_log10_png"].is_string(), "{v}");
