@@ -19,7 +19,7 @@ pub struct Args {
     /// Target environment id (e.g. `MPG-DoorLock-v0`).
     pub id: String,
     /// Method: mpg, gail, mt-airl, dvd, goalpro, sqil, disc-only, prox-only, no-multitask,
-    /// gail-prox, bc, democond-bc, transformer-bc.
+    /// gail-prox, bc, democond-bc, transformer-bc, pemirl.
     #[arg(long, default_value = "mpg")]
     pub method: String,
     /// Seed of networks, action noise and training envs.

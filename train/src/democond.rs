@@ -106,6 +106,11 @@ pub struct SetTape {
 }
 
 impl SetEncoder {
+    /// A set encoder of the layer widths `sizes` (input first), tanh after every layer.
+    pub(crate) fn new(sizes: Vec<usize>) -> Self {
+        SetEncoder { sizes }
+    }
+
     fn acts(&self) -> Vec<Act> {
         vec![Act::Tanh; self.sizes.len() - 1]
     }

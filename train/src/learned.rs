@@ -39,6 +39,9 @@ pub enum TrainMethod {
     /// Transformer-BC: DemoConditioned-BC with a transformer over the demo's steps as the
     /// demo encoder.
     TransformerBc,
+    /// PEMIRL: meta-IRL over the target's and the pool's envs with a context inferred from
+    /// demos ([`crate::pemirl`]).
+    Pemirl,
 }
 
 impl TrainMethod {
@@ -48,6 +51,7 @@ impl TrainMethod {
         v.push(TrainMethod::Bc);
         v.push(TrainMethod::DemoCondBc);
         v.push(TrainMethod::TransformerBc);
+        v.push(TrainMethod::Pemirl);
         v
     }
 
@@ -58,6 +62,7 @@ impl TrainMethod {
             TrainMethod::Bc => "bc",
             TrainMethod::DemoCondBc => "democond-bc",
             TrainMethod::TransformerBc => "transformer-bc",
+            TrainMethod::Pemirl => "pemirl",
         }
     }
 

@@ -37,6 +37,7 @@ pub mod gae;
 pub mod learned;
 pub mod nn;
 pub mod normalize;
+pub mod pemirl;
 pub mod plot;
 pub mod policy;
 pub mod report;

@@ -14,6 +14,7 @@ use crate::diagnostics::Probe;
 use crate::error::{Result, TrainError};
 use crate::eval::Evaluator;
 use crate::learned::{LearnedReward, LoopConfig, NoRl, RewardConfig, Stats, TrainMethod};
+use crate::pemirl::{self, PemirlConfig};
 use crate::reward::RewardSource;
 use crate::tensorboard;
 use crate::trainer::{CurveRow, TrainResult, Trainer};
@@ -43,6 +44,8 @@ pub struct RunConfig {
     pub democond: DemoCondConfig,
     /// Transformer-BC (`--method transformer-bc`).
     pub transformer_bc: TransformerBcConfig,
+    /// PEMIRL (`--method pemirl`).
+    pub pemirl: PemirlConfig,
     /// What the RL policy's BC initialisation (and auxiliary BC loss) learns from.
     pub start: PolicyStart,
     /// Which demos the run learns from: the family preset's unless a study varies them.
@@ -153,6 +156,7 @@ impl RunConfig {
             options: EnvOptions::default(),
             democond: DemoCondConfig::default(),
             transformer_bc: TransformerBcConfig::default(),
+            pemirl: PemirlConfig::default(),
             start: PolicyStart::default(),
             data: DataConfig::default(),
         }
@@ -176,6 +180,7 @@ impl RunConfig {
             .map_err(|e| TrainError::Config(e.to_string()))?;
         c.data.validate(family)?;
         c.transformer_bc.validate()?;
+        c.pemirl.validate()?;
         Ok(c)
     }
 }
@@ -206,6 +211,7 @@ struct Complete {
     options: EnvOptions,
     democond: DemoCondConfig,
     transformer_bc: TransformerBcConfig,
+    pemirl: PemirlConfig,
     start: PolicyStart,
     data: DataConfig,
 }
@@ -222,6 +228,7 @@ fn parse_overlay(base: &RunConfig, json: &str) -> serde_json::Result<RunConfig> 
         options: c.options,
         democond: c.democond,
         transformer_bc: c.transformer_bc,
+        pemirl: c.pemirl,
         start: c.start,
         data: c.data,
     })
@@ -587,6 +594,10 @@ pub fn run(
             let r = run_conditioned(method, id, &config, data, done, out, t0, &mut tb)?;
             return tb.finish().map(|()| r);
         }
+        TrainMethod::Pemirl => {
+            let r = run_pemirl(id, &config, data, out, t0, &mut tb, on)?;
+            return tb.finish().map(|()| r);
+        }
     };
     // `start` is where RL starts from; BC runs no RL and stays the baseline it is, the
     // clone of the target demos, whatever the family's start.
@@ -694,6 +705,76 @@ fn democond_start(
 
 /// First env seed of the policy-start episodes: far past every preset's and evaluation's.
 const START_SEED: u64 = 1 << 40;
+
+/// PEMIRL: its own meta-training loop over the target's and the pool's envs
+/// ([`pemirl::train`]), then the files every run writes (`curve.jsonl`, `result.json`, the
+/// policy). It has no checkpoint: a resumed run that did not finish starts again.
+fn run_pemirl(
+    id: &str,
+    config: &RunConfig,
+    data: &RunData,
+    out: &Path,
+    t0: Instant,
+    tb: &mut TbLog,
+    on: &mut dyn FnMut(Event<'_>),
+) -> Result<RunResult> {
+    let mut lines = Vec::new();
+    let o = pemirl::train(
+        id,
+        &config.options,
+        &config.train,
+        &config.pemirl,
+        &data.target,
+        &data.pool,
+        Some(out),
+        &mut |row| {
+            tb.row(row);
+            on(Event::Iteration(row))
+        },
+    )?;
+    for row in &o.curve {
+        lines.extend(serde_json::to_vec(row).map_err(|e| TrainError::InvalidInput(e.to_string()))?);
+        lines.push(b'\n');
+    }
+    dataset::write_atomic(&out.join("curve.jsonl"), &lines)?;
+    let tasks = serde_json::to_vec_pretty(&serde_json::json!({ "pemirl": { "tasks": o.tasks } }))
+        .map_err(|e| TrainError::InvalidInput(e.to_string()))?;
+    dataset::write_atomic(&out.join("pemirl.json"), &tasks)?;
+    let mut train_cfg = config.train.clone();
+    train_cfg.policy_hidden = config.pemirl.policy_hidden.clone();
+    train_cfg.critic_hidden = config.pemirl.policy_hidden.clone();
+    let train = TrainResult {
+        method: TrainMethod::Pemirl.name().into(),
+        env: id.into(),
+        options: config.options.clone(),
+        seed: config.train.seed,
+        success_rate: o.final_eval.success_rate,
+        final_eval: o.final_eval,
+        env_steps: o.env_steps,
+        iterations: o.iterations,
+        wall_clock_s: t0.elapsed().as_secs_f64(),
+        env_steps_per_s: o.env_steps_per_s,
+        loop_time: Default::default(),
+        bc: None,
+        config: train_cfg,
+        commit: crate::build_commit().map(String::from),
+    };
+    let result = RunResult {
+        train,
+        run_config: config.clone(),
+        reward_pretrain: None,
+        reward_pretrain_s: 0.0,
+        total_s: t0.elapsed().as_secs_f64(),
+        resumed: false,
+        target_demos: (data.target.num_episodes(), data.target.num_steps()),
+        pool: (data.pool_stems.len(), data.pool.num_episodes()),
+        start_episodes: None,
+    };
+    let json =
+        serde_json::to_vec_pretty(&result).map_err(|e| TrainError::InvalidInput(e.to_string()))?;
+    dataset::write_atomic(&out.join("result.json"), &json)?;
+    Ok(result)
+}
 
 /// A demo-conditioned method (DemoConditioned-BC, Transformer-BC): no RL, so no trainer.
 /// `trained` is the policy after pretraining and fine-tuning, its stats and their file's

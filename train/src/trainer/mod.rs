@@ -64,7 +64,7 @@ pub struct Trainer {
     avg: Option<Vec<Vec<f32>>>,
 }
 
-fn mix(a: u64, b: u64) -> u64 {
+pub(crate) fn mix(a: u64, b: u64) -> u64 {
     // SplitMix64 of the pair: distinct, well-spread seeds for distinct (seed, stream) pairs.
     let mut z = a
         .wrapping_mul(0x9E37_79B9_7F4A_7C15)
