@@ -4,8 +4,17 @@
 
 use rand::{RngExt, SeedableRng};
 
+use rand_chacha::ChaCha8Rng;
+
+use super::reward::{self, Ctx, Sides, reward_step};
+use super::update::fold;
 use super::*;
+use crate::conditioned::obs_stats;
 use crate::config::{EVAL_SEED, SuccessCriterion};
+use crate::eval::Evaluator;
+use crate::nn::Adam;
+use crate::policy::ActOutput;
+use mpg_envs::Space;
 use mpg_envs::dataset::{GenerateConfig, generate};
 use mpg_envs::{Policy, registry};
 
@@ -255,11 +264,16 @@ fn the_gradients_match_finite_differences() {
             by_group: &by_group,
         };
         let mut rng = ChaCha8Rng::seed_from_u64(9);
-        let d = disc_grads(
-            nets, &fx.ac, &tasks, &fx.z, &fx.kind, &fx.config, 0.99, &sides, &mut rng, grads,
-        )
-        .unwrap();
-        d + info_grads(nets, &fx.config, &finished, &mut rng, grads).unwrap()
+        let cx = Ctx {
+            ac: &fx.ac,
+            tasks: &tasks,
+            z: &fx.z,
+            kind: &fx.kind,
+            config: &fx.config,
+            gamma: 0.99,
+        };
+        let d = reward::disc_grads(nets, &cx, &sides, &mut rng, grads).unwrap();
+        d + reward::info_grads(nets, &fx.config, &finished, &mut rng, grads).unwrap()
     };
     let mut grads: Vec<Vec<f32>> = fx.nets.params.iter().map(|p| vec![0.0; p.len()]).collect();
     let l0 = loss(&fx.nets, &mut grads);
@@ -471,12 +485,14 @@ fn mismatched_negatives_make_the_contexts_tell_the_tasks_apart() {
             reward_step(
                 &mut fx.nets,
                 &mut opt,
-                &fx.ac,
-                &tasks,
-                &fx.z,
-                &fx.kind,
-                &fx.config,
-                0.99,
+                &Ctx {
+                    ac: &fx.ac,
+                    tasks: &tasks,
+                    z: &fx.z,
+                    kind: &fx.kind,
+                    config: &fx.config,
+                    gamma: 0.99,
+                },
                 &sides,
                 &[],
                 &mut rng,
