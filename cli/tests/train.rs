@@ -578,3 +578,72 @@ fn a_trained_run_is_drawn_and_scored_from_its_checkpoint() {
     assert_eq!(code, 2);
     assert!(stderr.contains("--reward needs --format json"), "{stderr}");
 }
+
+/// PEMIRL meta-trains over the grid preset's corners (its envs, not only their demos),
+/// writes the run's files, names its tasks, and saves a policy that `mpg eval` replays as
+/// the final evaluation; a resumed finished run keeps its result.
+#[test]
+fn pemirl_meta_trains_over_the_pool_tasks_and_saves_a_plain_policy() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, out) = (dir.path().join("data"), dir.path().join("run"));
+    let config = SMALL.replacen(
+        '{',
+        r#"{"pemirl": {"policy_hidden": [32], "reward_hidden": [32], "context_dim": 4,
+          "encoder_hidden": 16, "demo_len": 8, "batch_size": 32, "groups": 4}, "#,
+        1,
+    );
+    let (d, o) = (data.to_str().unwrap(), out.to_str().unwrap());
+    let args = [
+        "train",
+        "MPG-GridCorners-BottomLeft-v0",
+        "--method",
+        "pemirl",
+        "--steps",
+        "2048",
+        "--data",
+        d,
+        "--out",
+        o,
+        "--config",
+        &config,
+        "--json",
+    ];
+    let (code, stdout, stderr) = mpg(&args);
+    assert_eq!(code, 0, "{stderr}");
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(v["method"], "pemirl");
+    assert_eq!(v["env_steps"], 2048);
+    let read = |f: &str| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(out.join(f)).unwrap()).unwrap()
+    };
+    let tasks = read("pemirl.json")["pemirl"]["tasks"].clone();
+    let tasks = tasks.as_array().unwrap();
+    assert_eq!(tasks[0], "MPG-GridCorners-BottomLeft-v0");
+    assert!(tasks.len() >= 2, "{tasks:?}");
+    let result = read("result.json");
+    assert_eq!(result["config"]["policy_hidden"], serde_json::json!([32]));
+    assert_eq!(result["run_config"]["pemirl"]["context_dim"], 4);
+    let curve = std::fs::read_to_string(out.join("curve.jsonl")).unwrap();
+    assert_eq!(curve.lines().count(), 8, "2048 steps of 4 × 64");
+    let stem = out.join("policy.safetensors");
+    let (code, stdout, stderr) = mpg(&[
+        "eval",
+        "MPG-GridCorners-BottomLeft-v0",
+        "--policy",
+        stem.to_str().unwrap(),
+        "--episodes",
+        "50",
+        "--seed",
+        "1000000000",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    let e: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(e["success_rate"], v["success_rate"]);
+    let mut resumed = args.to_vec();
+    resumed.push("--resume");
+    let (code, stdout2, stderr) = mpg(&resumed);
+    assert_eq!(code, 0, "{stderr}");
+    let v2: serde_json::Value = serde_json::from_str(stdout2.trim()).unwrap();
+    assert_eq!(v2["success_rate"], v["success_rate"]);
+}
