@@ -196,6 +196,10 @@ pub fn train_one(a: &Args) -> CliResult<(RunResult, PathBuf)> {
         &mut |ev| match ev {
             Event::RewardPretrain(i, _) => pre_bar.set_position(i as u64),
             Event::RewardPretrained(_) => pre_bar.finish_and_clear(),
+            Event::PolicyStart => pb.set_message("policy start: training DemoConditioned-BC"),
+            Event::PolicyStarted(n) => {
+                pb.set_message(format!("policy start: {n} DemoConditioned-BC episodes"))
+            }
             Event::Iteration(row) => {
                 if let Some(e) = &row.eval {
                     last_success = Some(e.success_rate);

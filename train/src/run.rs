@@ -488,6 +488,11 @@ pub enum Event<'a> {
     RewardPretrain(usize, usize),
     /// Reward pretraining finished.
     RewardPretrained(&'a Stats),
+    /// The policy start `democond` began: DemoConditioned-BC trains, then its episodes are
+    /// rolled out (no RL steps yet, and the longest quiet stretch of such a run).
+    PolicyStart,
+    /// The policy start is ready: the successful DemoConditioned-BC episodes kept.
+    PolicyStarted(usize),
     /// One PPO iteration finished.
     Iteration(&'a CurveRow),
 }
@@ -603,7 +608,10 @@ pub fn run(
     // clone of the target demos, whatever the family's start.
     let start = match config.start.from {
         StartFrom::Democond if method != TrainMethod::Bc => {
-            Some(democond_start(id, &spec, &config, data)?)
+            on(Event::PolicyStart);
+            let s = democond_start(id, &spec, &config, data)?;
+            on(Event::PolicyStarted(s.1));
+            Some(s)
         }
         _ => None,
     };
