@@ -5,7 +5,10 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn git(dir: &Path, args: &[&str]) -> Option<String> {
+    // No optional locks: `git status` would otherwise refresh the index, and a rewritten
+    // index is a rerun trigger below (a fresh clone rebuilt on every build).
     let out = Command::new("git")
+        .arg("--no-optional-locks")
         .arg("-C")
         .arg(dir)
         .args(args)

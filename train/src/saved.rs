@@ -18,6 +18,26 @@ use crate::normalize::ObsNormalizer;
 use crate::policy::{ActOutput, ActorCritic, PolicySnapshot};
 use crate::{Result, TrainConfig, TrainError};
 
+/// A saved policy's action space against its env's: a mismatch is an error naming the
+/// file (`meta_path`), the env and both spaces.
+pub(crate) fn check_action_space(
+    meta_path: &Path,
+    env: &str,
+    saved: &Space,
+    spec: &EnvSpec,
+) -> Result<()> {
+    if *saved != spec.action_space {
+        return Err(TrainError::format(
+            meta_path,
+            format!(
+                "saved for the action space {saved:?}, but `{env}` has {:?}",
+                spec.action_space
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// The JSON half of a saved policy.
 #[derive(Debug, Clone, Deserialize)]
 struct Meta {
@@ -56,15 +76,7 @@ impl SavedPolicy {
         })?;
         let env = mpg_envs::make(&meta.env, &meta.options)?;
         let spec = env.spec().clone();
-        if spec.action_space != meta.action_space {
-            return Err(TrainError::format(
-                &meta_path,
-                format!(
-                    "saved for the action space {:?}, but `{}` has {:?}",
-                    meta.action_space, meta.env, spec.action_space
-                ),
-            ));
-        }
+        check_action_space(&meta_path, &meta.env, &meta.action_space, &spec)?;
         if meta.norm.dim() != spec.obs_dim() {
             return Err(TrainError::format(
                 &meta_path,

@@ -519,15 +519,7 @@ pub fn load(stem: &Path) -> Result<(TransformerBcPolicy, String, EnvOptions)> {
         .validate()
         .map_err(|e| TrainError::format(&meta_path, e.to_string()))?;
     let spec = mpg_envs::registry::spec(&meta.env, &meta.options)?;
-    if spec.action_space != meta.action_space {
-        return Err(TrainError::format(
-            &meta_path,
-            format!(
-                "saved for the action space {:?}, but `{}` has {:?}",
-                meta.action_space, meta.env, spec.action_space
-            ),
-        ));
-    }
+    crate::saved::check_action_space(&meta_path, &meta.env, &meta.action_space, &spec)?;
     let kind = ActionKind::from_space(&spec.action_space)?;
     let weights = stem.with_extension("safetensors");
     let t = crate::weights::read_safetensors(&weights)?;
