@@ -533,3 +533,33 @@ async fn a_transformer_bc_run_replays_its_own_policy() {
     assert!(e["frames"].as_u64().unwrap() >= 2, "{e}");
     assert_eq!(e["iteration"], Value::Null);
 }
+
+/// A PEMIRL run (no checkpoint, its own loop) lists as finished with its curve, and its
+/// saved policy, a plain actor-critic with the target's context folded in, replays.
+#[tokio::test]
+async fn a_pemirl_run_lists_and_replays() {
+    let t = tempfile::tempdir().unwrap();
+    let dir = t.path().join("runs");
+    let data = run::prepare_data(&t.path().join("data"), ENV, &|_, _, _| {}).unwrap();
+    let family = mpg_envs::registry::lookup(ENV).unwrap().family;
+    let c = RunConfig::from_json_over(
+        family,
+        r#"{"pemirl": {"policy_hidden": [16], "reward_hidden": [16], "context_dim": 4,
+            "encoder_hidden": 8, "demo_len": 6, "batch_size": 16, "groups": 2},
+            "train": {"total_env_steps": 1024, "num_envs": 4, "rollout_steps": 64,
+            "eval": {"episodes": 2, "final_episodes": 2, "every_iterations": 2}}}"#,
+    )
+    .unwrap();
+    let out = dir.join("pemirl").join("seed0");
+    let m: TrainMethod = "pemirl".parse().unwrap();
+    run::run(m, ENV, &c, &data, &out, false, &mut |_| {}).unwrap();
+    let r = router(Some(&dir), None);
+    let (_, list) = get(&r, "/dashboard/api/runs").await;
+    let p = by_id(&list, "pemirl/seed0");
+    assert_eq!(p["status"], "finished", "{p}");
+    assert_eq!(p["method"], "pemirl");
+    assert_eq!(p["has_policy"], true, "{p}");
+    let (s, e) = get(&r, "/dashboard/api/run/episode?id=pemirl/seed0").await;
+    assert_eq!(s, StatusCode::OK, "{e}");
+    assert!(e["frames"].as_u64().unwrap() >= 2, "{e}");
+}
