@@ -200,24 +200,8 @@ mod tests {
     use super::*;
     use crate::config::{EVAL_SEED, SuccessCriterion};
     use crate::eval::Evaluator;
-    use mpg_envs::dataset::{GenerateConfig, generate};
+    use crate::test_grid::{CORNERS, demos};
     use mpg_envs::{EnvOptions, registry};
-
-    const CORNERS: [&str; 4] = [
-        "MPG-GridCorners-BottomLeft-v0",
-        "MPG-GridCorners-BottomRight-v0",
-        "MPG-GridCorners-TopLeft-v0",
-        "MPG-GridCorners-TopRight-v0",
-    ];
-
-    fn demos(id: &str, n: usize, seed: u64) -> Dataset {
-        let cfg = GenerateConfig {
-            episodes: n,
-            seed,
-            ..Default::default()
-        };
-        generate(id, &EnvOptions::default(), &cfg, &|_| {}).unwrap()
-    }
 
     fn success(id: &str, p: &mut DemoCondPolicy) -> f64 {
         let mut ev = Evaluator::new(

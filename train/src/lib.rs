@@ -45,6 +45,8 @@ pub mod reward;
 pub mod run;
 pub mod saved;
 pub mod tensorboard;
+#[cfg(test)]
+mod test_grid;
 pub mod trainer;
 pub mod transformer_bc;
 mod weights;

@@ -767,6 +767,18 @@ fn run_pemirl(
         config: train_cfg,
         commit: crate::build_commit().map(String::from),
     };
+    write_result(train, config, data, t0, out)
+}
+
+/// The result of a run the trainer did not drive (PEMIRL, the demo-conditioned methods),
+/// written as `out/result.json`.
+fn write_result(
+    train: TrainResult,
+    config: &RunConfig,
+    data: &RunData,
+    t0: Instant,
+    out: &Path,
+) -> Result<RunResult> {
     let result = RunResult {
         train,
         run_config: config.clone(),
@@ -843,21 +855,7 @@ fn run_conditioned(
     let json = serde_json::to_vec_pretty(&serde_json::json!({ key: stats }))
         .map_err(|e| TrainError::InvalidInput(e.to_string()))?;
     dataset::write_atomic(&out.join(format!("{key}.json")), &json)?;
-    let result = RunResult {
-        train,
-        run_config: config.clone(),
-        reward_pretrain: None,
-        reward_pretrain_s: 0.0,
-        total_s: t0.elapsed().as_secs_f64(),
-        resumed: false,
-        target_demos: (data.target.num_episodes(), data.target.num_steps()),
-        pool: (data.pool_stems.len(), data.pool.num_episodes()),
-        start_episodes: None,
-    };
-    let json =
-        serde_json::to_vec_pretty(&result).map_err(|e| TrainError::InvalidInput(e.to_string()))?;
-    dataset::write_atomic(&out.join("result.json"), &json)?;
-    Ok(result)
+    write_result(train, config, data, t0, out)
 }
 
 #[cfg(test)]

@@ -7,24 +7,8 @@ use super::*;
 use crate::conditioned::Step;
 use crate::config::{EVAL_SEED, SuccessCriterion};
 use crate::eval::Evaluator;
-use mpg_envs::dataset::{GenerateConfig, generate};
+use crate::test_grid::{CORNERS, demos};
 use mpg_envs::{Policy, registry};
-
-const CORNERS: [&str; 4] = [
-    "MPG-GridCorners-BottomLeft-v0",
-    "MPG-GridCorners-BottomRight-v0",
-    "MPG-GridCorners-TopLeft-v0",
-    "MPG-GridCorners-TopRight-v0",
-];
-
-fn demos(id: &str, n: usize, seed: u64) -> Dataset {
-    let cfg = GenerateConfig {
-        episodes: n,
-        seed,
-        ..Default::default()
-    };
-    generate(id, &EnvOptions::default(), &cfg, &|_| {}).unwrap()
-}
 
 fn small() -> TransformerBcConfig {
     TransformerBcConfig {

@@ -47,15 +47,7 @@ impl RewardNets {
         g_sizes.extend(&c.reward_hidden);
         g_sizes.push(1);
         let layers = g_sizes.len() - 1;
-        let acts: Vec<Act> = (0..layers)
-            .map(|l| {
-                if l + 1 < layers {
-                    Act::Relu
-                } else {
-                    Act::Identity
-                }
-            })
-            .collect();
+        let acts = crate::backprop::relu_acts(&g_sizes);
         for _net in 0..2 {
             for w in g_sizes.windows(2) {
                 params.extend(init_layer(rng, w[0], w[1], 1.0));
@@ -183,17 +175,9 @@ fn log_probs(
 ) -> Result<Vec<f32>> {
     let sizes = ac.actor_sizes();
     let layers = sizes.len() - 1;
-    let acts: Vec<Act> = (0..layers)
-        .map(|l| {
-            if l + 1 < layers {
-                Act::Relu
-            } else {
-                Act::Identity
-            }
-        })
-        .collect();
+    let acts = crate::backprop::relu_acts(sizes);
     let params = ac.actor_params();
-    let net = Dense::new(sizes, &acts, &params[..2 * layers])?;
+    let net = crate::backprop::relu_net(sizes, &acts, params)?;
     let mut tape = Tape::default();
     net.forward(x, b, &mut tape);
     let head = tape.output();

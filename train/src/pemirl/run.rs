@@ -10,7 +10,7 @@ use mpg_envs::dataset::Dataset;
 use mpg_envs::{EnvOptions, EnvSpec, Space};
 
 use super::reward::{Ctx, RewardNets, Sides, reward_step};
-use super::update::{ContextPolicy, PpoRollout, PpoStats, evaluate, ppo_update};
+use super::update::{ContextPolicy, PpoRollout, evaluate, ppo_update};
 use super::{
     Finished, INFO_RING, Meta, PemirlConfig, SALT, Slot, TaskSet, Zscore, demo_rows, push_action,
     resample, target_context,
@@ -359,7 +359,7 @@ impl<'a> Run<'a> {
         rewards: &[f32],
         it: u64,
         iterations: u64,
-    ) -> Result<PpoStats> {
+    ) -> Result<crate::trainer::UpdateStats> {
         let total = rewards.len();
         let (mut adv, mut ret) = (vec![0.0; total], vec![0.0; total]);
         compute_gae(

@@ -14,24 +14,12 @@ use crate::config::{EVAL_SEED, SuccessCriterion};
 use crate::eval::Evaluator;
 use crate::nn::Adam;
 use crate::policy::ActOutput;
+use crate::test_grid::{CORNERS, demos_with};
 use mpg_envs::Space;
-use mpg_envs::dataset::{GenerateConfig, generate};
 use mpg_envs::{Policy, registry};
 
-const CORNERS: [&str; 4] = [
-    "MPG-GridCorners-BottomLeft-v0",
-    "MPG-GridCorners-BottomRight-v0",
-    "MPG-GridCorners-TopLeft-v0",
-    "MPG-GridCorners-TopRight-v0",
-];
-
 fn demos(id: &str, n: usize, seed: u64) -> Dataset {
-    let cfg = GenerateConfig {
-        episodes: n,
-        seed,
-        ..Default::default()
-    };
-    generate(id, &ends(), &cfg, &|_| {}).unwrap()
+    demos_with(id, &ends(), n, seed)
 }
 
 /// Episodes end at success, as the paper's runs do.

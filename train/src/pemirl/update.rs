@@ -17,6 +17,7 @@ use crate::eval::{EvalStats, Evaluator};
 use crate::nn::Adam;
 use crate::normalize::ObsNormalizer;
 use crate::policy::{ActOutput, ActorCritic, PolicySnapshot};
+use crate::trainer::UpdateStats;
 use crate::weights::safetensors_bytes;
 
 /// The policy acting on one task's context, as an [`mpg_envs::Policy`] (evaluation).
@@ -63,18 +64,6 @@ impl mpg_envs::Policy for ContextPolicy {
     }
 }
 
-/// Means of one PPO update.
-#[derive(Debug, Default)]
-pub(super) struct PpoStats {
-    pub(super) policy_loss: f64,
-    pub(super) value_loss: f64,
-    pub(super) entropy: f64,
-    pub(super) approx_kl: f64,
-    pub(super) clip_fraction: f64,
-    pub(super) grad_norm_policy: f64,
-    pub(super) grad_norm_critic: f64,
-}
-
 /// A rollout as PPO's update reads it: policy inputs, raw actions, their log-probabilities,
 /// advantages and returns.
 pub(super) struct PpoRollout<'a> {
@@ -94,7 +83,7 @@ pub(super) fn ppo_update(
     (it, iterations): (u64, u64),
     r: &PpoRollout<'_>,
     rng: &mut ChaCha8Rng,
-) -> Result<PpoStats> {
+) -> Result<UpdateStats> {
     let (x, raw, logp, adv, ret) = (r.x, r.raw, r.logp, r.adv, r.ret);
     let cfg = &train.ppo;
     let factor = cfg.lr_schedule.factor(it, iterations);
@@ -127,7 +116,7 @@ pub(super) fn ppo_update(
     let mut idx: Vec<usize> = (0..total).collect();
     let (mut o_b, mut a_b, mut lp_b, mut adv_b, mut ret_b) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    let mut st = PpoStats::default();
+    let mut st = UpdateStats::default();
     let mut count = 0usize;
     for _ in 0..cfg.epochs {
         for i in (1..total).rev() {
@@ -169,29 +158,13 @@ pub(super) fn ppo_update(
                 return Err(TrainError::Diverged(format!("PPO loss is {}", m.loss)));
             }
             let (ap, cp) = ac.params_mut();
-            st.grad_norm_policy += opt_p.step_buffers(ap, &ga, cfg.max_grad_norm)?;
-            st.grad_norm_critic += opt_c.step_buffers(cp, &gc, cfg.max_grad_norm)?;
-            st.policy_loss += m.policy_loss;
-            st.value_loss += m.value_loss;
-            st.entropy += m.entropy;
-            st.approx_kl += m.approx_kl;
-            st.clip_fraction += m.clip_fraction;
+            let np = opt_p.step_buffers(ap, &ga, cfg.max_grad_norm)?;
+            let nc = opt_c.step_buffers(cp, &gc, cfg.max_grad_norm)?;
+            st.add(&m, np, nc);
             count += 1;
         }
     }
-    let c = count.max(1) as f64;
-    for v in [
-        &mut st.policy_loss,
-        &mut st.value_loss,
-        &mut st.entropy,
-        &mut st.approx_kl,
-        &mut st.clip_fraction,
-        &mut st.grad_norm_policy,
-        &mut st.grad_norm_critic,
-    ] {
-        *v /= c;
-    }
-    Ok(st)
+    Ok(st.mean_over(count))
 }
 
 /// `policy` on `id` over `episodes` held-out episodes from the evaluation seed.

@@ -10,21 +10,21 @@ use crate::error::{Result, TrainError};
 
 /// Means over the minibatches of one update.
 #[derive(Debug, Default)]
-pub(super) struct UpdateStats {
-    pub(super) policy_loss: f64,
-    pub(super) value_loss: f64,
-    pub(super) entropy: f64,
-    pub(super) bc_loss: f64,
-    pub(super) bound_loss: f64,
-    pub(super) approx_kl: f64,
-    pub(super) clip_fraction: f64,
-    pub(super) grad_norm_policy: f64,
-    pub(super) grad_norm_critic: f64,
+pub(crate) struct UpdateStats {
+    pub(crate) policy_loss: f64,
+    pub(crate) value_loss: f64,
+    pub(crate) entropy: f64,
+    pub(crate) bc_loss: f64,
+    pub(crate) bound_loss: f64,
+    pub(crate) approx_kl: f64,
+    pub(crate) clip_fraction: f64,
+    pub(crate) grad_norm_policy: f64,
+    pub(crate) grad_norm_critic: f64,
 }
 
 impl UpdateStats {
     /// Add one minibatch's figures (the sums [`UpdateStats::mean_over`] divides).
-    fn add(
+    pub(crate) fn add(
         &mut self,
         mbs: &backprop::MinibatchStats,
         grad_norm_policy: f64,
@@ -42,7 +42,7 @@ impl UpdateStats {
     }
 
     /// The sums divided by the number of minibatch steps (1 when there were none).
-    fn mean_over(mut self, count: usize) -> Self {
+    pub(crate) fn mean_over(mut self, count: usize) -> Self {
         let c = count.max(1) as f64;
         for v in [
             &mut self.policy_loss,
