@@ -32,6 +32,8 @@ pub(crate) struct Protocol {
     pub seed_salt: u64,
     /// What the fine-tuning samples.
     pub finetune_on: crate::democond::FinetuneOn,
+    /// How observations are scaled.
+    pub input_scale: crate::democond::InputScale,
 }
 
 /// A demo encoder: `demo_len` rows of `(z-scored s, a)` (one-hot `a` for a discrete action)
@@ -522,6 +524,28 @@ pub(crate) fn obs_stats(sets: &[&Dataset], od: usize) -> (Vec<f32>, Vec<f32>) {
     (mean.iter().map(|&m| m as f32).collect(), inv)
 }
 
+/// The scaling of `obs_norm: bounds` as a mean and inverse scale: the box's centre and
+/// 2 / its width (1 for a degenerate element).
+fn bounds_stats(space: &mpg_envs::Space) -> Result<(Vec<f32>, Vec<f32>)> {
+    let mpg_envs::Space::Box { low, high } = space else {
+        return Err(TrainError::Config(
+            "input_scale `bounds` needs a Box observation space".into(),
+        ));
+    };
+    if low.iter().chain(high).any(|v| !v.is_finite()) {
+        return Err(TrainError::Config(
+            "input_scale `bounds` needs finite observation bounds".into(),
+        ));
+    }
+    let mean = low.iter().zip(high).map(|(l, h)| 0.5 * (l + h)).collect();
+    let inv = low
+        .iter()
+        .zip(high)
+        .map(|(l, h)| if h > l { 2.0 / (h - l) } else { 1.0 })
+        .collect();
+    Ok((mean, inv))
+}
+
 /// What training reported: BC losses on the pool and on the target.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct DemoCondStats {
@@ -589,7 +613,10 @@ pub(crate) fn train_with<E: DemoEncoder>(
         )));
     }
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ proto.seed_salt);
-    let stats = obs_stats(&[target, pool], od);
+    let stats = match proto.input_scale {
+        crate::democond::InputScale::Demos => obs_stats(&[target, pool], od),
+        crate::democond::InputScale::Bounds => bounds_stats(&spec.observation_space)?,
+    };
     let mut p = Conditioned::new(spec, encoder, &proto.hidden, stats, &mut rng)?;
     let mut step = Step::new(&p, proto.lr);
     let mut pool_losses = Vec::with_capacity(proto.pool_steps);

@@ -45,6 +45,20 @@ pub struct DemoCondConfig {
     /// What the fine-tuning samples: the target demos (default) or, as the paper trains
     /// it, the target demos and the pool.
     pub finetune_on: FinetuneOn,
+    /// How observations are scaled before the encoder and the policy see them.
+    pub input_scale: InputScale,
+}
+
+/// How a demo-conditioned method scales its observations.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InputScale {
+    /// z-scored by the training demos' (target and pool) mean and standard deviation.
+    #[default]
+    Demos,
+    /// The observation space's box mapped to [−1, 1] per element, as the trainer's
+    /// `obs_norm: bounds` (no statistic of the data).
+    Bounds,
 }
 
 /// What a demo-conditioned method fine-tunes on after its pretraining on the pool.
@@ -71,6 +85,7 @@ impl Default for DemoCondConfig {
             demo_len: 50,
             hidden: vec![256, 256],
             finetune_on: FinetuneOn::Target,
+            input_scale: InputScale::Demos,
         }
     }
 }
@@ -87,6 +102,7 @@ impl DemoCondConfig {
             hidden: self.hidden.clone(),
             seed_salt: 0xdc_bc,
             finetune_on: self.finetune_on,
+            input_scale: self.input_scale,
         }
     }
 }
@@ -281,6 +297,46 @@ mod tests {
             serde_json::from_str(r#"{"finetune_on": "target_and_pool"}"#).unwrap();
         assert_eq!(parsed.finetune_on, FinetuneOn::TargetAndPool);
         assert!(serde_json::from_str::<DemoCondConfig>(r#"{"finetune_on": "pool"}"#).is_err());
+    }
+
+    /// `input_scale: bounds` scales by the observation box instead of the demos' statistics:
+    /// the policy's scaling is the box's, and it trains to other weights.
+    #[test]
+    fn bounds_scaling_uses_the_observation_box() {
+        let spec = registry::spec(CORNERS[0], &EnvOptions::default()).unwrap();
+        let mut pool = Dataset::default();
+        for (k, id) in CORNERS[1..].iter().enumerate() {
+            pool.extend(&demos(id, 4, 100 + 1000 * k as u64)).unwrap();
+        }
+        let target = demos(CORNERS[0], 2, 0);
+        let base = DemoCondConfig {
+            pool_steps: 20,
+            finetune_steps: 10,
+            hidden: vec![16],
+            embed: 8,
+            encoder_hidden: 8,
+            demo_len: 6,
+            batch_size: 16,
+            ..Default::default()
+        };
+        let bounds = DemoCondConfig {
+            input_scale: InputScale::Bounds,
+            ..base.clone()
+        };
+        let (a, _) = train(&spec, &target, &pool, &base, 3).unwrap();
+        let (b, sb) = train(&spec, &target, &pool, &bounds, 3).unwrap();
+        let mpg_envs::Space::Box { low, high } = &spec.observation_space else {
+            panic!("the grid observes a box")
+        };
+        for i in 0..low.len() {
+            assert!((b.mean[i] - 0.5 * (low[i] + high[i])).abs() < 1e-6);
+        }
+        assert_ne!(a.mean, b.mean);
+        assert_ne!(a.params, b.params);
+        assert!(sb.finetune.final_loss.is_finite());
+        let parsed: DemoCondConfig = serde_json::from_str(r#"{"input_scale": "bounds"}"#).unwrap();
+        assert_eq!(parsed.input_scale, InputScale::Bounds);
+        assert!(serde_json::from_str::<DemoCondConfig>(r#"{"input_scale": "box"}"#).is_err());
     }
 
     #[test]

@@ -134,6 +134,7 @@ impl TransformerBcConfig {
             hidden: self.hidden.clone(),
             seed_salt: 0x7f_bc,
             finetune_on: self.finetune_on,
+            input_scale: crate::democond::InputScale::Demos,
         }
     }
 
