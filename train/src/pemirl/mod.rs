@@ -15,12 +15,15 @@
 //!   the episode's start;
 //! - **reward**: AIRL's disentangled form `f(s, s', m) = g(s, m) + γ h(s', m) − h(s, m)`,
 //!   discriminator `D = exp f / (exp f + π(a | s, m))`, trained on the tasks' demos (their
-//!   context from another demo of the same task, sampled from `q`) against the policy's
+//!   context sampled from `q` for a demo of the same task) against the policy's
 //!   transitions (their context recomputed from the demo the episode was given); the policy's
 //!   reward is `log D − log(1 − D) = f − log π`;
-//! - **mutual information**: `q` is also trained to recover, from the policy's own episodes,
-//!   the context they were conditioned on (`log q(m | τ_π)`, PEMIRL's info term; here its
-//!   gradient reaches the encoder only, not the reward through importance weights);
+//! - **mutual information** (off by default, [`PemirlConfig::info_weight`] 0): `q` trained to
+//!   recover, from the policy's own episodes, the context they were conditioned on
+//!   (`log q(m | τ_π)`, PEMIRL's info term; here its gradient reaches the encoder only, not
+//!   the reward through importance weights). On from the first update it collapsed the
+//!   grid corners' contexts to one point before the policy could use them
+//!   (docs/ARCHITECTURE.md has the figures);
 //! - **networks**: the other methods' architectures at double width (512), no BC
 //!   initialisation and no auxiliary BC loss (a context-conditioned policy cannot be
 //!   pretrained by BC before there is a context, the paper's reason).
