@@ -232,6 +232,30 @@ mod tests {
         ev.run_policy(p).unwrap().success_rate
     }
 
+    /// The BottomLeft target (2 demos) and a pool of the other three corners (4 each).
+    fn small_data() -> (EnvSpec, Dataset, Dataset) {
+        let spec = registry::spec(CORNERS[0], &EnvOptions::default()).unwrap();
+        let mut pool = Dataset::default();
+        for (k, id) in CORNERS[1..].iter().enumerate() {
+            pool.extend(&demos(id, 4, 100 + 1000 * k as u64)).unwrap();
+        }
+        (spec, demos(CORNERS[0], 2, 0), pool)
+    }
+
+    /// Tiny networks and budgets for the tests that only check what a setting changes.
+    fn small_config() -> DemoCondConfig {
+        DemoCondConfig {
+            pool_steps: 20,
+            finetune_steps: 10,
+            hidden: vec![16],
+            embed: 8,
+            encoder_hidden: 8,
+            demo_len: 6,
+            batch_size: 16,
+            ..Default::default()
+        }
+    }
+
     /// The embedding carries the task: conditioned on a corner's demos, the policy goes to
     /// that corner, and conditioned on another corner's it does not.
     #[test]
@@ -267,21 +291,10 @@ mod tests {
     /// the default (target only) is what it always was.
     #[test]
     fn fine_tuning_on_the_target_and_the_pool_draws_from_both() {
-        let spec = registry::spec(CORNERS[0], &EnvOptions::default()).unwrap();
-        let mut pool = Dataset::default();
-        for (k, id) in CORNERS[1..].iter().enumerate() {
-            pool.extend(&demos(id, 4, 100 + 1000 * k as u64)).unwrap();
-        }
-        let target = demos(CORNERS[0], 2, 0);
+        let (spec, target, pool) = small_data();
         let base = DemoCondConfig {
-            pool_steps: 20,
             finetune_steps: 30,
-            hidden: vec![16],
-            embed: 8,
-            encoder_hidden: 8,
-            demo_len: 6,
-            batch_size: 16,
-            ..Default::default()
+            ..small_config()
         };
         let both = DemoCondConfig {
             finetune_on: FinetuneOn::TargetAndPool,
@@ -303,21 +316,10 @@ mod tests {
     /// the policy's scaling is the box's, and it trains to other weights.
     #[test]
     fn bounds_scaling_uses_the_observation_box() {
-        let spec = registry::spec(CORNERS[0], &EnvOptions::default()).unwrap();
-        let mut pool = Dataset::default();
-        for (k, id) in CORNERS[1..].iter().enumerate() {
-            pool.extend(&demos(id, 4, 100 + 1000 * k as u64)).unwrap();
-        }
-        let target = demos(CORNERS[0], 2, 0);
+        let (spec, target, pool) = small_data();
         let base = DemoCondConfig {
-            pool_steps: 20,
             finetune_steps: 10,
-            hidden: vec![16],
-            embed: 8,
-            encoder_hidden: 8,
-            demo_len: 6,
-            batch_size: 16,
-            ..Default::default()
+            ..small_config()
         };
         let bounds = DemoCondConfig {
             input_scale: InputScale::Bounds,

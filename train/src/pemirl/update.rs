@@ -17,7 +17,7 @@ use crate::eval::{EvalStats, Evaluator};
 use crate::nn::Adam;
 use crate::normalize::ObsNormalizer;
 use crate::policy::{ActOutput, ActorCritic, PolicySnapshot};
-use crate::trainer::UpdateStats;
+use crate::trainer::{UpdateStats, loss_weights, standardize};
 use crate::weights::safetensors_bytes;
 
 /// The policy acting on one task's context, as an [`mpg_envs::Policy`] (evaluation).
@@ -93,20 +93,10 @@ pub(super) fn ppo_update(
     let xw = x.len() / total.max(1);
     let ad = raw.len() / total.max(1);
     let mut adv = adv.to_vec();
-    if cfg.normalize_advantage && total > 1 {
-        let mean = adv.iter().map(|&a| a as f64).sum::<f64>() / total as f64;
-        let var = adv.iter().map(|&a| (a as f64 - mean).powi(2)).sum::<f64>() / total as f64;
-        let inv = 1.0 / (var.sqrt() + 1e-8);
-        adv.iter_mut()
-            .for_each(|a| *a = ((*a as f64 - mean) * inv) as f32);
+    if cfg.normalize_advantage {
+        standardize(&mut adv);
     }
-    let weights = backprop::LossWeights {
-        clip: cfg.clip as f32,
-        dual_clip: cfg.dual_clip.map_or(f32::INFINITY, |c| c as f32),
-        value_coef: cfg.value_coef as f32,
-        entropy_coef: cfg.entropy_coef as f32,
-        bound_coef: cfg.bound_coef as f32,
-    };
+    let weights = loss_weights(cfg);
     let zeros =
         |p: &[Vec<f32>]| -> Vec<Vec<f32>> { p.iter().map(|v| vec![0.0; v.len()]).collect() };
     let mut ga = zeros(ac.actor_params());

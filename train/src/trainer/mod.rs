@@ -30,7 +30,7 @@ use mpg_envs::dataset::Dataset;
 use mpg_envs::{AutoReset, EnvOptions, EnvSpec, VecEnv, VecEnvConfig};
 use mpg_nn::fp::flush_subnormals;
 
-pub(crate) use ppo::UpdateStats;
+pub(crate) use ppo::{UpdateStats, loss_weights, standardize};
 pub use results::{CurveRow, LoopTime, TrainResult};
 use rollout::{EpisodeTrack, Rollout};
 

@@ -61,6 +61,32 @@ impl UpdateStats {
     }
 }
 
+/// Advantages standardised to mean 0 and standard deviation 1 (in f64; a single one is
+/// left as it is).
+pub(crate) fn standardize(adv: &mut [f32]) {
+    let total = adv.len();
+    if total < 2 {
+        return;
+    }
+    let mean = adv.iter().map(|&a| a as f64).sum::<f64>() / total as f64;
+    let var = adv.iter().map(|&a| (a as f64 - mean).powi(2)).sum::<f64>() / total as f64;
+    let inv = 1.0 / (var.sqrt() + 1e-8);
+    for a in adv {
+        *a = ((*a as f64 - mean) * inv) as f32;
+    }
+}
+
+/// PPO's loss weights from its config.
+pub(crate) fn loss_weights(cfg: &PpoConfig) -> backprop::LossWeights {
+    backprop::LossWeights {
+        clip: cfg.clip as f32,
+        dual_clip: cfg.dual_clip.map_or(f32::INFINITY, |c| c as f32),
+        value_coef: cfg.value_coef as f32,
+        entropy_coef: cfg.entropy_coef as f32,
+        bound_coef: cfg.bound_coef as f32,
+    }
+}
+
 /// One update's inputs, fixed for all its minibatches.
 struct UpdateInput {
     /// The rollout's observations, normalised.
@@ -142,23 +168,12 @@ impl Trainer {
         let mut nobs = vec![0.0f32; total * od];
         self.norm.apply(&self.buf.obs, &mut nobs);
         let mut adv = self.buf.advantages.clone();
-        if cfg.normalize_advantage && total > 1 {
-            let mean = adv.iter().map(|&a| a as f64).sum::<f64>() / total as f64;
-            let var = adv.iter().map(|&a| (a as f64 - mean).powi(2)).sum::<f64>() / total as f64;
-            let inv = 1.0 / (var.sqrt() + 1e-8);
-            for a in &mut adv {
-                *a = ((*a as f64 - mean) * inv) as f32;
-            }
+        if cfg.normalize_advantage {
+            standardize(&mut adv);
         }
         let warmup = self.iteration < cfg.critic_warmup_iterations as u64;
         let use_bc = !warmup && self.bc_weight > 0.0 && self.demos.is_some();
-        let weights = backprop::LossWeights {
-            clip: cfg.clip as f32,
-            dual_clip: cfg.dual_clip.map_or(f32::INFINITY, |c| c as f32),
-            value_coef: cfg.value_coef as f32,
-            entropy_coef: cfg.entropy_coef as f32,
-            bound_coef: cfg.bound_coef as f32,
-        };
+        let weights = loss_weights(cfg);
         UpdateInput {
             nobs,
             adv,
