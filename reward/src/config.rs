@@ -214,6 +214,12 @@ pub struct RewardConfig {
     pub obs_norm: ObsScaling,
     /// The proximity's output bound (`sigmoid`, the paper's).
     pub prox_head: ProxHead,
+    /// Relabel the newly observed states (`d(s,a) > c_thresh` → expert) with the
+    /// discriminator from before this update's steps (false: with the one just trained, as
+    /// Algorithm 1 orders it). The discriminator's steps train on those very states as
+    /// negatives, so after them it rarely scores one above the threshold; before them it
+    /// reads each state as the reward that labelled its rollout did.
+    pub relabel_before_update: bool,
 }
 
 /// How the proximity network's output `z` is bounded to `p ∈ [0, 1]`.
@@ -297,6 +303,7 @@ impl Default for RewardConfig {
             goalpro_std_coef: 0.01,
             obs_norm: ObsScaling::Data,
             prox_head: ProxHead::Sigmoid,
+            relabel_before_update: false,
         }
     }
 }

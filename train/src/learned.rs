@@ -119,6 +119,10 @@ pub struct LoopConfig {
     pub warmup_steps: usize,
     /// Discriminator and proximity steps of each online update (one update per iteration).
     pub updates_per_iteration: usize,
+    /// Proximity steps of each online update, when they differ from the discriminator's
+    /// (`null`: `updates_per_iteration`). At a minibatch of 128, ten steps read a fraction of
+    /// a rollout's states; the paper trains the proximity on the current policy's samples.
+    pub prox_updates_per_iteration: Option<usize>,
     /// Held-out expert episodes of the target the reward is probed with at each evaluation
     /// (`crate::diagnostics`); 0 turns the probe off. Probing only reads the model.
     pub probe_episodes: usize,
@@ -132,6 +136,7 @@ impl Default for LoopConfig {
             pretrain_steps: 200,
             warmup_steps: 2000,
             updates_per_iteration: 10,
+            prox_updates_per_iteration: None,
             probe_episodes: 10,
             probe_pool_rows: 2048,
         }
@@ -283,7 +288,9 @@ impl RewardSource for LearnedReward {
             m.insert("policy_transitions".into(), self.observed.into());
             return Ok(m);
         }
-        let st = self.model.update(self.config.updates_per_iteration)?;
+        let disc = self.config.updates_per_iteration;
+        let prox = self.config.prox_updates_per_iteration.unwrap_or(disc);
+        let st = self.model.update_steps(disc, prox, &|| false)?;
         self.updates += 1;
         let mut m = stats_json(&st);
         m.insert("warmup".into(), false.into());
@@ -561,6 +568,7 @@ mod tests {
             pretrain_steps: 3,
             warmup_steps: 4,
             updates_per_iteration: 2,
+            prox_updates_per_iteration: Some(3),
             ..Default::default()
         };
         let mut r = LearnedReward::new(rc, lc, &spec, &target, &pool, 0).unwrap();
@@ -590,6 +598,7 @@ mod tests {
         let st = r.update().unwrap();
         assert_eq!(st["warmup"], false);
         assert_eq!(st["disc_steps"], 2);
+        assert_eq!(st["prox_steps"], 3);
         let mut out = [0.0f32; 2];
         r.relabel(&tr, &mut out).unwrap();
         let mut want = Scores::new();

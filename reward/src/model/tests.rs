@@ -318,3 +318,59 @@ fn flat_init_draws_the_candle_init_bit_for_bit() {
         assert_eq!(r1.random::<u64>(), r2.random::<u64>(), "{method}");
     }
 }
+
+/// Target-demo rows (which a pretrained discriminator scores high) and random ones.
+fn expert_and_random_rows() -> (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>) {
+    let ds = demos("MPG-GridCorners-BottomLeft-v0", 3, 0);
+    let (mut o, mut a, mut n2, mut d) = random_batch(40, 5);
+    o.extend_from_slice(&ds.observations);
+    a.extend_from_slice(&ds.actions);
+    n2.extend_from_slice(&ds.next_observations);
+    d.extend(std::iter::repeat_n(0.0, ds.num_steps()));
+    (o, a, n2, d)
+}
+
+#[test]
+fn relabelling_reads_the_discriminator_its_config_names() {
+    let (o, a, n2, d) = expert_and_random_rows();
+    let count = |s: &Scores, c: f32| s.discriminator.iter().filter(|&&v| v > c).count();
+    for early in [false, true] {
+        let mut model = grid_model(Method::Mpg);
+        model.config.relabel_before_update = early;
+        model.pretrain(80, &mut |_, _| {}).unwrap();
+        let mut before = Scores::new();
+        model.score(&o, &a, &n2, &d, &mut before).unwrap();
+        // A threshold that splits the rows, so that either count can be wrong.
+        let mut sorted = before.discriminator.clone();
+        sorted.sort_by(f32::total_cmp);
+        let c = sorted[sorted.len() / 2];
+        model.config.c_thresh = c;
+        model.observe(&o, &a, &n2, &d).unwrap();
+        let st = model.update(5).unwrap();
+        let mut after = Scores::new();
+        model.score(&o, &a, &n2, &d, &mut after).unwrap();
+        assert_ne!(
+            before.discriminator, after.discriminator,
+            "the update trains d"
+        );
+        let want = if early {
+            count(&before, c)
+        } else {
+            count(&after, c)
+        };
+        assert!(count(&before, c) > 0);
+        assert_eq!(st.relabelled, want, "relabel_before_update = {early}");
+    }
+}
+
+#[test]
+fn discriminator_and_proximity_steps_can_differ() {
+    let (o, a, n2, d) = random_batch(200, 3);
+    let mut model = grid_model(Method::Mpg);
+    model.pretrain(3, &mut |_, _| {}).unwrap();
+    model.observe(&o, &a, &n2, &d).unwrap();
+    let st = model.update_steps(2, 7, &|| false).unwrap();
+    assert_eq!((st.steps, st.disc_steps, st.prox_steps), (7, 2, 7));
+    let st = model.update_steps(4, 0, &|| false).unwrap();
+    assert_eq!((st.steps, st.disc_steps, st.prox_steps), (4, 4, 0));
+}

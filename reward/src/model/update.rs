@@ -47,8 +47,11 @@ impl RewardModel {
 
     /// Online training, Algorithm 1's reward part: `steps` discriminator steps (Eq. 1, with
     /// the observed policy samples as negatives), then relabelling of the newly observed
-    /// states (`d(s,a) > c_thresh` → expert), then `steps` proximity steps (Eq. 3). DVD and
-    /// SQIL do not train online; their stats say so with zero steps.
+    /// states (`d(s,a) > c_thresh` → expert; before the discriminator's steps with
+    /// [`RewardConfig::relabel_before_update`]), then `steps` proximity steps (Eq. 3). DVD
+    /// and SQIL do not train online; their stats say so with zero steps.
+    ///
+    /// [`RewardConfig::relabel_before_update`]: crate::RewardConfig::relabel_before_update
     pub fn update(&mut self, steps: usize) -> Result<UpdateStats> {
         self.update_until(steps, &|| false)
     }
@@ -57,18 +60,33 @@ impl RewardModel {
     /// every step): the steps run so far are kept, and the stats count them. With a `stop`
     /// that never fires this is `update`, bit for bit.
     pub fn update_until(&mut self, steps: usize, stop: &dyn Fn() -> bool) -> Result<UpdateStats> {
+        self.update_steps(steps, steps, stop)
+    }
+
+    /// [`RewardModel::update_until`] with separate step counts: `disc_steps` discriminator
+    /// steps and `prox_steps` proximity steps (`Stats::steps` is the larger).
+    pub fn update_steps(
+        &mut self,
+        disc_steps: usize,
+        prox_steps: usize,
+        stop: &dyn Fn() -> bool,
+    ) -> Result<UpdateStats> {
         let t0 = Instant::now();
         let mut acc = StepAcc::default();
         let mut st = Stats {
-            steps,
+            steps: disc_steps.max(prox_steps),
             ..Default::default()
         };
         let m = self.config.method;
+        let early = self.config.relabel_before_update;
+        if early {
+            st.relabelled = self.route_pending()?;
+        }
         if m.trains_online() && m.has_discriminator() {
             let t = Instant::now();
             let mut n = 0;
             self.with_training(|me, tr| {
-                for _ in 0..steps {
+                for _ in 0..disc_steps {
                     if stop() {
                         break;
                     }
@@ -82,12 +100,14 @@ impl RewardModel {
             self.refresh_disc()?;
             st.disc_seconds = t.elapsed().as_secs_f64();
         }
-        st.relabelled = self.route_pending()?;
+        if !early {
+            st.relabelled = self.route_pending()?;
+        }
         if m.trains_online() {
             let t = Instant::now();
             let mut n = 0;
             self.with_training(|me, tr| {
-                for _ in 0..steps {
+                for _ in 0..prox_steps {
                     if stop() {
                         break;
                     }
