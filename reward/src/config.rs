@@ -220,6 +220,16 @@ pub struct RewardConfig {
     /// negatives, so after them it rarely scores one above the threshold; before them it
     /// reads each state as the reward that labelled its rollout did.
     pub relabel_before_update: bool,
+    /// Rate of dual ascent on α (0, the default: α stays fixed, as in the paper). Above 0,
+    /// each proximity step multiplies α by `exp(rate · clip(v/ε − 1, −1, 1))`, with `v` the
+    /// step's mean violation `mean (p(s) − p(s') − ζ)⁺` and `ε` =
+    /// `prox_dual_tolerance · ζ`: α grows while the constraint is broken by more than the
+    /// tolerance and shrinks while it holds with room, as a Lagrange multiplier does
+    /// (quasimetric RL's local constraint). α starts at `alpha` and, like the optimiser's
+    /// moments, starts there again when a checkpoint is loaded.
+    pub prox_dual_rate: f32,
+    /// The mean violation dual ascent aims at, in units of ζ (0.1).
+    pub prox_dual_tolerance: f32,
 }
 
 /// How the proximity network's output `z` is bounded to `p ∈ [0, 1]`.
@@ -304,6 +314,8 @@ impl Default for RewardConfig {
             obs_norm: ObsScaling::Data,
             prox_head: ProxHead::Sigmoid,
             relabel_before_update: false,
+            prox_dual_rate: 0.0,
+            prox_dual_tolerance: 0.1,
         }
     }
 }
@@ -356,6 +368,8 @@ impl RewardConfig {
             ("policy_negative_fraction", self.policy_negative_fraction),
             ("goalpro_gamma", self.goalpro_gamma),
             ("goalpro_std_coef", self.goalpro_std_coef),
+            ("prox_dual_rate", self.prox_dual_rate),
+            ("prox_dual_tolerance", self.prox_dual_tolerance),
         ];
         for (n, v) in finite {
             if !v.is_finite() {
@@ -373,6 +387,18 @@ impl RewardConfig {
         {
             return bad(
                 "alpha, beta, zeta, expert_slack and grad_penalty must be non-negative".into(),
+            );
+        }
+        if self.prox_dual_rate < 0.0 || self.prox_dual_rate > 1.0 {
+            return bad(format!(
+                "prox_dual_rate must lie in [0, 1], got {}",
+                self.prox_dual_rate
+            ));
+        }
+        if self.prox_dual_rate > 0.0 && !(self.prox_dual_tolerance > 0.0 && self.zeta > 0.0) {
+            return bad(
+                "dual ascent (prox_dual_rate > 0) needs prox_dual_tolerance > 0 and zeta > 0"
+                    .into(),
             );
         }
         if !(0.0..=1.0).contains(&self.c_thresh)
@@ -487,6 +513,16 @@ mod tests {
         let clamp = RewardConfig::from_json(r#"{"prox_head":"clamp"}"#).unwrap();
         assert_eq!(clamp.prox_head, ProxHead::Clamp);
         assert!(RewardConfig::from_json(r#"{"prox_head":"relu"}"#).is_err());
+        assert_eq!(c.prox_dual_rate, 0.0, "α fixed, as in the paper");
+        assert!(RewardConfig::from_json(r#"{"prox_dual_rate":0.01}"#).is_ok());
+        for bad in [
+            r#"{"prox_dual_rate":-0.1}"#,
+            r#"{"prox_dual_rate":2}"#,
+            r#"{"prox_dual_rate":0.01,"prox_dual_tolerance":0}"#,
+            r#"{"prox_dual_rate":0.01,"zeta":0}"#,
+        ] {
+            assert!(RewardConfig::from_json(bad).is_err(), "{bad}");
+        }
         let back = RewardConfig::from_json(&c.to_json()).unwrap();
         assert_eq!(back, c);
     }

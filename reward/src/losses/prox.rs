@@ -24,7 +24,8 @@ pub struct ProxGroups {
 /// or `clamp(mlp(x), 0, 1)` by `head` (`slack` absolute: [`crate::RewardConfig::expert_slack`]
 /// times ζ), and its gradient added into `grads` (for the clamp, the gradient that
 /// [`ProxHead::Clamp`] describes). `x` holds the groups' rows in [`ProxGroups`] order; `sizes`
-/// are the MLP's widths (tanh hidden layers, a linear logit).
+/// are the MLP's widths (tanh hidden layers, a linear logit). Returns the loss and the
+/// batch's mean violation `mean (p(s) − p(s') − ζ)⁺` (what dual ascent on α reads).
 #[allow(clippy::too_many_arguments)]
 pub fn prox_grads(
     sizes: &[usize],
@@ -35,7 +36,7 @@ pub fn prox_grads(
     head: ProxHead,
     ws: &mut ProxScratch,
     grads: &mut [Vec<f32>],
-) -> Result<f64> {
+) -> Result<(f64, f64)> {
     let layers = sizes.len().saturating_sub(1);
     let mut acts = vec![Act::Tanh; layers];
     if let Some(a) = acts.last_mut() {
@@ -123,7 +124,7 @@ pub fn prox_grads(
     for (g, b) in grads.iter_mut().zip(grads_b.iter()) {
         g.iter_mut().zip(b).for_each(|(g, &b)| *g += b);
     }
-    Ok(alpha as f64 * viol + beta as f64 * anchor - gain)
+    Ok((alpha as f64 * viol + beta as f64 * anchor - gain, viol))
 }
 
 /// Buffers [`prox_grads`] reuses between calls: one tape per half of the batch, the loss
@@ -219,7 +220,7 @@ mod tests {
             .map(|v| to_vec(v.as_tensor()).unwrap())
             .collect();
         let mut grads: Vec<Vec<f32>> = params.iter().map(|p| vec![0.0; p.len()]).collect();
-        let got = prox_grads(
+        let (got, viol) = prox_grads(
             &[od, h, h, 1],
             &params,
             &x,
@@ -232,6 +233,22 @@ mod tests {
         .unwrap();
         let want = loss.to_scalar::<f32>().unwrap() as f64;
         assert!((got - want).abs() < 1e-5, "loss {got} vs {want}");
+        let want_viol = ((g(m, c) - g(m + c, c)).unwrap() - zeta as f64)
+            .unwrap()
+            .relu()
+            .unwrap()
+            .mean_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap() as f64;
+        assert!(
+            want_viol > 0.0,
+            "the test batch should break the constraint somewhere"
+        );
+        assert!(
+            (viol - want_viol).abs() < 1e-6,
+            "violation {viol} vs {want_viol}"
+        );
         for (i, v) in vars.iter().enumerate() {
             let want = to_vec(want_grads.get(v.as_tensor()).unwrap()).unwrap();
             let scale = want.iter().fold(1e-4f32, |s, &x| s.max(x.abs()));
@@ -278,6 +295,7 @@ mod tests {
             grads,
         )
         .unwrap()
+        .0
     }
 
     fn clamp_loss(

@@ -81,6 +81,7 @@ fn training(params: &Params, nets: &Nets, config: &RewardConfig) -> Result<Train
     };
     let prox = nets.prox.as_ref().map(|r| ProxTrain {
         flat: Flat::new(params, r.clone(), config.lr),
+        alpha: config.alpha,
         sizes: sizes.clone(),
         ws: losses::ProxScratch::default(),
         x: Vec::new(),

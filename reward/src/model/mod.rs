@@ -76,7 +76,7 @@ impl Scores {
 /// What a pretraining or update call did.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Stats {
-    /// Steps asked for.
+    /// Steps asked for (of an update with separate counts, the larger).
     pub steps: usize,
     /// Discriminator gradient steps taken.
     pub disc_steps: usize,
@@ -95,6 +95,10 @@ pub struct Stats {
     pub disc_accuracy_policy: Option<f32>,
     /// Mean proximity (or GoalPro regression) loss.
     pub prox_loss: Option<f32>,
+    /// α after the call, with dual ascent on ([`crate::RewardConfig::prox_dual_rate`]);
+    /// absent otherwise (α is then the config's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prox_alpha: Option<f32>,
     /// Policy states relabelled as expert in this call (`d(s,a) > c_thresh`).
     pub relabelled: usize,
     /// Expert states available to the proximity (target demos + relabelled).

@@ -76,6 +76,9 @@ impl RewardModel {
         st.disc_accuracy_other_task = acc.acc_other.mean();
         st.disc_accuracy_policy = acc.acc_policy.mean();
         st.prox_loss = acc.prox_loss.mean();
+        if self.config.prox_dual_rate > 0.0 {
+            st.prox_alpha = self.prox_alpha();
+        }
         st.expert_states = self.expert_count();
         st.policy_transitions = self.policy_sa.len();
         st.seconds = t0.elapsed().as_secs_f64();

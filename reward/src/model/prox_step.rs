@@ -67,7 +67,7 @@ impl RewardModel {
         x.extend_from_slice(&s_e);
         let c = &self.config;
         pt.flat.zero_grads();
-        let lv = losses::prox_grads(
+        let (lv, viol) = losses::prox_grads(
             &pt.sizes,
             pt.flat.params(&self.params),
             x,
@@ -76,19 +76,28 @@ impl RewardModel {
                 pairs: b,
                 expert: b,
             },
-            (c.alpha, c.beta, c.zeta, c.expert_slack * c.zeta),
+            (pt.alpha, c.beta, c.zeta, c.expert_slack * c.zeta),
             c.prox_head,
             &mut pt.ws,
             &mut pt.flat.grads,
-        )? as f32;
+        )?;
+        let lv = lv as f32;
         if !lv.is_finite() {
             return Err(RewardError::InvalidValue(format!(
                 "proximity loss is {lv}: training diverged"
             )));
         }
         pt.flat.step(&mut self.params)?;
+        if c.prox_dual_rate > 0.0 {
+            pt.alpha = dual_alpha(pt.alpha, viol, c);
+        }
         acc.prox_loss.add(lv);
         Ok(true)
+    }
+
+    /// Eq. 3's α as the proximity's training state holds it (`None` without a proximity).
+    pub fn prox_alpha(&self) -> Option<f32> {
+        self.training.prox.as_ref().map(|p| p.alpha)
     }
 
     /// GoalPro: every member regresses `γ^(T−t)` on target states and 0 on policy states
@@ -126,4 +135,15 @@ impl RewardModel {
         acc.prox_loss.add(total / goal.len().max(1) as f32);
         Ok(!goal.is_empty())
     }
+}
+
+/// One dual-ascent step on α ([`crate::RewardConfig::prox_dual_rate`]): multiplicative, so
+/// that α moves by the same factor whatever its scale, with the step's error clipped to
+/// ±1 so that one wild batch moves it by at most `exp(rate)`; kept within `[1e-6, 1e9]`
+/// so that it can always come back.
+pub(crate) fn dual_alpha(alpha: f32, violation: f64, c: &crate::RewardConfig) -> f32 {
+    let eps = (c.prox_dual_tolerance * c.zeta) as f64;
+    let err = (violation / eps - 1.0).clamp(-1.0, 1.0);
+    let a = alpha as f64 * (c.prox_dual_rate as f64 * err).exp();
+    a.clamp(1e-6, 1e9) as f32
 }

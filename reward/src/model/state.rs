@@ -82,6 +82,9 @@ impl DiscTrain {
 #[derive(Debug)]
 pub(super) struct ProxTrain {
     pub(super) flat: Flat,
+    /// Eq. 3's α as this training state holds it: the config's, or the dual-ascent
+    /// multiplier ([`crate::RewardConfig::prox_dual_rate`]).
+    pub(super) alpha: f32,
     pub(super) sizes: Vec<usize>,
     pub(super) ws: losses::ProxScratch,
     pub(super) x: Vec<f32>,

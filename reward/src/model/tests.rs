@@ -374,3 +374,32 @@ fn discriminator_and_proximity_steps_can_differ() {
     let st = model.update_steps(4, 0, &|| false).unwrap();
     assert_eq!((st.steps, st.disc_steps, st.prox_steps), (4, 4, 0));
 }
+
+#[test]
+fn dual_ascent_moves_alpha_with_the_violation() {
+    let rate = 0.05f32;
+    let steps = 20;
+    // ε = tolerance·ζ: 1e-6 lies below what an untrained proximity violates (α rises every
+    // step); 1.0 lies above any violation a p in [0, 1] can make (α falls every step).
+    for (tolerance, rises) in [(1e-3f32, true), (1e3, false)] {
+        let mut model = grid_model(Method::Mpg);
+        model.config.prox_dual_rate = rate;
+        model.config.prox_dual_tolerance = tolerance;
+        let a0 = model.prox_alpha().unwrap();
+        assert_eq!(a0, model.config.alpha);
+        let st = model.pretrain(steps, &mut |_, _| {}).unwrap();
+        let a = st.prox_alpha.expect("reported with dual ascent on");
+        assert_eq!(Some(a), model.prox_alpha());
+        let bound = (rate * st.prox_steps as f32).exp();
+        assert!(st.prox_steps > 0);
+        if rises {
+            assert!(a > a0 && a <= a0 * bound * 1.001, "α {a0} → {a}");
+        } else {
+            assert!(a < a0 && a >= a0 / bound / 1.001, "α {a0} → {a}");
+        }
+    }
+    let mut model = grid_model(Method::Mpg);
+    let st = model.pretrain(steps, &mut |_, _| {}).unwrap();
+    assert_eq!(st.prox_alpha, None, "off by default, and not reported");
+    assert_eq!(model.prox_alpha(), Some(model.config.alpha));
+}
