@@ -539,6 +539,16 @@ MpgStatus mpg_reward_observe(struct MpgReward *r,
 MpgStatus mpg_reward_update(struct MpgReward *r, size_t steps, struct MpgRewardStats *stats);
 
 /**
+ * [`mpg_reward_update`] with separate counts: `disc_steps` discriminator steps, then the
+ * relabelling, then `prox_steps` proximity steps (each `0..=100000`, not both 0). The
+ * proximity may train on more of a rollout than the discriminator does, e.g. 10 and 40.
+ */
+MpgStatus mpg_reward_update_steps(struct MpgReward *r,
+                                  size_t disc_steps,
+                                  size_t prox_steps,
+                                  struct MpgRewardStats *stats);
+
+/**
  * Score `n` transitions (inputs as [`mpg_reward_observe`]). Writes `n` values into `rewards`,
  * and into `discriminator`, `proximity` and `proximity_next` when they are not NULL.
  */

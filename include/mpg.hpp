@@ -286,6 +286,12 @@ public:
         detail::check(mpg_reward_update(h_.get(), steps, &st));
         return st;
     }
+    /// Separate discriminator and proximity step counts (each 0..=100000, not both 0).
+    MpgRewardStats update_steps(size_t disc_steps, size_t prox_steps) {
+        MpgRewardStats st{};
+        detail::check(mpg_reward_update_steps(h_.get(), disc_steps, prox_steps, &st));
+        return st;
+    }
     Scores score(const std::vector<float> &obs, const std::vector<float> &actions,
                  const std::vector<float> &next_obs, const std::vector<float> &dones) const {
         const size_t n = dones.size();

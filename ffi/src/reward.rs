@@ -4,7 +4,7 @@ use std::ffi::c_char;
 use std::path::Path;
 use std::sync::{Arc, RwLock};
 
-use mpg_reward::{RewardConfig, RewardModel, Scores, Stats, check_train_steps};
+use mpg_reward::{RewardConfig, RewardModel, Scores, Stats, check_train_steps, check_update_steps};
 
 use crate::dataset::MpgDataset;
 use crate::handle::{Castable, OwnershipBox, free_box, set_boxed, try_opt_ref, try_ref};
@@ -204,6 +204,30 @@ pub unsafe extern "C" fn mpg_reward_update(
         let r = try_ref(r)?;
         let steps = check_train_steps(steps)?;
         let s = r.model.write().map_err(|_| FfiError::poisoned())?.update(steps)?;
+        // SAFETY: optional out-pointer.
+        if let Some(o) = unsafe { stats.as_mut() } { *o = (&s).into(); }
+        Ok(())
+    }}
+}
+
+/// [`mpg_reward_update`] with separate counts: `disc_steps` discriminator steps, then the
+/// relabelling, then `prox_steps` proximity steps (each `0..=100000`, not both 0). The
+/// proximity may train on more of a rollout than the discriminator does, e.g. 10 and 40.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn mpg_reward_update_steps(
+    r: *mut MpgReward,
+    disc_steps: usize,
+    prox_steps: usize,
+    stats: *mut MpgRewardStats,
+) -> MpgStatus {
+    ffi_boundary! {{
+        let r = try_ref(r)?;
+        let (disc, prox) = check_update_steps(disc_steps, prox_steps)?;
+        let s = r
+            .model
+            .write()
+            .map_err(|_| FfiError::poisoned())?
+            .update_steps(disc, prox, &|| false)?;
         // SAFETY: optional out-pointer.
         if let Some(o) = unsafe { stats.as_mut() } { *o = (&s).into(); }
         Ok(())

@@ -453,6 +453,31 @@ pub fn check_train_steps(steps: usize) -> Result<usize> {
     Ok(steps)
 }
 
+/// The rule for an `update` with separate discriminator and proximity step counts
+/// ([`crate::RewardModel::update_steps`]): each within `0..=MAX_TRAIN_STEPS`, not both 0.
+///
+/// ```
+/// assert!(mpg_reward::check_update_steps(10, 40).is_ok());
+/// assert!(mpg_reward::check_update_steps(0, 40).is_ok());
+/// assert!(mpg_reward::check_update_steps(0, 0).is_err());
+/// assert!(mpg_reward::check_update_steps(10, mpg_reward::MAX_TRAIN_STEPS + 1).is_err());
+/// ```
+pub fn check_update_steps(disc_steps: usize, prox_steps: usize) -> Result<(usize, usize)> {
+    if disc_steps == 0 && prox_steps == 0 {
+        return Err(RewardError::InvalidValue(
+            "an update needs at least one discriminator or proximity step, got 0 and 0".into(),
+        ));
+    }
+    for (name, n) in [("discriminator", disc_steps), ("proximity", prox_steps)] {
+        if n > MAX_TRAIN_STEPS {
+            return Err(RewardError::InvalidValue(format!(
+                "{name} steps must be within 0..={MAX_TRAIN_STEPS}, got {n}"
+            )));
+        }
+    }
+    Ok((disc_steps, prox_steps))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

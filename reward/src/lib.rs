@@ -65,7 +65,10 @@ mod nn;
 pub mod oracle;
 pub mod params;
 
-pub use config::{MAX_TRAIN_STEPS, Method, ObsScaling, ProxHead, RewardConfig, check_train_steps};
+pub use config::{
+    MAX_TRAIN_STEPS, Method, ObsScaling, ProxHead, RewardConfig, check_train_steps,
+    check_update_steps,
+};
 pub use error::{Result, RewardError};
 pub use model::{RewardModel, Scores, Stats, UpdateStats};
 

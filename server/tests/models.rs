@@ -44,13 +44,12 @@ async fn call(
 
 /// Start a pretrain or update job and wait for it: the finished job.
 async fn train(r: &axum::Router, name: &str, kind: &str, steps: usize) -> Value {
-    let (s, v) = call(
-        r,
-        "POST",
-        &format!("/v1/models/{name}/{kind}"),
-        Some(json!({"steps": steps})),
-    )
-    .await;
+    train_body(r, name, kind, json!({"steps": steps})).await
+}
+
+/// [`train`] with the request body given whole.
+async fn train_body(r: &axum::Router, name: &str, kind: &str, body: Value) -> Value {
+    let (s, v) = call(r, "POST", &format!("/v1/models/{name}/{kind}"), Some(body)).await;
     assert_eq!(s, StatusCode::ACCEPTED, "{v}");
     assert_eq!(v["status"], "running");
     let url = format!("/v1/models/{name}/jobs/{}", v["id"]);
@@ -116,6 +115,16 @@ async fn lifecycle_scoring_and_restart() {
     assert_eq!(v["total_observed"], 2);
     let v = train(&r, "grid", "update", 2).await;
     assert_eq!(v["stats"]["steps"], 2, "{v}");
+    assert_eq!(v["stats"]["prox_steps"], 2, "{v}");
+    // Separate counts: the proximity may train on more of a rollout than d does.
+    let v = train_body(&r, "grid", "update", json!({"steps": 1, "prox_steps": 3})).await;
+    let st = &v["stats"];
+    assert_eq!(
+        (&st["disc_steps"], &st["prox_steps"]),
+        (&json!(1), &json!(3)),
+        "{v}"
+    );
+    assert_eq!(v["steps"], 3, "the job counts the larger: {v}");
 
     // OIP metadata and scoring.
     let (s, meta) = call(&r, "GET", "/v2/models/grid", None).await;
@@ -212,6 +221,26 @@ async fn bad_model_requests_are_4xx() {
             json!({"name": "x", "env_id": "MPG-GridCorners-BottomLeft-v0"}),
         ),
         ("POST", "/v1/models/m/update", json!({"steps": 0})),
+        (
+            "POST",
+            "/v1/models/m/update",
+            json!({"steps": 0, "prox_steps": 0}),
+        ),
+        (
+            "POST",
+            "/v1/models/m/update",
+            json!({"steps": 1, "prox_steps": 100_001}),
+        ),
+        (
+            "POST",
+            "/v1/models/m/update",
+            json!({"steps": 1, "prox_steps": -1}),
+        ),
+        (
+            "POST",
+            "/v1/models/m/pretrain",
+            json!({"steps": 1, "prox_steps": 2}),
+        ),
         ("POST", "/v1/models/m/update", json!({"steps": "many"})),
         ("POST", "/v1/models/nope/update", json!({"steps": 1})),
         ("POST", "/v2/models/nope/infer", infer(json!([]))),

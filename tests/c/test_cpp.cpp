@@ -95,6 +95,10 @@ int main(int argc, char **argv) {
     }
     reward.observe(e0.obs, e0.actions, e0.next_obs, std::vector<float>(e0.actions.size(), 0.0f));
     CHECK(reward.update(2).policy_transitions == e0.actions.size());
+    {
+        auto st = reward.update_steps(0, 4);
+        CHECK(st.disc_steps == 0 && st.prox_steps == 4);
+    }
     auto sc = reward.score(e0.obs, e0.actions, e0.next_obs, std::vector<float>(e0.actions.size(), 0.0f));
     CHECK(sc.rewards.size() == e0.actions.size());
     for (float d : sc.discriminator) CHECK(d >= 0.0f && d <= 1.0f);

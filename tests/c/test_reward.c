@@ -43,6 +43,15 @@ int main(int argc, char **argv) {
     float obs[6] = {3, 3, 0, 2, 1, 2}, act[2] = {1, 2}, next[6] = {3, 2, 1, 1, 1, 2}, done[2] = {0, 0};
     CHECK_OK(mpg_reward_observe(r, obs, 6, act, 2, next, 6, done, 2));
     CHECK_OK(mpg_reward_update(r, 2, &st));
+    CHECK(st.disc_steps == 2 && st.prox_steps == 2);
+    /* separate counts: the proximity may train on more of a rollout than d does */
+    CHECK_OK(mpg_reward_update_steps(r, 1, 3, &st));
+    CHECK(st.disc_steps == 1 && st.prox_steps == 3 && isnan(st.disc_loss) == 0);
+    CHECK_OK(mpg_reward_update_steps(r, 0, 2, NULL));
+    CHECK_STATUS(mpg_reward_update_steps(r, 0, 0, &st), MPG_STATUS_INVALID_ARGUMENT);
+    CHECK(last_error_contains("at least one"));
+    CHECK_STATUS(mpg_reward_update_steps(r, 1, 100001, &st), MPG_STATUS_INVALID_ARGUMENT);
+    CHECK_STATUS(mpg_reward_update_steps(NULL, 1, 1, &st), MPG_STATUS_NULL_PARAMETER);
     float rew[2], d[2], p[2], pn[2];
     CHECK_OK(mpg_reward_score(r, obs, 6, act, 2, next, 6, done, 2, rew, d, p, pn));
     for (int i = 0; i < 2; i++) {

@@ -193,13 +193,22 @@ impl PyRewardModel {
         })?)
     }
 
-    /// `steps` online training steps (`1..=100000`); returns the stats as JSON.
-    fn update(&self, py: Python<'_>, steps: usize) -> PyResult<String> {
+    /// `steps` online training steps (`1..=100000`); with `prox_steps`, `steps` is the
+    /// discriminator's count and `prox_steps` the proximity's (each `0..=100000`, not both
+    /// 0). Returns the stats as JSON.
+    #[pyo3(signature = (steps, prox_steps=None))]
+    fn update(&self, py: Python<'_>, steps: usize, prox_steps: Option<usize>) -> PyResult<String> {
         Ok(py.detach(|| {
             guard(|| {
                 let mut m = self.model.write().map_err(|_| Error::Poisoned)?;
-                let steps = mpg_reward::check_train_steps(steps)?;
-                stats_json(&m.update(steps)?)
+                let (disc, prox) = match prox_steps {
+                    None => {
+                        let n = mpg_reward::check_train_steps(steps)?;
+                        (n, n)
+                    }
+                    Some(p) => mpg_reward::check_update_steps(steps, p)?,
+                };
+                stats_json(&m.update_steps(disc, prox, &|| false)?)
             })
         })?)
     }

@@ -42,6 +42,8 @@ def test_train_and_score(data, tmp_path):
     model.observe(s, a, s2, d)
     stats = model.update(2)
     assert stats["policy_transitions"] >= 6
+    stats = model.update(1, prox_steps=3)
+    assert (stats["disc_steps"], stats["prox_steps"], stats["steps"]) == (1, 3, 3)
     r = model(s, a, s2, d)
     assert isinstance(r, np.ndarray) and r.shape == (6,) and r.dtype == np.float32
     parts = model.score(s, a, s2, d)
@@ -150,3 +152,9 @@ def test_step_counts_follow_the_core_rule(data):
             model.pretrain(bad)
         with pytest.raises(mpg.InvalidValueError, match="1..=100000"):
             model.update(bad)
+    with pytest.raises(mpg.InvalidValueError, match="at least one"):
+        model.update(0, prox_steps=0)
+    with pytest.raises(mpg.InvalidValueError, match="0..=100000"):
+        model.update(1, prox_steps=100_001)
+    with pytest.raises(mpg.InvalidValueError):
+        model.update(1, prox_steps=-1)

@@ -21,9 +21,14 @@ use crate::{ApiError, AppState, parse_body};
 #[derive(Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub(crate) struct StepsBody {
-    /// 1 to 100000.
-    #[schema(example = 10, minimum = 1, maximum = 100000)]
+    /// 1 to 100000; of an update with `prox_steps`, the discriminator's steps (0 to 100000).
+    #[schema(example = 10, minimum = 0, maximum = 100000)]
     steps: usize,
+    /// Update only: the proximity's steps apart from the discriminator's (0 to 100000, not
+    /// both 0); absent, the proximity takes `steps` steps too.
+    #[serde(default)]
+    #[schema(example = 40, minimum = 0, maximum = 100000)]
+    prox_steps: Option<usize>,
 }
 
 async fn train(
@@ -33,10 +38,22 @@ async fn train(
     kind: JobKind,
 ) -> Result<Response, ApiError> {
     let b: StepsBody = parse_body(body)?;
-    // The one rule of every door (C, Python, HTTP).
-    mpg_reward::check_train_steps(b.steps).map_err(|e| ApiError::BadRequest(e.to_string()))?;
+    let bad = |e: mpg_reward::RewardError| ApiError::BadRequest(e.to_string());
+    // The rules of every door (C, Python, HTTP).
+    let (disc, prox) = match (kind, b.prox_steps) {
+        (JobKind::Pretrain, Some(_)) => {
+            return Err(ApiError::BadRequest(
+                "prox_steps applies to update, not pretrain".into(),
+            ));
+        }
+        (_, None) => {
+            let n = mpg_reward::check_train_steps(b.steps).map_err(bad)?;
+            (n, n)
+        }
+        (JobKind::Update, Some(p)) => mpg_reward::check_update_steps(b.steps, p).map_err(bad)?,
+    };
     let m = state.models.get(&name)?;
-    let (job, stop) = m.start_job(kind, b.steps)?;
+    let (job, stop) = m.start_job(kind, disc.max(prox))?;
     let id = job.id();
     let runner = m.clone();
     // The job outlives the request: it runs on the blocking pool, never on the async workers,
@@ -45,7 +62,7 @@ async fn train(
         let stop = || stop.load(std::sync::atomic::Ordering::Relaxed);
         // A panic must still end the job, or the model would read as training forever.
         let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            run_job(&runner, kind, b.steps, &stop)
+            run_job(&runner, kind, (disc, prox), &stop)
         }))
         .unwrap_or_else(|_| Err(ApiError::Internal("the training job panicked".into())));
         runner.finish_job(id, r);
@@ -62,7 +79,7 @@ async fn train(
 fn run_job(
     m: &Model,
     kind: JobKind,
-    steps: usize,
+    (disc, prox): (usize, usize),
     stop: &dyn Fn() -> bool,
 ) -> Result<mpg_reward::Stats, ApiError> {
     let mut g = m.slot.write().map_err(|_| poisoned())?;
@@ -70,8 +87,8 @@ fn run_job(
         return Err(ApiError::NotFound("the model was deleted".into()));
     }
     let st = match kind {
-        JobKind::Pretrain => g.model.pretrain_until(steps, &mut |_, _| {}, stop)?,
-        JobKind::Update => g.model.update_until(steps, stop)?,
+        JobKind::Pretrain => g.model.pretrain_until(disc, &mut |_, _| {}, stop)?,
+        JobKind::Update => g.model.update_steps(disc, prox, stop)?,
     };
     // Checkpoint before the job reads as succeeded: a succeeded job survives a crash.
     let _save = m.save.lock().map_err(|_| poisoned())?;

@@ -124,9 +124,15 @@ class RewardModel:
         """Train on the demos alone; returns the stats (losses, accuracies, seconds)."""
         return json.loads(self._raw.pretrain(_steps(steps)))
 
-    def update(self, steps: int = 1) -> Dict[str, Any]:
-        """Online training on the transitions observed so far; returns the stats."""
-        return json.loads(self._raw.update(_steps(steps)))
+    def update(self, steps: int = 1, prox_steps: Optional[int] = None) -> Dict[str, Any]:
+        """Online training on the transitions observed so far; returns the stats.
+
+        With ``prox_steps``, ``steps`` counts the discriminator's steps and ``prox_steps``
+        the proximity's (each 0 to 100000, not both 0): the proximity may train on more of a
+        rollout than the discriminator does.
+        """
+        p = None if prox_steps is None else _steps(prox_steps)
+        return json.loads(self._raw.update(_steps(steps), p))
 
     def _batch(self, state: Any, action: Any, next_state: Any, done: Any) -> List[np.ndarray]:
         s = np.ascontiguousarray(state, dtype=np.float32)

@@ -184,19 +184,32 @@ class RewardClient:
             raise RewardServerError(f"reward server {self.url}: {r.size} rewards for {b} transitions")
         return r.astype(np.float32)
 
-    def update(self, steps: int, *, poll_seconds: float = 0.05, timeout: float = 3600.0) -> Dict[str, Any]:
+    def update(
+        self,
+        steps: int,
+        *,
+        prox_steps: Optional[int] = None,
+        poll_seconds: float = 0.05,
+        timeout: float = 3600.0,
+    ) -> Dict[str, Any]:
         """Start an ``update`` job (202) and poll it to its end; returns the finished job.
 
-        Raises :class:`RewardServerError` when the job fails, is cancelled or outlasts ``timeout``.
+        With ``prox_steps``, ``steps`` counts the discriminator's steps and ``prox_steps`` the
+        proximity's. Raises :class:`RewardServerError` when the job fails, is cancelled or
+        outlasts ``timeout``.
         """
-        return self._job("update", steps, poll_seconds, timeout)
+        extra = {} if prox_steps is None else {"prox_steps": int(prox_steps)}
+        return self._job("update", steps, poll_seconds, timeout, extra)
 
     def pretrain(self, steps: int, *, poll_seconds: float = 0.05, timeout: float = 3600.0) -> Dict[str, Any]:
         """Start a ``pretrain`` job (202) and poll it to its end; returns the finished job."""
         return self._job("pretrain", steps, poll_seconds, timeout)
 
-    def _job(self, kind: str, steps: int, poll_seconds: float, timeout: float) -> Dict[str, Any]:
-        job = self._json("POST", f"/v1/models/{self._model_path}/{kind}", {"steps": int(steps)}, ok=(202,))
+    def _job(
+        self, kind: str, steps: int, poll_seconds: float, timeout: float, extra: Optional[Dict[str, int]] = None
+    ) -> Dict[str, Any]:
+        body = {"steps": int(steps), **(extra or {})}
+        job = self._json("POST", f"/v1/models/{self._model_path}/{kind}", body, ok=(202,))
         deadline = time.monotonic() + timeout
         while job.get("status") in ("queued", "running"):
             if time.monotonic() > deadline:
