@@ -48,7 +48,7 @@ pub mod vec_env;
 pub use env::{Env, Policy, RandomPolicy, Rng, StepOutcome, Task, TaskEnv};
 pub use error::{EnvError, Result};
 pub use mpg_nn::fp;
-pub use options::{EnvOptions, FactorOptions, Split};
+pub use options::{EnvOptions, FactorOptions, Placement, Split};
 pub use registry::{ids, make, make_json};
 pub use space::Space;
 pub use spec::{EnvSpec, Family};

@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{EnvError, Result};
 use crate::spec::Family;
 
-pub use crate::factorworld::options::{FactorOptions, Split};
+pub use crate::factorworld::options::{FactorOptions, Placement, Split};
 
 /// Options for [`crate::make`]. Every field has a default; `{}` is valid JSON for the defaults.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]

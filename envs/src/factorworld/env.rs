@@ -104,9 +104,13 @@ impl FactorWorld {
         }
         let mut scene = Scene::new(table(table_pos), lo, hi, hand);
         let fixture = self.kind.build_with(&mut scene, delta, &obj);
+        let keepout: &[_] = match self.factors.placement {
+            crate::Placement::Clear => &fixture.keepout,
+            crate::Placement::Table => &[],
+        };
         let distractors = factors::place_distractors(
             &mut scene,
-            &fixture.keepout,
+            keepout,
             self.factors.distractors,
             self.factors.split,
             rng,
@@ -269,6 +273,7 @@ fn spec(kind: TaskKind, options: &EnvOptions, factors: &Factors) -> Result<EnvSp
                 "object_size": factors.object_size,
                 "distractors": factors.distractors,
                 "distractor_split": factors.split,
+                "distractor_placement": factors.placement,
                 "arm_range": [factors::ARM_RANGE.0.to_array(), factors::ARM_RANGE.1.to_array()],
                 "table_range": [factors::TABLE_RANGE.0.to_array(), factors::TABLE_RANGE.1.to_array()],
             },
@@ -363,6 +368,39 @@ mod tests {
         }
         // The table position is in the observation.
         assert!((Vector::new(obs[39], obs[40], obs[41]) - sb.table_pos).length() < 1e-6);
+    }
+
+    #[test]
+    fn table_placement_lets_distractors_into_the_tasks_way() {
+        // How many distractors, over ten resets with eight each, start overlapping the
+        // task's keep-out region (where its part moves).
+        let in_the_way = |placement: crate::Placement| {
+            let o = opts(FactorOptions {
+                distractors: 8,
+                distractor_placement: placement,
+                ..FactorOptions::default()
+            });
+            let mut env = make_task_env(TaskKind::DoorLock, &o).unwrap();
+            let mut obs = vec![0.0; OBS_DIM];
+            let mut n = 0;
+            for seed in 0..10 {
+                env.reset(Some(seed), &mut obs).unwrap();
+                let task = env.task();
+                let scene = task.scene().unwrap();
+                let keepout = &task.fixture().unwrap().keepout;
+                for d in task.distractors() {
+                    let c = scene.world.bodies[d.body].colliders()[0];
+                    let a = scene.world.colliders[c].compute_aabb();
+                    let hit = keepout
+                        .iter()
+                        .any(|(lo, hi)| (0..3).all(|i| a.mins[i] < hi[i] && lo[i] < a.maxs[i]));
+                    n += hit as usize;
+                }
+            }
+            n
+        };
+        assert_eq!(in_the_way(crate::Placement::Clear), 0);
+        assert!(in_the_way(crate::Placement::Table) > 0);
     }
 
     #[test]

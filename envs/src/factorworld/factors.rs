@@ -14,7 +14,7 @@ use super::parts::TABLE_HALF_XY;
 use super::task::{Aabb3, ObjectInit};
 use crate::env::Rng;
 use crate::error::{EnvError, Result};
-use crate::options::{FactorOptions, Split};
+use crate::options::{FactorOptions, Placement, Split};
 use crate::sim::Scene;
 
 /// Table offset range, FactorWorld's `table_pos`: x ±0.025, y ±0.1, z −0.08–0.
@@ -58,6 +58,8 @@ pub struct Factors {
     pub distractors: u32,
     /// Which prototype set distractors come from.
     pub split: Split,
+    /// Where distractors may stand.
+    pub placement: Placement,
 }
 
 impl Factors {
@@ -88,6 +90,7 @@ impl Factors {
             object_size: o.object_size.unwrap_or(false),
             distractors: o.distractors,
             split: o.distractor_split,
+            placement: o.distractor_placement,
         })
     }
 }

@@ -115,7 +115,10 @@
 //!   hulls from 100 training or 70 evaluation prototypes (`distractor_split`), scaled
 //!   0.3–0.8, random yaw, placed on the table without overlapping fixtures, the region where
 //!   the task's part moves, the gripper or each other; resampled every reset. They are
-//!   dynamic bodies that collide with everything.
+//!   dynamic bodies that collide with everything. Kept out of the task's way like this,
+//!   the experts never touch them (the demos are the same bytes without them);
+//!   `distractor_placement: "table"` lets them stand anywhere on the placement area, in the
+//!   task's way too, as FactorWorld's uniform placement does ([`crate::Placement`]).
 //! - `object_pos` / `object_size` act on free objects only; the target tasks (and the pool's
 //!   articulated tasks) have none, so setting either to `true` there is an `InvalidOptions`
 //!   error (as FactorWorld's `object_pos` wrapper does nothing there). On the pool tasks with

@@ -29,6 +29,8 @@ pub struct FactorOptions {
     pub distractors: u32,
     /// Which shape set the distractors are drawn from; train and eval are disjoint.
     pub distractor_split: Split,
+    /// Where on the table distractors may stand ([`Placement`]; `clear` by default).
+    pub distractor_placement: Placement,
 }
 
 impl Default for FactorOptions {
@@ -40,6 +42,7 @@ impl Default for FactorOptions {
             object_size: None,
             distractors: 2,
             distractor_split: Split::Train,
+            distractor_placement: Placement::Clear,
         }
     }
 }
@@ -53,6 +56,24 @@ pub enum Split {
     Train,
     /// The held-out evaluation set.
     Eval,
+}
+
+/// Where distractors may be placed on the table.
+///
+/// Either way a distractor never starts inside a fixture, the gripper or another
+/// distractor. `clear` also keeps it out of each task's keep-out region (where its part
+/// moves: in front of a door, under a drawer's travel) — so that, as measured
+/// (docs/RESULTS.md, step 5), the expert never touches one and the demos are the same bytes
+/// with or without them. `table` drops that region, as FactorWorld (which places
+/// distractors uniformly on the table) does: a distractor may then stand in the task's way.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Placement {
+    /// Outside the task's keep-out region (the default).
+    #[default]
+    Clear,
+    /// Anywhere on the table's placement area (FactorWorld's).
+    Table,
 }
 
 /// Check that `options` sets no field of another family.
