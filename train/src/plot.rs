@@ -68,7 +68,9 @@ impl LineChart {
 /// The legend entry of the shaded bands.
 pub const BAND_LEGEND: &str = "shaded: 95% CI of the mean over seeds";
 
-/// A learning curve's title: `env — methods, seeds` (seeds as a list or a count).
+/// A learning curve's title: `env — methods, seeds` (seeds as a list or a count; more than
+/// three methods as a count, since the legend names them and their list would run past the
+/// chart's width).
 pub fn curve_title(env: &str, methods: &[&str], seeds: &[u64]) -> String {
     let mut s: Vec<u64> = seeds.to_vec();
     s.sort_unstable();
@@ -84,7 +86,12 @@ pub fn curve_title(env: &str, methods: &[&str], seeds: &[u64]) -> String {
         ),
         many => format!("{} seeds", many.len()),
     };
-    format!("{env} — {}, {seeds}", methods.join(" vs "))
+    let methods = if methods.len() > 3 {
+        format!("{} methods", methods.len())
+    } else {
+        methods.join(" vs ")
+    };
+    format!("{env} — {methods}, {seeds}")
 }
 
 /// Width and height of a line chart in pixels.
@@ -555,6 +562,10 @@ mod tests {
         assert_eq!(
             curve_title("E", &["a", "b"], &(0..10).collect::<Vec<_>>()),
             "E — a vs b, 10 seeds"
+        );
+        assert_eq!(
+            curve_title("E", &["a", "b", "c", "d", "e"], &[0, 1]),
+            "E — 5 methods, seeds 0, 1"
         );
     }
 
