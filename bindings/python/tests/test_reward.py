@@ -156,5 +156,5 @@ def test_step_counts_follow_the_core_rule(data):
         model.update(0, prox_steps=0)
     with pytest.raises(mpg.InvalidValueError, match="0..=100000"):
         model.update(1, prox_steps=100_001)
-    with pytest.raises(mpg.InvalidValueError):
+    with pytest.raises(mpg.InvalidValueError, match="prox_steps"):
         model.update(1, prox_steps=-1)

@@ -131,7 +131,7 @@ class RewardModel:
         the proximity's (each 0 to 100000, not both 0): the proximity may train on more of a
         rollout than the discriminator does.
         """
-        p = None if prox_steps is None else _steps(prox_steps)
+        p = None if prox_steps is None else _steps(prox_steps, "prox_steps")
         return json.loads(self._raw.update(_steps(steps), p))
 
     def _batch(self, state: Any, action: Any, next_state: Any, done: Any) -> List[np.ndarray]:
@@ -163,10 +163,11 @@ class RewardModel:
         return f"RewardModel(method={self.method!r}, env_id={self.env_id!r}, params={self.num_params})"
 
 
-def _steps(steps: Any) -> int:
-    # The range (1..=100000) is the core's rule, the same in every front door.
+def _steps(steps: Any, name: str = "steps") -> int:
+    # The range (1..=100000; 0..=100000 for each of a separate pair) is the core's rule, the
+    # same in every front door.
     if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
-        raise InvalidValueError(f"steps must be a positive int, got {steps!r}")
+        raise InvalidValueError(f"{name} must be a non-negative int, got {steps!r}")
     return int(steps)
 
 
