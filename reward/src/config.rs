@@ -478,6 +478,22 @@ pub fn check_update_steps(disc_steps: usize, prox_steps: usize) -> Result<(usize
     Ok((disc_steps, prox_steps))
 }
 
+/// The step counts of an `update` request that may name the proximity's apart: without
+/// `prox_steps`, both networks take `steps` ([`check_train_steps`]); with it, `steps` is the
+/// discriminator's ([`check_update_steps`]). The rule of the HTTP and Python doors.
+///
+/// ```
+/// assert_eq!(mpg_reward::update_step_counts(10, None).unwrap(), (10, 10));
+/// assert_eq!(mpg_reward::update_step_counts(0, Some(40)).unwrap(), (0, 40));
+/// assert!(mpg_reward::update_step_counts(0, None).is_err());
+/// ```
+pub fn update_step_counts(steps: usize, prox_steps: Option<usize>) -> Result<(usize, usize)> {
+    match prox_steps {
+        None => check_train_steps(steps).map(|n| (n, n)),
+        Some(p) => check_update_steps(steps, p),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

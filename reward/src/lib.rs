@@ -67,7 +67,7 @@ pub mod params;
 
 pub use config::{
     MAX_TRAIN_STEPS, Method, ObsScaling, ProxHead, RewardConfig, check_train_steps,
-    check_update_steps,
+    check_update_steps, update_step_counts,
 };
 pub use error::{Result, RewardError};
 pub use model::{RewardModel, Scores, Stats, UpdateStats};

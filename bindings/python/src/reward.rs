@@ -201,13 +201,7 @@ impl PyRewardModel {
         Ok(py.detach(|| {
             guard(|| {
                 let mut m = self.model.write().map_err(|_| Error::Poisoned)?;
-                let (disc, prox) = match prox_steps {
-                    None => {
-                        let n = mpg_reward::check_train_steps(steps)?;
-                        (n, n)
-                    }
-                    Some(p) => mpg_reward::check_update_steps(steps, p)?,
-                };
+                let (disc, prox) = mpg_reward::update_step_counts(steps, prox_steps)?;
                 stats_json(&m.update_steps(disc, prox, &|| false)?)
             })
         })?)

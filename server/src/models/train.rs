@@ -40,18 +40,12 @@ async fn train(
     let b: StepsBody = parse_body(body)?;
     let bad = |e: mpg_reward::RewardError| ApiError::BadRequest(e.to_string());
     // The rules of every door (C, Python, HTTP).
-    let (disc, prox) = match (kind, b.prox_steps) {
-        (JobKind::Pretrain, Some(_)) => {
-            return Err(ApiError::BadRequest(
-                "prox_steps applies to update, not pretrain".into(),
-            ));
-        }
-        (_, None) => {
-            let n = mpg_reward::check_train_steps(b.steps).map_err(bad)?;
-            (n, n)
-        }
-        (JobKind::Update, Some(p)) => mpg_reward::check_update_steps(b.steps, p).map_err(bad)?,
-    };
+    if kind == JobKind::Pretrain && b.prox_steps.is_some() {
+        return Err(ApiError::BadRequest(
+            "prox_steps applies to update, not pretrain".into(),
+        ));
+    }
+    let (disc, prox) = mpg_reward::update_step_counts(b.steps, b.prox_steps).map_err(bad)?;
     let m = state.models.get(&name)?;
     let (job, stop) = m.start_job(kind, disc.max(prox))?;
     let id = job.id();
