@@ -27,6 +27,11 @@ pub struct Args {
     /// Env options as JSON.
     #[arg(long)]
     options: Option<String>,
+    /// Env options as JSON for the pool's datasets of a `--preset` (the targets keep
+    /// `--options`): a pool whose variation differs from the targets', e.g. one that does
+    /// not share their factors.
+    #[arg(long, requires = "preset")]
+    pool_options: Option<String>,
     /// Record each episode to the horizon instead of ending it at the first success (the
     /// expert then holds the goal): demos of the non-terminating task.
     #[arg(long)]
@@ -81,6 +86,10 @@ fn one(
 /// Generate the datasets.
 pub fn run(a: Args) -> CliResult {
     let o = crate::parse_options(&a.options)?;
+    let pool_o = match &a.pool_options {
+        Some(_) => crate::parse_options(&a.pool_options)?,
+        None => o.clone(),
+    };
     let out = match (&a.id, &a.preset) {
         (Some(id), None) => {
             let id = mpg_envs::registry::lookup(id)?.id;
@@ -89,16 +98,23 @@ pub fn run(a: Args) -> CliResult {
         }
         (None, Some(name)) => {
             let p = dataset::preset(name)?;
+            // Every env must accept its options before any file is written, so a bad
+            // `--pool-options` does not leave the targets' files without an index.
+            for (list, opts) in [(&p.targets, &o), (&p.pool, &pool_o)] {
+                for (id, _) in list.iter() {
+                    mpg_envs::registry::spec(id, opts)?;
+                }
+            }
             let mut files = Vec::new();
             // Targets first, then the pool: dataset k is seeded `seed + k * stride`.
             let mut listed = [Vec::new(), Vec::new()];
-            let roles = [("target", &p.targets), ("pool", &p.pool)];
+            let roles = [("target", &p.targets, &o), ("pool", &p.pool, &pool_o)];
             let mut k = 0u64;
-            for (slot, (role, list)) in roles.iter().enumerate() {
+            for (slot, (role, list, opts)) in roles.iter().enumerate() {
                 for (id, n) in list.iter() {
                     let stem = dataset::preset_stem(&a.out, id, role);
                     let seed = a.seed + k * PRESET_SEED_STRIDE;
-                    files.push(one(id, &o, (*n, seed), a.until_horizon, &stem, a.json)?);
+                    files.push(one(id, opts, (*n, seed), a.until_horizon, &stem, a.json)?);
                     listed[slot].push(json!({"id": id, "episodes": n, "stem": stem}));
                     k += 1;
                 }
@@ -110,6 +126,8 @@ pub fn run(a: Args) -> CliResult {
                 "seed": a.seed,
                 "seed_stride": PRESET_SEED_STRIDE,
                 "note": p.note,
+                "options": o.to_json(),
+                "pool_options": pool_o.to_json(),
                 "targets": targets,
                 "pool": pool,
             });

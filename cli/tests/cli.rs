@@ -176,6 +176,56 @@ fn preset_builds_target_and_pool() {
 }
 
 #[test]
+fn pool_options_reach_the_pool_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (code, _, err) = mpg(&[
+        "demos",
+        "--preset",
+        "grid",
+        "--pool-options",
+        r#"{"horizon": 40}"#,
+        "--out",
+        d.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let meta = |name: &str| json(&std::fs::read_to_string(d.join(name)).unwrap());
+    let pool = meta("MPG-GridCorners-TopRight-v0.pool.json");
+    assert_eq!(pool["options"]["horizon"], 40, "{pool}");
+    let index = meta("preset.json");
+    let target = index["targets"][0]["id"].as_str().unwrap().to_string();
+    let target = meta(&format!("{target}.target.json"));
+    assert!(target["options"]["horizon"].is_null(), "{target}");
+    assert_eq!(index["pool_options"]["horizon"], 40);
+    assert!(index["options"]["horizon"].is_null());
+    // Without --preset there is no pool to give options to.
+    let (code, _, err) = mpg(&[
+        "demos",
+        "MPG-GridCorners-TopRight-v0",
+        "--pool-options",
+        "{}",
+        "--out",
+        d.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    // Options the family rejects are an error before anything is written.
+    let bad = dir.path().join("bad");
+    let (code, _, err) = mpg(&[
+        "demos",
+        "--preset",
+        "grid",
+        "--pool-options",
+        r#"{"success_radius": 1.0}"#,
+        "--out",
+        bad.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("success_radius"), "{err}");
+    assert!(!bad.exists() || std::fs::read_dir(&bad).unwrap().next().is_none());
+}
+
+#[test]
 fn bad_input_exits_nonzero_with_one_line() {
     for args in [
         vec!["eval", "MPG-Nope-v0"],
