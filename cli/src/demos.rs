@@ -30,7 +30,7 @@ pub struct Args {
     /// Env options as JSON for the pool's datasets of a `--preset` (the targets keep
     /// `--options`): a pool whose variation differs from the targets', e.g. one that does
     /// not share their factors.
-    #[arg(long, requires = "preset")]
+    #[arg(long)]
     pool_options: Option<String>,
     /// Record each episode to the horizon instead of ending it at the first success (the
     /// expert then holds the goal): demos of the non-terminating task.
@@ -86,9 +86,14 @@ fn one(
 /// Generate the datasets.
 pub fn run(a: Args) -> CliResult {
     let o = crate::parse_options(&a.options)?;
-    let pool_o = match &a.pool_options {
-        Some(_) => crate::parse_options(&a.pool_options)?,
-        None => o.clone(),
+    let pool_o = match (&a.pool_options, &a.preset) {
+        (Some(_), Some(_)) => crate::parse_options(&a.pool_options)?,
+        (Some(_), None) => {
+            return Err(CliError::Usage(
+                "--pool-options applies to the pool of a --preset".into(),
+            ));
+        }
+        (None, _) => o.clone(),
     };
     let out = match (&a.id, &a.preset) {
         (Some(id), None) => {
