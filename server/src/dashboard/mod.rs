@@ -233,6 +233,32 @@ fn one_run(dir: &std::path::Path, id: &str) -> Result<Run, ApiError> {
         .ok_or_else(|| ApiError::NotFound(format!("no run `{id}` under the runs directory")))
 }
 
+/// `view` of run `id`, read again while it fails because a training run replaced the
+/// checkpoint file that `version` names between the read of its `state.json` and the
+/// read of the file (the trainer deletes the older one once the new one is referenced).
+fn read_settled<T>(
+    dir: &std::path::Path,
+    id: &str,
+    version: fn(&Run) -> Option<String>,
+    view: fn(&Run) -> Result<T, String>,
+) -> Result<T, ApiError> {
+    let mut run = one_run(dir, id)?;
+    let mut tries = 0;
+    loop {
+        match view(&run) {
+            Ok(v) => return Ok(v),
+            Err(e) => {
+                let again = one_run(dir, id)?;
+                tries += 1;
+                if tries >= 5 || version(&again) == version(&run) {
+                    return Err(ApiError::Conflict(e));
+                }
+                run = again;
+            }
+        }
+    }
+}
+
 /// A run's figures over training.
 #[derive(Serialize, ToSchema)]
 pub(crate) struct RunDetail {
@@ -307,7 +333,11 @@ pub(crate) async fn run_maps(
 ) -> Result<Json<Maps>, ApiError> {
     let Query(q) = q?;
     let m = blocking(&state, move |dir| {
-        views::maps(&one_run(&dir, &q.id)?).map_err(ApiError::Conflict)
+        let reward_dir = |r: &Run| {
+            let st = r.state.as_ref()?;
+            st["reward_dir"].as_str().map(String::from)
+        };
+        read_settled(&dir, &q.id, reward_dir, views::maps)
     })
     .await?;
     Ok(Json(m))
@@ -328,7 +358,8 @@ pub(crate) async fn run_episode(
 ) -> Result<Json<Episode>, ApiError> {
     let Query(q) = q?;
     let e = blocking(&state, move |dir| {
-        views::episode(&one_run(&dir, &q.id)?).map_err(ApiError::Conflict)
+        let policy = |r: &Run| r.policy_stem.as_ref().map(|p| p.display().to_string());
+        read_settled(&dir, &q.id, policy, views::episode)
     })
     .await?;
     Ok(Json(e))
