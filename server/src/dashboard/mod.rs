@@ -427,3 +427,59 @@ pub(crate) async fn compare(
     .await?;
     Ok(Json(c))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A run whose checkpoint names reward folder `name` (and an empty weights file).
+    fn write_state(run: &std::path::Path, name: &str) {
+        let ck = run.join("checkpoint");
+        std::fs::create_dir_all(&ck).unwrap();
+        let mut w = 2u64.to_le_bytes().to_vec();
+        w.extend_from_slice(b"{}");
+        std::fs::write(ck.join("weights-1.safetensors"), w).unwrap();
+        let st = serde_json::json!({"weights": "weights-1.safetensors", "reward_dir": name});
+        std::fs::write(ck.join("state.json"), st.to_string()).unwrap();
+    }
+
+    fn reward_dir(r: &Run) -> Option<String> {
+        r.state.as_ref()?["reward_dir"].as_str().map(String::from)
+    }
+
+    /// Fails on `reward-a` after the "trainer" moved the checkpoint on to `reward-b`.
+    fn replaced_mid_read(r: &Run) -> Result<String, String> {
+        match reward_dir(r).as_deref() {
+            Some("reward-a") => {
+                write_state(&r.dir, "reward-b");
+                Err("reward-a is gone".into())
+            }
+            other => Ok(other.unwrap_or("none").to_string()),
+        }
+    }
+
+    fn always_fails(_: &Run) -> Result<String, String> {
+        Err("unreadable".into())
+    }
+
+    #[test]
+    fn a_checkpoint_replaced_mid_read_is_read_again() {
+        let root = tempfile::tempdir().unwrap();
+        write_state(&root.path().join("r"), "reward-a");
+        let got = read_settled(root.path(), "r", reward_dir, replaced_mid_read).unwrap();
+        assert_eq!(got, "reward-b");
+    }
+
+    #[test]
+    fn a_checkpoint_that_stays_unreadable_is_a_conflict() {
+        let root = tempfile::tempdir().unwrap();
+        write_state(&root.path().join("r"), "reward-a");
+        let e = read_settled(root.path(), "r", reward_dir, always_fails).unwrap_err();
+        assert!(
+            matches!(e, ApiError::Conflict(ref m) if m == "unreadable"),
+            "{e:?}"
+        );
+        let e = read_settled(root.path(), "nope", reward_dir, always_fails).unwrap_err();
+        assert!(matches!(e, ApiError::NotFound(_)), "{e:?}");
+    }
+}
