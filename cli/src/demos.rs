@@ -103,9 +103,10 @@ pub fn run(a: Args) -> CliResult {
         }
         (None, Some(name)) => {
             let p = dataset::preset(name)?;
+            let roles = [("target", &p.targets, &o), ("pool", &p.pool, &pool_o)];
             // Every env must accept its options before any file is written, so a bad
             // `--pool-options` does not leave the targets' files without an index.
-            for (list, opts) in [(&p.targets, &o), (&p.pool, &pool_o)] {
+            for (_, list, opts) in &roles {
                 for (id, _) in list.iter() {
                     mpg_envs::registry::spec(id, opts)?;
                 }
@@ -113,7 +114,6 @@ pub fn run(a: Args) -> CliResult {
             let mut files = Vec::new();
             // Targets first, then the pool: dataset k is seeded `seed + k * stride`.
             let mut listed = [Vec::new(), Vec::new()];
-            let roles = [("target", &p.targets, &o), ("pool", &p.pool, &pool_o)];
             let mut k = 0u64;
             for (slot, (role, list, opts)) in roles.iter().enumerate() {
                 for (id, n) in list.iter() {
