@@ -4,7 +4,10 @@
 set -euo pipefail
 cd "$(dirname "$0")"
 
-step() { printf '\n== %s\n' "$*"; }
+# Each stage's start is stamped with the seconds since the script began, so a CI log
+# shows where the time goes (CI must stay well under 30 minutes on 2 cores).
+T0=$SECONDS
+step() { printf '\n== [%4ds] %s\n' "$((SECONDS - T0))" "$*"; }
 
 step "format"
 cargo fmt --all --check
@@ -69,4 +72,4 @@ step "docs build without warnings"
 RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --locked --quiet
 
 echo
-echo "all tests passed"
+echo "all tests passed in $((SECONDS - T0)) s"
