@@ -23,9 +23,11 @@ cargo test --release --locked
 step "C ABI: header up to date, C/C++ tests under valgrind, C/CLI parity"
 ./scripts/gen_header.sh --check
 # The library on its own, as docs/ABI.md's commands build it (with mpg-cli in the same build,
-# features unify differently and the doc check would rebuild it).
+# features unify differently and the doc check would rebuild it). target/release/mpg, which
+# the parity checks below and the later stages run, is the one `cargo test` built for the CLI's
+# integration tests: building it again with `-p mpg-cli` would resolve other features (no
+# dev-dependencies) and recompile the physics and maths crates for nothing (~3.5 min on CI).
 cargo build --release --locked -q -p mpg-ffi
-cargo build --release --locked -q -p mpg-cli
 tests/c/run.sh
 tests/c/doc_commands.sh
 
@@ -68,8 +70,11 @@ if [ "${MPG_SCHEMATHESIS:-}" = 1 ]; then
     server/tests/schemathesis/run.sh
 fi
 
+# --examples too: examples need the dev-dependencies, so the dependencies resolve the same
+# features as clippy's --all-targets check above and its metadata is reused (documenting
+# only --lib --bins would check every dependency again, ~2 min on CI).
 step "docs build without warnings"
-RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --locked --quiet
+RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --locked --quiet --lib --bins --examples
 
 echo
 echo "all tests passed in $((SECONDS - T0)) s"
