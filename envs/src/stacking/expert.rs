@@ -1,13 +1,17 @@
-//! The scripted expert: lift, move over the top block, descend, grasp, lift, carry over the
-//! bottom block, descend, release, retreat.
+//! The scripted expert: over the top block, down, grasp, lift, carry over the bottom block,
+//! down, release, retreat.
 //!
-//! Closed loop on the observation, as SPiRL's `ClosedLoopBlockStackDemoPolicy`: each step
-//! it reads where the hand, the fingers and the two blocks are and picks its phase from
-//! that, so a block that slips or lands off target is picked up again. Its only memory is
-//! how many steps the fingers have been squeezing the block (it lifts only once the grip
-//! has settled) and a short latch while the fingers open over the target. The sub-goals
-//! carry noise drawn per episode (travel heights, where over the bottom block it lets go) and
-//! every movement gets a little Gaussian noise, so demos differ beyond the start state.
+//! Closed loop on the observation, as SPiRL's `ClosedLoopBlockStackDemoPolicy`, and
+//! memoryless: each action is a function of the current observation alone (plus the
+//! episode's sub-goal noise), so a clone never sees one state answered two ways. The grasp
+//! is judged from the finger reading (the fingers stop at a block's faces) rather than a
+//! squeeze counter, the release from the block resting on its place rather than a latch.
+//! Horizontal and vertical motion blend smoothly: the hand descends in a funnel as it
+//! closes in on the block (or the place), and lifts before it travels when low, so the
+//! action changes gradually with the state instead of switching on millimetre tolerances.
+//! The sub-goals carry noise drawn per episode (travel heights, where over the bottom block
+//! it lets go) and every movement gets a little Gaussian noise, so demos differ beyond the
+//! start state.
 
 use rand::{RngExt, SeedableRng};
 use rand_distr::{Distribution, Normal};
@@ -26,21 +30,34 @@ pub const EXPERT_NOISE: f32 = 0.02;
 const GRASP_CLEARANCE: f32 = 0.004;
 /// When placing, the carried block is let go this far above its resting height.
 const DROP_GAP: f32 = 0.003;
-/// Steps the fingers squeeze before the lift.
-const SQUEEZE_STEPS: u32 = 8;
-/// Steps the fingers open over the target before anything else is decided.
-const RELEASE_STEPS: u32 = 10;
-/// The last centimetres of a descent (the fingertips pass a block's top face in them), taken at [`SLOW_SPEED`].
+/// Closed on a block the fingers stop at its faces (a reading of about `HALF` plus a
+/// finger's half width, 0.048); below this reading the grip has settled and the lift begins.
+const SETTLED: f32 = 0.0495;
+/// The last centimetres of a descent onto a block (the fingertips pass its top face in
+/// them), taken at [`SLOW_SPEED`] at most.
 const SLOW_ZONE: f32 = 0.05;
 /// Action magnitude of the slow part of a descent.
 const SLOW_SPEED: f32 = 0.4;
-/// Horizontal tolerance over a block before descending onto it.
-const FETCH_TOL: f32 = 0.0025;
-/// Horizontal tolerance over the bottom block before lowering the carried one.
-const PLACE_TOL: f32 = 0.004;
-/// Horizontal moves slow down linearly over the last 1 / (100 × this) metres: a held block
-/// sways with the fingers when the hand stops short.
+/// Horizontal gain: moves slow down linearly over the last 1 / (100 × this) metres, since
+/// a held block sways with the fingers when the hand stops short.
 const BRAKE: f32 = 0.25;
+/// Vertical gain toward the funnel's height.
+const LIFT: f32 = 0.5;
+/// Width of the fetch funnel: the hand starts down when this close to the block (beyond
+/// a 2 mm core), and is at grasp height over its centre. The fingers clear a block's
+/// sides by 12 mm when centred, so the funnel is narrow.
+const FETCH_FUNNEL: f32 = 0.03;
+/// Width of the place funnel (beyond a 4 mm core): the carried block starts down when
+/// this close to its place, still above the bottom block's top face while they overlap.
+const PLACE_FUNNEL: f32 = 0.07;
+/// The grasp closes when the hand is this close to grasp height and to the block's centre
+/// horizontally (a grasp 1 cm off either way still lifts the block; see RESULTS).
+const GRASP_TOL: f32 = 0.008;
+/// The release opens when the carried block is this close to its place horizontally and
+/// within [`RELEASE_TOL_Z`] above its resting height.
+const RELEASE_TOL_X: f32 = 0.006;
+/// See [`RELEASE_TOL_X`].
+const RELEASE_TOL_Z: f32 = 0.008;
 /// Hand height of the retreat (the success test wants the hand 0.2 over the top block).
 const RETREAT_Z: f32 = 0.4;
 
@@ -50,8 +67,6 @@ pub struct StackingExpert {
     noise: f32,
     rng: Rng,
     goals: SubGoals,
-    squeeze: u32,
-    release: u32,
 }
 
 /// One episode's noisy sub-goals.
@@ -97,42 +112,20 @@ impl StackingExpert {
             noise,
             rng,
             goals,
-            squeeze: 0,
-            release: 0,
         }
     }
+}
 
-    /// Move the hand to `target` the way the phases do: up to `travel` first while more
-    /// than `tol` away horizontally, then across, then down, slowly over the last few
-    /// centimetres. Once below the travel height the tolerance widens (`tol` × 3), so a
-    /// small sway on the way down is corrected there rather than by climbing back up.
-    fn go(hand: Vector, target: Vector, travel: f32, tol: f32) -> (f32, f32) {
-        let dx = target.x - hand.x;
-        let tol = if hand.z < travel - 0.01 {
-            3.0 * tol
-        } else {
-            tol
-        };
-        if dx.abs() > tol {
-            if hand.z < travel - 0.02 {
-                return (0.0, toward(travel - hand.z));
-            }
-            return (toward(dx * BRAKE), toward(travel - hand.z));
-        }
-        let dz = target.z - hand.z;
-        let az = toward(dz);
-        // Rapier's speculative contacts push on a corner the fingers only pass close to
-        // when they sweep past it fast.
-        let az = if dz < 0.0 && dz > -SLOW_ZONE {
-            az.max(-SLOW_SPEED)
-        } else {
-            az
-        };
-        (toward(dx * BRAKE), az)
-    }
+/// 0 below 0, 1 above 1, a cubic with zero slope at both ends between: the blend of the
+/// funnels, so the action has no step in it.
+fn smoothstep(t: f32) -> f32 {
+    let t = t.clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
+}
 
+impl StackingExpert {
     /// The action (dx, dz, grip) for an observation already checked.
-    fn command(&mut self, obs: &[f32]) -> [f32; 3] {
+    fn command(&self, obs: &[f32]) -> [f32; 3] {
         const OPEN: f32 = -1.0;
         const CLOSE: f32 = 1.0;
         let g = self.goals;
@@ -142,46 +135,69 @@ impl StackingExpert {
         let bottom = v3(obs, 8 + 3 * self.pair.bottom.index());
         // Where the hand holds a block: the palm just above its top face.
         let hold_dz = HALF + PALM_HALF.z + GRASP_CLEARANCE;
-        if self.release > 0 {
-            self.release -= 1;
-            return [0.0, 0.0, OPEN];
-        }
-        let on_block = finger < OPEN_FINGER - 0.0015
+        let holding = finger < OPEN_FINGER - 0.0015
             && (top.x - hand.x).abs() < 0.015
             && (top.z + hold_dz - hand.z).abs() < 0.015;
-        self.squeeze = if on_block { self.squeeze + 1 } else { 0 };
-        if on_block && self.squeeze > SQUEEZE_STEPS {
-            // Carrying: bring the block over the bottom one, lower it, let go.
+        if holding {
+            // Carrying: over the bottom block, down, let go.
             let place_x = bottom.x + g.place_dx;
             let rest_z = bottom.z + 2.0 * HALF + DROP_GAP;
-            let target = Vector::new(hand.x + place_x - top.x, 0.0, hand.z + rest_z - top.z);
-            let (ax, az) = Self::go(hand, target, g.travel_carry, PLACE_TOL);
-            if (top.x - place_x).abs() < PLACE_TOL && (top.z - rest_z).abs() < 0.0015 {
-                self.release = RELEASE_STEPS;
+            let ex = place_x - top.x;
+            if ex.abs() < RELEASE_TOL_X && top.z - rest_z < RELEASE_TOL_Z {
                 return [0.0, 0.0, OPEN];
             }
-            return [ax, az, CLOSE];
+            if finger > SETTLED {
+                return [0.0, 0.0, CLOSE];
+            }
+            let s = smoothstep((ex.abs() - 0.004) / PLACE_FUNNEL);
+            let h = rest_z + hold_dz + (g.travel_carry - hold_dz - rest_z).max(0.0) * s;
+            // Lift before travelling: a block lifted sideways off the table sweeps into its
+            // neighbours, so horizontal speed grows with the height gained (full within
+            // the funnel, where the blocks below are the bottom one).
+            let gate = smoothstep((hand.z - (hold_dz + 2.0 * HALF)) / 0.07).max(1.0 - s);
+            let dz = h - hand.z;
+            let az = toward(LIFT * dz);
+            let az = if dz < 0.0 {
+                az.max(-SLOW_SPEED - 0.6 * s)
+            } else {
+                az
+            };
+            return [toward(ex * BRAKE) * gate, az, CLOSE];
         }
-        if on_block {
-            // Still squeezing: hold still until the grip settles.
-            return [0.0, 0.0, CLOSE];
-        }
-        if super::blocks::stacked_on(top, bottom) && finger > OPEN_FINGER {
-            // Placed: straight up, fingers open.
-            return [0.0, toward(RETREAT_Z - hand.z), OPEN];
+        if super::blocks::stacked_on(top, bottom) {
+            // Placed: open fully, then straight up.
+            if finger > OPEN_FINGER {
+                return [0.0, toward(RETREAT_Z - hand.z), OPEN];
+            }
+            return [0.0, 0.0, OPEN];
         }
         // Fetching: over the top block, down with open fingers, close.
-        let grasp = Vector::new(top.x, 0.0, top.z + hold_dz);
-        let aligned = (hand.x - grasp.x).abs() < 2.0 * FETCH_TOL;
-        if aligned && (hand.z - grasp.z).abs() < 0.003 {
-            return [toward(grasp.x - hand.x), 0.0, CLOSE];
-        }
-        if finger < OPEN_FINGER {
-            // Closed away from the block (a missed or lost grasp): open before moving on.
+        let gz = top.z + hold_dz;
+        if finger < OPEN_FINGER - 0.004 && hand.z - gz > 0.012 {
+            // Closed away from the block (a missed or lost grasp): open, rising.
             return [0.0, toward(g.travel_empty - hand.z).max(0.0), OPEN];
         }
-        let (ax, az) = Self::go(hand, grasp, g.travel_empty, FETCH_TOL);
-        [ax, az, OPEN]
+        let ex = top.x - hand.x;
+        if ex.abs() < GRASP_TOL && hand.z - gz < GRASP_TOL {
+            return [toward(ex * BRAKE), toward(LIFT * (gz - hand.z)), CLOSE];
+        }
+        let s = smoothstep((ex.abs() - 0.002) / FETCH_FUNNEL);
+        let mut h = gz + (g.travel_empty - gz).max(0.0) * s;
+        if finger < OPEN_FINGER {
+            // Not open yet: stay high enough that the fingers cannot land on the block.
+            h = h.max(gz + SLOW_ZONE);
+        }
+        let gate = smoothstep((hand.z - (gz + 0.03)) / 0.05).max(1.0 - s);
+        let dz = h - hand.z;
+        let az = toward(LIFT * dz);
+        // Rapier's speculative contacts push on a corner the fingers only pass close to
+        // when they sweep past it fast.
+        let az = if dz < 0.0 && hand.z - gz < SLOW_ZONE {
+            az.max(-SLOW_SPEED)
+        } else {
+            az
+        };
+        [toward(ex * BRAKE) * gate, az, OPEN]
     }
 }
 
@@ -189,8 +205,6 @@ impl Policy for StackingExpert {
     fn reset(&mut self, seed: u64) {
         self.rng = Rng::seed_from_u64(seed);
         self.goals = SubGoals::draw(&mut self.rng);
-        self.squeeze = 0;
-        self.release = 0;
     }
 
     fn act(&mut self, obs: &[f32], action: &mut [f32]) -> Result<()> {
