@@ -75,10 +75,10 @@
 //! of its own.
 //!
 //! ## Expert
-//! [`StackingExpert`] ([`expert`]): closed-loop and memoryless, a smooth function of the
-//! observation (over X, down in a funnel, grasp, lift, carry over Y, down, release,
-//! retreat) with noisy sub-goals drawn per episode and Gaussian noise on the movement
-//! actions; 119 steps to success on average.
+//! [`StackingExpert`] ([`expert`]): closed-loop and memoryless, a function of the
+//! observation alone with its motion blended in funnels (over X, down, grasp, lift, carry
+//! over Y, down, release, retreat), with noisy sub-goals drawn per episode and Gaussian
+//! noise on the movement actions; 119 steps to success on average.
 
 pub mod blocks;
 mod env;
