@@ -8,7 +8,8 @@
 //! squeeze counter, the release from the block resting on its place rather than a latch.
 //! Horizontal and vertical motion blend smoothly: the hand descends in a funnel as it
 //! closes in on the block (or the place), and lifts before it travels when low, so the
-//! action changes gradually with the state instead of switching on millimetre tolerances.
+//! movement changes gradually with the state; only the grip switches, on tolerances of
+//! 6–8 mm, looser than the 2.5 mm the expert before it descended on.
 //! The sub-goals carry noise drawn per episode (travel heights, where over the bottom block
 //! it lets go) and every movement gets a little Gaussian noise, so demos differ beyond the
 //! start state.
@@ -91,6 +92,13 @@ fn v3(o: &[f32], i: usize) -> Vector {
     Vector::new(o[i], o[i + 1], o[i + 2])
 }
 
+/// 0 below 0, 1 above 1, a cubic with zero slope at both ends between: the blend of the
+/// funnels, so the movement has no step in it.
+fn smoothstep(t: f32) -> f32 {
+    let t = t.clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
+}
+
 /// A hand displacement as an action component, within the action bounds.
 fn toward(d: f32) -> f32 {
     (d / ACTION_SCALE).clamp(-1.0, 1.0)
@@ -114,16 +122,7 @@ impl StackingExpert {
             goals,
         }
     }
-}
 
-/// 0 below 0, 1 above 1, a cubic with zero slope at both ends between: the blend of the
-/// funnels, so the action has no step in it.
-fn smoothstep(t: f32) -> f32 {
-    let t = t.clamp(0.0, 1.0);
-    t * t * (3.0 - 2.0 * t)
-}
-
-impl StackingExpert {
     /// The action (dx, dz, grip) for an observation already checked.
     fn command(&self, obs: &[f32]) -> [f32; 3] {
         const OPEN: f32 = -1.0;

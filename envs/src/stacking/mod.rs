@@ -78,7 +78,7 @@
 //! [`StackingExpert`] ([`expert`]): closed-loop and memoryless, a function of the
 //! observation alone with its motion blended in funnels (over X, down, grasp, lift, carry
 //! over Y, down, release, retreat), with noisy sub-goals drawn per episode and Gaussian
-//! noise on the movement actions; 119 steps to success on average.
+//! noise on the movement actions.
 
 pub mod blocks;
 mod env;
