@@ -90,6 +90,9 @@ fn main() {
         mpg_train::set_build_commit(env!("MPG_BUILD_COMMIT"));
     }
     let cli = Cli::parse();
+    if !matches!(cli.command, Command::Serve(_) | Command::Dashboard(_)) {
+        default_sigpipe();
+    }
     let result = match cli.command {
         Command::Envs(a) => envs::run(a),
         Command::Demos(a) => demos::run(a),
@@ -109,6 +112,17 @@ fn main() {
     if let Err(e) = result {
         eprintln!("mpg: error: {e}");
         std::process::exit(2);
+    }
+}
+
+/// Let a closed stdout end the process quietly, as it does `cat` or `grep`, instead of the
+/// panic Rust's ignored SIGPIPE turns every later `println!` into (`mpg rollout … | head`).
+/// Not for the servers: a client that hangs up must not kill them.
+fn default_sigpipe() {
+    #[cfg(unix)]
+    // SAFETY: called once at start, before any thread exists; SIG_DFL is a valid handler.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
 }
 

@@ -242,6 +242,29 @@ fn bad_input_exits_nonzero_with_one_line() {
     }
 }
 
+#[cfg(unix)]
+#[test]
+fn a_reader_that_hangs_up_ends_output_without_a_panic() {
+    use std::io::Read;
+    use std::os::unix::process::ExitStatusExt;
+    use std::process::Stdio;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_mpg"))
+        .args(["rollout", "MPG-Maze2D-v0", "--steps", "1500"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Read one line, then hang up, as `| head -1` does; 1 500 lines overfill the pipe.
+    let mut stdout = child.stdout.take().unwrap();
+    let mut byte = [0u8; 1];
+    while stdout.read(&mut byte).unwrap() == 1 && byte[0] != b'\n' {}
+    drop(stdout);
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(out.status.signal(), Some(libc::SIGPIPE), "{err}");
+}
+
 #[test]
 fn bench_reports_steps_per_sec() {
     let (code, out, _) = mpg(&[
