@@ -34,6 +34,8 @@ pub(crate) struct Protocol {
     pub finetune_on: crate::democond::FinetuneOn,
     /// How observations are scaled.
     pub input_scale: crate::democond::InputScale,
+    /// With `input_scale: demos`, the floor of the standard deviation (observation units).
+    pub std_floor: f64,
 }
 
 /// A demo encoder: `demo_len` rows of `(z-scored s, a)` (one-hot `a` for a discrete action)
@@ -512,14 +514,20 @@ pub(crate) fn head_loss(
     loss / b as f64
 }
 
-/// Per-dimension mean and inverse standard deviation of the observations of `sets`
-/// (dimensions with no spread keep scale 1).
-pub(crate) fn obs_stats(sets: &[&Dataset], od: usize) -> (Vec<f32>, Vec<f32>) {
+/// Per-dimension mean and inverse scale `1 / sqrt(sd² + floor²)` of the observations of
+/// `sets` (dimensions with no spread keep scale 1).
+pub(crate) fn obs_stats(sets: &[&Dataset], od: usize, floor: f64) -> (Vec<f32>, Vec<f32>) {
     let rows = sets.iter().flat_map(|d| d.observations.chunks_exact(od));
     let (_, mean, sd) = mpg_nn::column_stats(rows, od);
     let inv = sd
         .iter()
-        .map(|&sd| if sd > 1e-6 { (1.0 / sd) as f32 } else { 1.0 })
+        .map(|&sd| {
+            if sd > 1e-6 {
+                (1.0 / (sd * sd + floor * floor).sqrt()) as f32
+            } else {
+                1.0
+            }
+        })
         .collect();
     (mean.iter().map(|&m| m as f32).collect(), inv)
 }
@@ -600,6 +608,12 @@ pub(crate) fn train_with<E: DemoEncoder>(
             proto.lr
         )));
     }
+    if !(proto.std_floor.is_finite() && proto.std_floor >= 0.0) {
+        return Err(TrainError::Config(format!(
+            "{name}: std_floor must be finite and >= 0, not {}",
+            proto.std_floor
+        )));
+    }
     let (t_tasks, p_tasks) = (Tasks::new(target), Tasks::new(pool));
     if t_tasks.spans.is_empty() {
         return Err(TrainError::InvalidInput(format!(
@@ -614,7 +628,7 @@ pub(crate) fn train_with<E: DemoEncoder>(
     }
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ proto.seed_salt);
     let stats = match proto.input_scale {
-        crate::democond::InputScale::Demos => obs_stats(&[target, pool], od),
+        crate::democond::InputScale::Demos => obs_stats(&[target, pool], od, proto.std_floor),
         crate::democond::InputScale::Bounds => bounds_stats(&spec.observation_space)?,
     };
     let mut p = Conditioned::new(spec, encoder, &proto.hidden, stats, &mut rng)?;

@@ -295,6 +295,9 @@ pub struct TrainConfig {
     pub critic_hidden: Vec<usize>,
     /// Observation scaling.
     pub obs_norm: ObsNorm,
+    /// For `obs_norm` `demos` and `running`: the floor of the standard deviation, in
+    /// observation units (each element is divided by `sqrt(var + floor²)`).
+    pub obs_std_floor: f64,
     /// PPO.
     pub ppo: PpoConfig,
     /// Behaviour cloning.
@@ -333,6 +336,7 @@ impl Default for TrainConfig {
             policy_hidden: vec![256, 256],
             critic_hidden: vec![256, 256],
             obs_norm: ObsNorm::Bounds,
+            obs_std_floor: 1e-4,
             ppo: PpoConfig::default(),
             bc: BcConfig::default(),
             eval: EvalConfig::default(),

@@ -47,6 +47,10 @@ pub struct DemoCondConfig {
     pub finetune_on: FinetuneOn,
     /// How observations are scaled before the encoder and the policy see them.
     pub input_scale: InputScale,
+    /// With `input_scale: demos`, divide by `sqrt(sd² + std_floor²)`, in observation units,
+    /// so that an element that barely moves in the demos is not blown up to unit spread
+    /// (0: by the standard deviation alone).
+    pub std_floor: f64,
 }
 
 /// How a demo-conditioned method scales its observations.
@@ -86,6 +90,7 @@ impl Default for DemoCondConfig {
             hidden: vec![256, 256],
             finetune_on: FinetuneOn::Target,
             input_scale: InputScale::Demos,
+            std_floor: 0.0,
         }
     }
 }
@@ -103,6 +108,7 @@ impl DemoCondConfig {
             seed_salt: 0xdc_bc,
             finetune_on: self.finetune_on,
             input_scale: self.input_scale,
+            std_floor: self.std_floor,
         }
     }
 }
@@ -339,6 +345,42 @@ mod tests {
         let parsed: DemoCondConfig = serde_json::from_str(r#"{"input_scale": "bounds"}"#).unwrap();
         assert_eq!(parsed.input_scale, InputScale::Bounds);
         assert!(serde_json::from_str::<DemoCondConfig>(r#"{"input_scale": "box"}"#).is_err());
+    }
+
+    /// `std_floor` shrinks the inverse scale of every element in proportion to its spread
+    /// (most for the least spread), and a negative or NaN floor is refused.
+    #[test]
+    fn std_floor_shrinks_the_scale_of_barely_moving_elements() {
+        let (spec, target, pool) = small_data();
+        let base = DemoCondConfig {
+            finetune_steps: 5,
+            ..small_config()
+        };
+        let floored = DemoCondConfig {
+            std_floor: 1.0,
+            ..base.clone()
+        };
+        let (a, _) = train(&spec, &target, &pool, &base, 3).unwrap();
+        let (b, _) = train(&spec, &target, &pool, &floored, 3).unwrap();
+        assert_eq!(a.mean, b.mean);
+        let mut checked = 0;
+        for (&ia, &ib) in a.inv_std.iter().zip(&b.inv_std) {
+            if ia == 1.0 && ib == 1.0 {
+                continue; // no spread: passes through either way
+            }
+            checked += 1;
+            let sd = 1.0 / ia as f64;
+            let want = 1.0 / (sd * sd + 1.0).sqrt();
+            assert!((ib as f64 - want).abs() < 1e-4 * want, "{ia} {ib}");
+        }
+        assert!(checked > 0, "the grid's demos spread in some element");
+        for bad in [-1.0, f64::NAN] {
+            let cfg = DemoCondConfig {
+                std_floor: bad,
+                ..base.clone()
+            };
+            assert!(train(&spec, &target, &pool, &cfg, 3).is_err(), "{bad}");
+        }
     }
 
     #[test]

@@ -20,6 +20,15 @@ pub struct ObsNormalizer {
     mean: Vec<f64>,
     m2: Vec<f64>,
     count: f64,
+    /// Floor of the standard deviation the statistics divide by, in observation units
+    /// (see [`ObsNormalizer::with_std_floor`]).
+    #[serde(default = "default_std_floor")]
+    std_floor: f64,
+}
+
+/// The floor every normaliser had before it could be set: `1 / sqrt(var + 1e-8)`.
+fn default_std_floor() -> f64 {
+    1e-4
 }
 
 impl ObsNormalizer {
@@ -52,7 +61,22 @@ impl ObsNormalizer {
             mean: vec![0.0; dim],
             m2: vec![0.0; dim],
             count: 0.0,
+            std_floor: default_std_floor(),
         })
+    }
+
+    /// Divide by `sqrt(var + floor²)` instead of the standard deviation alone, so an element
+    /// that barely moves in the demos (a resting block's quaternion, a coordinate the task
+    /// never changes) is not blown up to unit spread and read as a feature. In observation
+    /// units; the default is 1e-4. Set it before [`ObsNormalizer::fit`].
+    pub fn with_std_floor(mut self, floor: f64) -> Result<Self> {
+        if !(floor.is_finite() && floor >= 0.0) {
+            return Err(TrainError::Config(format!(
+                "obs_std_floor must be finite and >= 0, got {floor}"
+            )));
+        }
+        self.std_floor = floor;
+        Ok(self)
     }
 
     /// The scaling mode.
@@ -125,7 +149,8 @@ impl ObsNormalizer {
         for i in 0..d {
             let var = self.m2[i] / self.count;
             self.shift[i] = self.mean[i] as f32;
-            self.scale[i] = (1.0 / (var + 1e-8).sqrt()) as f32;
+            let floor2 = self.std_floor * self.std_floor;
+            self.scale[i] = (1.0 / (var + floor2).sqrt()) as f32;
         }
     }
 
@@ -186,6 +211,31 @@ mod tests {
         assert!(
             (out[0] - 1.0).abs() < 1e-4 && (out[1] - 1.0).abs() < 1e-6,
             "{out:?}"
+        );
+    }
+
+    #[test]
+    fn std_floor_keeps_a_barely_moving_element_small() {
+        let s = Space::uniform_box(1, -10.0, 10.0);
+        let rows = [1.0, 1.0 + 1e-3, 1.0 - 1e-3, 1.0];
+        let mut plain = ObsNormalizer::new(ObsNorm::Demos, &s).unwrap();
+        plain.fit(&rows);
+        let mut floored = ObsNormalizer::new(ObsNorm::Demos, &s)
+            .unwrap()
+            .with_std_floor(0.1)
+            .unwrap();
+        floored.fit(&rows);
+        let (mut a, mut b) = ([0.0; 1], [0.0; 1]);
+        plain.apply(&[1.01], &mut a);
+        floored.apply(&[1.01], &mut b);
+        // sd ≈ 7e-4: unfloored, a 1 cm move is clipped at 5 sd; floored it is ~0.1.
+        assert_eq!(a[0], 5.0);
+        assert!((b[0] - 0.1).abs() < 0.01, "{b:?}");
+        assert!(
+            ObsNormalizer::new(ObsNorm::Demos, &s)
+                .unwrap()
+                .with_std_floor(f64::NAN)
+                .is_err()
         );
     }
 }

@@ -56,6 +56,8 @@ pub struct TransformerBcConfig {
     pub hidden: Vec<usize>,
     /// What the fine-tuning samples (as DemoConditioned-BC's).
     pub finetune_on: crate::democond::FinetuneOn,
+    /// The floor of the z-scoring's standard deviation (as DemoConditioned-BC's).
+    pub std_floor: f64,
 }
 
 impl Default for TransformerBcConfig {
@@ -72,6 +74,7 @@ impl Default for TransformerBcConfig {
             demo_len: 50,
             hidden: vec![256, 256],
             finetune_on: crate::democond::FinetuneOn::Target,
+            std_floor: 0.0,
         }
     }
 }
@@ -120,6 +123,12 @@ impl TransformerBcConfig {
         if !(self.lr.is_finite() && self.lr > 0.0) {
             return bad(format!("lr must be a positive number, not {}", self.lr));
         }
+        if !(self.std_floor.is_finite() && self.std_floor >= 0.0) {
+            return bad(format!(
+                "std_floor must be finite and >= 0, not {}",
+                self.std_floor
+            ));
+        }
         Ok(())
     }
 
@@ -135,6 +144,7 @@ impl TransformerBcConfig {
             seed_salt: 0x7f_bc,
             finetune_on: self.finetune_on,
             input_scale: crate::democond::InputScale::Demos,
+            std_floor: self.std_floor,
         }
     }
 

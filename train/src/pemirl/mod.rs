@@ -87,6 +87,9 @@ pub struct PemirlConfig {
     /// under this task's context (0: PEMIRL as published). Not in PEMIRL: MPG's multi-task
     /// negatives, which make the discriminator read the context from the first update.
     pub mismatched_negatives: f64,
+    /// The floor of the z-scoring's standard deviation, in observation units (as
+    /// DemoConditioned-BC's `std_floor`; 0: the standard deviation alone).
+    pub std_floor: f64,
 }
 
 impl Default for PemirlConfig {
@@ -104,6 +107,7 @@ impl Default for PemirlConfig {
             info_weight: 0.0,
             kl_weight: 0.1,
             mismatched_negatives: 0.0,
+            std_floor: 0.0,
         }
     }
 }
@@ -137,6 +141,9 @@ impl PemirlConfig {
         }
         if !(0.0..=1.0).contains(&self.mismatched_negatives) {
             return bad("mismatched_negatives must be within [0, 1]");
+        }
+        if !usable(self.std_floor) {
+            return bad("std_floor must be a number ≥ 0");
         }
         Ok(())
     }

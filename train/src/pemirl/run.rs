@@ -107,7 +107,7 @@ impl<'a> Run<'a> {
                 )));
             }
         }
-        let (mean, inv_std) = obs_stats(&[target, pool], od);
+        let (mean, inv_std) = obs_stats(&[target, pool], od, config.std_floor);
         let cd = config.context_dim;
         let mut rng = ChaCha8Rng::seed_from_u64(crate::trainer::mix(train.seed, SALT));
         let nets = RewardNets::new(od, od + head, config, &mut rng)?;

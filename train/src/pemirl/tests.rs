@@ -180,7 +180,7 @@ fn fixture(target: &Dataset, pool: &Dataset) -> Fixture {
             a[0][i * out..(i + 1) * out].fill(0.0);
         }
     }
-    let (mean, inv_std) = obs_stats(&[target, pool], od);
+    let (mean, inv_std) = obs_stats(&[target, pool], od, 0.0);
     let z = Zscore { mean, inv_std };
     // A "rollout": the pool's first transitions as if the policy had made them, each with a
     // task and demo index.

@@ -111,7 +111,8 @@ impl Trainer {
         let ac = ActorCritic::new(&spec, &config, &mut rng)?;
         let opt_policy = Adam::new(ac.actor_shapes(), config.ppo.policy_lr);
         let opt_critic = Adam::new(ac.critic_shapes(), config.ppo.critic_lr);
-        let mut norm = ObsNormalizer::new(config.obs_norm, &spec.observation_space)?;
+        let mut norm = ObsNormalizer::new(config.obs_norm, &spec.observation_space)?
+            .with_std_floor(config.obs_std_floor)?;
         if let (ObsNorm::Running | ObsNorm::Demos, Some(d)) = (config.obs_norm, &demos) {
             norm.fit(d.observations());
         }
