@@ -212,6 +212,11 @@ pub struct RewardConfig {
     pub goalpro_std_coef: f32,
     /// How the reward networks scale observations (`data`).
     pub obs_norm: ObsScaling,
+    /// With `obs_norm: data`, divide each dimension by `sqrt(sd² + obs_std_floor²)` (in
+    /// observation units) instead of its standard deviation alone, so that a dimension that
+    /// barely moves in the demos (a resting block's orientation) is not blown up into a
+    /// feature the discriminator can tell demos from policy by (0).
+    pub obs_std_floor: f32,
     /// The proximity's output bound (`sigmoid`, the paper's).
     pub prox_head: ProxHead,
     /// Relabel the newly observed states (`d(s,a) > c_thresh` → expert) with the
@@ -312,6 +317,7 @@ impl Default for RewardConfig {
             goalpro_gamma: 0.95,
             goalpro_std_coef: 0.01,
             obs_norm: ObsScaling::Data,
+            obs_std_floor: 0.0,
             prox_head: ProxHead::Sigmoid,
             relabel_before_update: false,
             prox_dual_rate: 0.0,
@@ -375,6 +381,12 @@ impl RewardConfig {
             if !v.is_finite() {
                 return bad(format!("{n} must be finite, got {v}"));
             }
+        }
+        if !(self.obs_std_floor.is_finite() && self.obs_std_floor >= 0.0) {
+            return bad(format!(
+                "obs_std_floor must be finite and >= 0, got {}",
+                self.obs_std_floor
+            ));
         }
         if !(self.lr.is_finite() && self.lr > 0.0) {
             return bad(format!("lr must be positive, got {}", self.lr));

@@ -83,9 +83,10 @@ impl InputEncoder {
         })
     }
 
-    /// Replace the observation scaling by the z-score of `rows` (each `obs_dim` long); a
-    /// dimension with (near) zero spread in `rows` keeps its bounds scaling.
-    pub fn fit_obs<'a>(&mut self, rows: impl Iterator<Item = &'a [f32]> + Clone) {
+    /// Replace the observation scaling by the z-score of `rows` (each `obs_dim` long),
+    /// dividing by `sqrt(sd² + floor²)`; a dimension with (near) zero spread in `rows` keeps
+    /// its bounds scaling.
+    pub fn fit_obs<'a>(&mut self, rows: impl Iterator<Item = &'a [f32]> + Clone, floor: f32) {
         let od = self.obs_dim;
         let (n, mean, sd) = mpg_nn::column_stats(rows, od);
         if n < 2 {
@@ -96,7 +97,8 @@ impl InputEncoder {
             let half = (1.0 / self.obs_inv_half[j] as f64).max(1e-12);
             if sd > 1e-6 * half.max(1.0) {
                 self.obs_mid[j] = mean[j] as f32;
-                self.obs_inv_half[j] = (1.0 / sd) as f32;
+                let f = floor as f64;
+                self.obs_inv_half[j] = (1.0 / (sd * sd + f * f).sqrt()) as f32;
             }
         }
     }
@@ -445,5 +447,35 @@ mod tests {
         assert_eq!(r.len(), 2);
         assert_eq!(r.row(0), &[3.0, 3.0]);
         assert_eq!(r.row(1), &[2.0, 2.0]);
+    }
+
+    #[test]
+    fn the_std_floor_bounds_the_scale_of_a_barely_moving_dimension() {
+        let spec = mpg_envs::registry::spec("MPG-Maze2D-v0", &Default::default()).unwrap();
+        let od = spec.obs_dim();
+        // Dimension 0 moves by ±1e-3 around 1, every other one by ±1.
+        let rows: Vec<Vec<f32>> = (0..4)
+            .map(|i| {
+                let s = if i % 2 == 0 { 1.0 } else { -1.0 };
+                (0..od)
+                    .map(|j| if j == 0 { 1.0 + 1e-3 * s } else { s })
+                    .collect()
+            })
+            .collect();
+        let fit = |floor: f32| {
+            let mut e = InputEncoder::new(&spec).unwrap();
+            e.fit_obs(rows.iter().map(|r| r.as_slice()), floor);
+            let mut out = vec![0.0; od];
+            let mut probe = rows[0].clone();
+            probe[0] = 1.01;
+            e.obs(&probe, &mut out);
+            (out[0], out[1])
+        };
+        let (plain0, plain1) = fit(0.0);
+        let (floored0, floored1) = fit(0.1);
+        assert!((plain0 - 10.0).abs() < 1e-2, "{plain0}"); // 1 cm = 10 sd
+        assert!(floored0 < 0.11 && floored0 > 0.09, "{floored0}");
+        // A dimension with unit spread is hardly touched: 1 / sqrt(1 + 0.01).
+        assert!((plain1 - 1.0).abs() < 1e-5 && (floored1 - 0.995).abs() < 1e-3);
     }
 }

@@ -144,6 +144,7 @@ impl RewardModel {
                     .observations
                     .chunks_exact(od)
                     .chain(pool_rows.chunks_exact(od)),
+                config.obs_std_floor,
             );
         }
         let demos = Demos::new(
